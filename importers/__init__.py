@@ -1,0 +1,1 @@
+"""Legacy codecs (installed as ``rpdstore.importers``); they never touch the database."""

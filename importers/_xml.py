@@ -1,0 +1,29 @@
+"""The one place an lxml parser is built (DESIGN.md §2).
+
+Untrusted legacy files reach lxml only through :func:`safe_parser`: no entity
+expansion, no DTD loading or validation, no network, no XInclude (never call
+``.xinclude()``), and the declared encoding is overridden (MRPT ignores it).
+lxml >= 6.2 is required: earlier releases let external entities through
+``iterparse``.
+"""
+
+from __future__ import annotations
+
+from lxml import etree
+
+
+def safe_parser() -> etree.XMLParser:
+    """A fresh parser that cannot be made to fetch, expand or load anything."""
+    return etree.XMLParser(
+        encoding="utf-8",  # MRPT never looks at encoding="…" (FORMAT.md §3.1)
+        resolve_entities=False,
+        load_dtd=False,
+        dtd_validation=False,
+        no_network=True,
+        huge_tree=False,
+        remove_blank_text=False,
+        remove_comments=False,
+        remove_pis=False,
+        strip_cdata=False,
+        collect_ids=False,
+    )

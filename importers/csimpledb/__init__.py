@@ -1,0 +1,1 @@
+"""MRPT ``CSimpleDatabase`` legacy files: XML, binary and gzip, both directions."""

@@ -1,0 +1,288 @@
+"""MRPT ``CSimpleDatabase`` binary streams (``f << db``) and their gzip container.
+
+The layout is FORMAT.md section 4: per object a class header, a version, the
+payload and an end flag; uint32 counts and lengths are little-endian; strings are
+a uint32 byte length and raw bytes.  Reading follows MRPT's ``CArchive`` rules,
+but every length and count is checked against what is left before it is used, so
+a hostile stream gives an :class:`InputError`, never a huge allocation.
+"""
+
+from __future__ import annotations
+
+import re
+import struct
+import zlib
+from typing import Final, Literal, NoReturn
+
+from rpdstore.errors import InputError
+
+# Relative on purpose: at run time this is rpdstore.importers.csimpledb.document
+# (package-dir mapping), and mypy, which cannot follow the editable install's
+# import hook, resolves it as importers.csimpledb.document from the source tree.
+from .document import LegacyDocument, LegacyTable, from_bytes, to_bytes
+
+Format = Literal["xml", "binary", "gzip"]
+
+DB_CLASS: Final = "CSimpleDatabase"
+TABLE_CLASS: Final = "CSimpleDatabaseTable"
+END_FLAG: Final = 0x88
+# MRPT's internal_ReadObjectHeader refuses longer class names as "corrupted stream".
+MAX_CLASS_NAME: Final = 120
+# A zero-field table's records take no bytes, so the remaining size cannot bound
+# their count; this explicit limit stops "4 bytes claim 4 billion records".
+MAX_EMPTY_RECORDS: Final = 10_000_000
+# gunzip refuses to inflate more than this (a gzip bomb is not a database).
+MAX_GUNZIP_SIZE: Final = 1 << 31
+_CHUNK: Final = 1 << 24
+
+_U32 = struct.Struct("<I")
+_I32 = struct.Struct("<i")
+_U32X2 = struct.Struct("<II")
+_END = bytes([END_FLAG])
+# An identifier ending in CSimpleDatabase, optionally namespaced (mrpt::db::...).
+_DB_NAME = re.compile(rb"(?:[A-Za-z_][A-Za-z0-9_]*::)*CSimpleDatabase\Z")
+
+
+def detect_format(data: bytes) -> Format:
+    """Which codec ``data`` needs (FORMAT.md section 4.5)."""
+    if data[:2] == b"\x1f\x8b":
+        return "gzip"
+    if data and data[0] & 0x80:
+        # Current header: 0x80 | L, then L name bytes.  The UTF-8 BOM (EF) and a
+        # UTF-16 BOM (FF FE) also have the high bit set; their "names" never match.
+        n = data[0] & 0x7F
+        if _DB_NAME.match(data[1 : 1 + n]):
+            return "binary"
+    elif data[1:4] == b"\0\0\0" and _DB_NAME.match(data[4 : 4 + data[0]]):
+        # Pre-0.5.5 header: uint32 LE name length (top 3 bytes 0), then the name.
+        return "binary"
+    return "xml"
+
+
+class _Reader:
+    """An offset cursor over one stream; every read is bounds-checked first."""
+
+    __slots__ = ("data", "path", "pos", "table")
+
+    def __init__(self, data: bytes, path: str | None) -> None:
+        self.data = data
+        self.path = path
+        self.pos = 0
+        self.table: str | None = None
+
+    def fail(self, problem: str) -> NoReturn:
+        raise InputError(self.path, problem, table=self.table)
+
+    def need(self, n: int, what: str) -> None:
+        left = len(self.data) - self.pos
+        if n > left:
+            self.fail(f"truncated: {what} needs {n} bytes at offset {self.pos}, only {left} left")
+
+    def take(self, n: int, what: str) -> bytes:
+        self.need(n, what)
+        b = self.data[self.pos : self.pos + n]
+        self.pos += n
+        return b
+
+    def u8(self, what: str) -> int:
+        self.need(1, what)
+        self.pos += 1
+        return self.data[self.pos - 1]
+
+    def u32(self, what: str) -> int:
+        self.need(4, what)
+        (v,) = _U32.unpack_from(self.data, self.pos)
+        self.pos += 4
+        return int(v)
+
+    def string(self, what: str) -> str:
+        n = self.u32(f"{what} length")
+        return from_bytes(self.take(n, what))
+
+    def strings(self, count: int, what: str, names: tuple[str, ...] = ()) -> list[str]:
+        """``count`` strings in a row (the hot loop: checks inlined, messages built lazily).
+
+        With ``names`` the strings are record values, ``len(names)`` per record.
+        """
+        data, pos, end = self.data, self.pos, len(self.data)
+        unpack = _U32.unpack_from
+        out: list[str] = []
+        append = out.append
+        for i in range(count):
+            if end - pos < 4:
+                self.pos = pos
+                self.need(4, f"{self.what(what, i, names)} length")
+            (n,) = unpack(data, pos)
+            pos += 4
+            if n > end - pos:  # never trust a length: check before slicing
+                self.pos = pos
+                self.need(n, self.what(what, i, names))
+            append(from_bytes(data[pos : pos + n]))
+            pos += n
+        self.pos = pos
+        return out
+
+    @staticmethod
+    def what(what: str, i: int, names: tuple[str, ...]) -> str:
+        if not names:
+            return f"{what} {i}"
+        return f"{what} of record {i // len(names)} field {names[i % len(names)]!r}"
+
+    def header(self, expected: str) -> bool:
+        """Read one object header of class ``expected``; True if it needs an end flag."""
+        start = self.pos
+        b0 = self.u8("class header")
+        if b0 & 0x80:  # current header (MRPT >= 0.5.5)
+            n, new = b0 & 0x7F, True
+        else:  # pre-0.5.5 header: uint32 LE length; MRPT requires the top 3 bytes to be 0
+            if self.take(3, "class name length") != b"\0\0\0":
+                self.fail(f"corrupt class header at offset {start}: class name length too large")
+            n, new = b0, False
+        if n > MAX_CLASS_NAME:
+            self.fail(f"corrupt class header at offset {start}: class name length {n} > 120")
+        raw = self.take(n, "class name")
+        # MRPT 2.5.8's registry retries a name without its "ns::" prefix (binary_ns_names).
+        if raw.rpartition(b"::")[2] != expected.encode():
+            found = from_bytes(raw)
+            self.fail(f"unknown class name {found!r} at offset {start + 1}, expected {expected!r}")
+        version = (
+            self.u8("serialization version")
+            if new
+            else _I32.unpack(self.take(4, "serialization version"))[0]
+        )
+        if version != 0:
+            self.fail(f"unknown serialization version {version} of class {expected!r}")
+        return new
+
+    def end(self, new: bool, cls: str) -> None:
+        # Old (pre-0.5.5) objects have no end flag.
+        if new and (flag := self.u8(f"end flag of class {cls!r}")) != END_FLAG:
+            self.fail(
+                f"end flag of class {cls!r} missing at offset {self.pos - 1} (found 0x{flag:02X})"
+            )
+
+    def read_table(self, name: str) -> LegacyTable:
+        new = self.header(TABLE_CLASS)
+        at = self.pos
+        self.need(8, "record and field counts")
+        records, nfields = _U32X2.unpack_from(self.data, at)
+        self.pos += 8
+        left = len(self.data) - self.pos
+        if nfields == 0 and records > MAX_EMPTY_RECORDS:
+            self.fail(
+                f"record count {records} at offset {at} with no fields exceeds {MAX_EMPTY_RECORDS}"
+            )
+        if (records + 1) * nfields * 4 > left:
+            self.fail(
+                f"truncated: {records} records of {nfields} fields need at least "
+                f"{(records + 1) * nfields * 4} bytes at offset {self.pos}, only {left} left"
+            )
+        fields = tuple(self.strings(nfields, "field name"))
+        if nfields:
+            flat = self.strings(records * nfields, "value", fields)
+            rows = tuple(zip(*[iter(flat)] * nfields, strict=True))
+        else:
+            rows = ((),) * records
+        self.end(new, TABLE_CLASS)
+        return LegacyTable(name, fields, rows)
+
+    def read_db(self) -> LegacyDocument:
+        new = self.header(DB_CLASS)
+        count = self.u32("table count")
+        tables: list[LegacyTable] = []
+        for _ in range(count):
+            self.table = name = self.string("table name")
+            tables.append(self.read_table(name))
+            self.table = None
+        self.end(new, DB_CLASS)
+        # Bytes after the outer end flag are ignored: MRPT never looks at them.
+        return LegacyDocument.from_tables(tables)
+
+
+def read_binary(data: bytes, path: str | None = None) -> LegacyDocument:
+    """Read an uncompressed ``CSimpleDatabase`` stream the way ``f >> db`` does.
+
+    The whole database is replaced, so duplicate table names keep the last one
+    (``std::map`` assignment) and tables come back in map order.
+    """
+    return _Reader(bytes(data), path).read_db()
+
+
+def write_binary(doc: LegacyDocument) -> bytes:
+    """Exactly what MRPT's ``CFileOutputStream f(path); f << db;`` writes.
+
+    Current headers, version 0, an end flag after each table and after the
+    database, tables in the document's order (already ``std::map`` order).
+    """
+    # One growing bytearray: far cheaper than millions of small parts to join.
+    out = bytearray(bytes([0x80 | len(DB_CLASS)]) + DB_CLASS.encode() + b"\0")
+    table_header = bytes([0x80 | len(TABLE_CLASS)]) + TABLE_CLASS.encode() + b"\0"
+    pack = _U32.pack
+    out += pack(len(doc.tables))
+    for t in doc.tables:
+        width = len(t.fields)
+        try:
+            b = to_bytes(t.name)
+            out += pack(len(b))
+            out += b
+            out += table_header
+            out += _U32X2.pack(len(t.records), width)
+            for f in t.fields:
+                b = to_bytes(f)
+                out += pack(len(b))
+                out += b
+            for i, rec in enumerate(t.records):
+                if len(rec) != width:
+                    problem = f"record {i} has {len(rec)} values for {width} fields"
+                    raise InputError(None, problem, table=t.name)
+                for v in rec:
+                    b = to_bytes(v)
+                    out += pack(len(b))
+                    out += b
+        except struct.error:  # a count or length beyond uint32: MRPT cannot hold it either
+            raise InputError(None, "a string or count exceeds 4 GiB - 1", table=t.name) from None
+        out += _END
+    out += _END
+    return bytes(out)
+
+
+def gunzip(data: bytes, path: str | None = None, *, limit: int = MAX_GUNZIP_SIZE) -> bytes:
+    """Inflate a gzip file like zlib's ``gzread``, refusing more than ``limit`` bytes.
+
+    Concatenated members are joined and trailing non-gzip bytes ignored, as
+    ``gzread`` (hence MRPT's ``CFileGZInputStream``) does.
+    """
+    out: list[bytes] = []
+    total = 0
+    rest = bytes(data)
+    while True:
+        d = zlib.decompressobj(wbits=16 + zlib.MAX_WBITS)  # gzip wrapper only
+        tail = rest
+        try:
+            while not d.eof:
+                chunk = d.decompress(tail, _CHUNK)
+                tail = d.unconsumed_tail
+                if not (chunk or tail or d.eof):  # zlib wants input that is not there
+                    raise InputError(path, "not a valid gzip stream: unexpected end of file")
+                total += len(chunk)
+                if total > limit:
+                    raise InputError(path, f"gzip stream inflates to more than {limit} bytes")
+                out.append(chunk)
+        except zlib.error as e:
+            raise InputError(path, f"not a valid gzip stream: {e}") from None
+        rest = d.unused_data
+        if rest[:2] != b"\x1f\x8b":
+            return b"".join(out)
+
+
+def write_gzip(payload: bytes) -> bytes:
+    """Byte-identical to zlib ``gzopen(path, "wb1")`` + ``gzwrite`` (``CFileGZOutputStream``).
+
+    zlib's own gzip wrapper writes mtime 0 and XFL 4 (fastest) at level 1; the OS
+    byte is zlib's compile-time OS_CODE, so it is pinned to 3 (Unix) as on MRPT's
+    Linux builds, whatever platform we run on.
+    """
+    c = zlib.compressobj(1, zlib.DEFLATED, 16 + zlib.MAX_WBITS, 8, zlib.Z_DEFAULT_STRATEGY)
+    z = bytearray(c.compress(payload) + c.flush())
+    z[4:10] = b"\0\0\0\0\x04\x03"
+    return bytes(z)

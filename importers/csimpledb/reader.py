@@ -1,0 +1,237 @@
+"""Read CSimpleDatabase XML exactly as MRPT's ``loadFromXML`` does (FORMAT.md §3).
+
+Two paths give the same answer:
+
+* the fast path hands well-formed, plain UTF-8 files to lxml (built only in
+  ``rpdstore.importers._xml``) and applies MRPT's rules on its tree: ASCII
+  case-insensitive names, the first text run of the first matching element,
+  trimming, comment joining, last duplicate table wins;
+* everything lxml cannot read, or would read differently (NUL bytes, raw
+  Latin-1, ``&#N;`` single-byte references, CR bytes, CDATA, DOCTYPE, ``<PRE>``,
+  processing instructions, namespaces, tab or newline inside a table name, a
+  missing declaration, any lxml error), goes to ``xmlparser``, our own port of
+  MRPT's parsing rules, whose verdict is final.
+"""
+
+from __future__ import annotations
+
+import os
+
+from lxml import etree
+
+from rpdstore.errors import InputError
+from rpdstore.importers._xml import safe_parser
+from rpdstore.importers.csimpledb import xmlparser
+from rpdstore.importers.csimpledb.document import LegacyDocument, LegacyTable, from_bytes
+
+ROOT = "csimpledatabase-mrpt-object"
+_BOM = b"\xef\xbb\xbf"
+_WS = " \t\r\n"
+# Byte sequences that lxml reads differently from MRPT (see module doc).
+_LXML_DIFFERS = (b"\x00", b"\r", b"&#", b"<![CDATA[", b"<!DOCTYPE", b"<PRE>", b"<?", b"xmlns")
+_ASCII_LOWER = {c: c + 32 for c in range(ord("A"), ord("Z") + 1)}
+
+
+class _Fallback(Exception):
+    """The fast path cannot decide this file; the MRPT tokenizer must."""
+
+
+def _alower(s: str) -> str:
+    # MRPT compares names with strcasecmp: ASCII letters only.
+    return s.lower() if s.isascii() else s.translate(_ASCII_LOWER)
+
+
+def read_xml(
+    data: bytes, path: str | os.PathLike[str] | None = None, *, fast: bool = True
+) -> LegacyDocument:
+    """What MRPT's ``loadFromXML`` reads from ``data``, or an :class:`InputError`.
+
+    ``fast=False`` forces our own tokenizer (the tests run both paths).
+    """
+    if fast:
+        try:
+            return _read_lxml(data, path)
+        except _Fallback:
+            pass
+    return _read_mrpt(data, path)
+
+
+# -- fast path ----------------------------------------------------------------------
+
+
+def _read_lxml(data: bytes, path: str | os.PathLike[str] | None) -> LegacyDocument:
+    body = data[3:] if data.startswith(_BOM) else data
+    # Without the declaration MRPT cannot find its root (FORMAT.md §3.1); let
+    # the tokenizer give MRPT's verdict for that and for every other oddity.
+    if not body.startswith(b"<?xml") or any(body.find(s, 5) >= 0 for s in _LXML_DIFFERS):
+        raise _Fallback
+    try:
+        root = etree.fromstring(body, safe_parser())
+    except etree.XMLSyntaxError:
+        raise _Fallback from None
+    if not isinstance(root.tag, str) or _alower(root.tag) != ROOT:
+        raise _Fallback
+    # Most files are "plain": every value element holds text only, and no
+    # comment, PI or nested element sits anywhere below a table.  The walk
+    # first assumes that, reading a record whose element names are the field
+    # names in order without the general rules, and counts the nodes it saw;
+    # if the tree holds more nodes than that, the assumption was wrong and the
+    # walk is redone with the general rules.
+    tables, seen = _walk(root, path, plain=True)
+    if seen != sum(1 for _ in root.iter()):
+        tables, _ = _walk(root, path, plain=False)
+    return LegacyDocument.from_tables(tables)
+
+
+def _walk(
+    root: etree._Element, path: str | os.PathLike[str] | None, *, plain: bool
+) -> tuple[list[LegacyTable], int]:
+    """Tables under ``root`` by MRPT's rules, and the number of nodes visited (-1: unknown)."""
+    tables = []
+    seen = 1 + len(root)
+    general = False
+    # Per distinct field list: (field tuple, lower-case keys, may use the plain shortcut).
+    shapes: dict[tuple[str, ...], tuple[tuple[str, ...], list[str], bool]] = {}
+    for t in root.iterchildren(etree.Element):
+        tag = t.tag
+        if tag != "table" and _alower(tag) != "table":
+            continue
+        name = t.get("name")
+        if name is None:
+            name = _attribute_ci(t, "name")
+            if name is None:
+                raise _missing_name(path, t.sourceline)
+        if " " in name:
+            # lxml turns TAB/LF in attribute values into spaces; MRPT keeps them.
+            raise _Fallback
+        kids = list(t)
+        seen += len(kids)
+        fields_el = kids[0] if kids and kids[0].tag == "fields" else _child_ci(kids, "fields")
+        if fields_el is None:
+            raise _missing_fields(path, name, t.sourceline)
+        seen += len(fields_el)
+        field_list = [c.tag for c in fields_el.iterchildren(etree.Element)]
+        key = tuple(field_list)
+        shape = shapes.get(key)
+        if shape is None:
+            keys = [_alower(f) for f in key]
+            shape = shapes[key] = (key, keys, plain and len(set(keys)) == len(keys))
+        fields, keys, simple = shape
+        records = []
+        for r in kids:
+            rtag = r.tag
+            if rtag != "record" and (not isinstance(rtag, str) or _alower(rtag) != "record"):
+                continue
+            if simple:
+                cells = list(r)
+                if [c.tag for c in cells] == field_list:
+                    seen += len(cells)
+                    records.append(tuple([(c.text or "").strip(_WS) for c in cells]))
+                    continue
+            general = True
+            first: dict[str, etree._Element] = {}
+            for c in r.iterchildren(etree.Element):
+                first.setdefault(_alower(c.tag), c)
+            records.append(tuple([_first_text(first.get(k)) for k in keys]))
+        tables.append(LegacyTable(name, fields, tuple(records)))
+    return tables, -1 if general else seen
+
+
+def _attribute_ci(e: etree._Element, name: str) -> str | None:
+    for k, v in e.attrib.items():
+        if _alower(str(k)) == name:
+            return str(v)
+    return None
+
+
+def _child_ci(kids: list[etree._Element], name: str) -> etree._Element | None:
+    for c in kids:
+        if isinstance(c.tag, str) and _alower(c.tag) == name:
+            return c
+    return None
+
+
+def _first_text(e: etree._Element | None) -> str:
+    """XMLParser's getText(): the first text run after trimming and comment joining."""
+    if e is None:
+        return ""
+    if len(e) == 0:
+        return e.text.strip(_WS) if e.text else ""
+    # order: ("t", text) | ("c", None) for a comment | ("e", None) for an element
+    order: list[list[str | None]] = []
+
+    def add_text(s: str | None) -> None:
+        s = s.strip(_WS) if s else ""
+        if not s:
+            return
+        if len(order) >= 2 and order[-1][0] == "c" and order[-2][0] == "t":
+            order.pop()  # text, comment, text -> one text (removeCommentsInMiddleOfText)
+            order[-1][1] = str(order[-1][1]) + s
+        else:
+            order.append(["t", s])
+
+    add_text(e.text)
+    for c in e:
+        order.append(["c" if isinstance(c, etree._Comment) else "e", None])
+        add_text(c.tail)
+    for kind, value in order:
+        if kind == "t":
+            return str(value)
+    return ""
+
+
+# -- MRPT tokenizer path --------------------------------------------------------------
+
+
+def _read_mrpt(data: bytes, path: str | os.PathLike[str] | None) -> LegacyDocument:
+    try:
+        top = xmlparser.parse_file(data)
+    except xmlparser.ParseError as e:
+        message = e.message.split(": ", 1)[-1]
+        hint = ""
+        if e.message == xmlparser.ERR_ENTITY:
+            hint = " (only &amp; &lt; &gt; &quot; &apos; and &#N; are known; write a bare & as &amp;)"
+        elif e.message == xmlparser.ERR_WIDE:
+            hint = " (UTF-16/UTF-32 files are not supported by MRPT; save it as UTF-8)"
+        where = f"column {e.column}: " if e.line else ""
+        raise InputError(
+            path, f"{where}{message}{hint}", line=e.line or None
+        ) from None
+    main = top.child(b"CSimpleDatabase-MRPT-Object")
+    if main is None:
+        raise InputError(
+            path,
+            "no <CSimpleDatabase-MRPT-Object> element where MRPT looks for it "
+            "(MRPT needs the <?xml ...?> declaration before the root element)",
+        )
+    body = data[3:] if data.startswith(_BOM) else data
+    tables = []
+    for t in main.children_named(b"table"):
+        found, raw_name = t.attribute(b"name")
+        if raw_name is None:
+            raise _missing_name(path, xmlparser.line_of(body, t.pos))
+        name = from_bytes(xmlparser.c_str(raw_name))
+        fields_el = t.child(b"fields")
+        if fields_el is None:
+            raise _missing_fields(path, name, xmlparser.line_of(body, t.pos))
+        raw_fields = [xmlparser.c_str(c.name or b"") for c in fields_el.children]
+        records = []
+        for r in t.children_named(b"record"):
+            values = []
+            for f in raw_fields:
+                e = r.child(f)
+                text = e.first_text() if e is not None else None
+                values.append(from_bytes(xmlparser.c_str(text)) if text else "")
+            records.append(tuple(values))
+        tables.append(LegacyTable(name, tuple(from_bytes(f) for f in raw_fields), tuple(records)))
+    return LegacyDocument.from_tables(tables)
+
+
+def _missing_name(path: str | os.PathLike[str] | None, line: int | None) -> InputError:
+    return InputError(path, "<table> has no name attribute", line=line)
+
+
+def _missing_fields(
+    path: str | os.PathLike[str] | None, table: str, line: int | None
+) -> InputError:
+    return InputError(path, "no <fields> element (MRPT rejects the file)", table=table, line=line)

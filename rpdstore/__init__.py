@@ -1,0 +1,31 @@
+"""rpdstore: a normalised SQL store for robot fleets' RPD descriptors.
+
+>>> with rpdstore.open_store("fleet.sqlite") as store:   # doctest: +SKIP
+...     store.import_file("roboticPlatformDescriptors.db")
+...     store.settings_for_module("HAD_GPS")
+"""
+
+from rpdstore.errors import (
+    ConflictError,
+    InputError,
+    NotFoundError,
+    RpdstoreError,
+    ShapeError,
+    StoreError,
+    StoreVersionError,
+)
+from rpdstore.model import Shape2D
+from rpdstore.store import Store, open_store
+
+__all__ = [
+    "ConflictError",
+    "InputError",
+    "NotFoundError",
+    "RpdstoreError",
+    "Shape2D",
+    "ShapeError",
+    "Store",
+    "StoreError",
+    "StoreVersionError",
+    "open_store",
+]

@@ -1,0 +1,278 @@
+"""Model <-> rows: writing a :class:`~rpdstore.model.Fleet` into the store and reading it back.
+
+Bulk paths use Core ``executemany`` with ids we assign ourselves (no RETURNING per
+row), so a 20,000-robot import is a handful of statements.
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from datetime import UTC, datetime
+from typing import Any
+
+from sqlalchemy import Connection, delete, func, insert, select
+
+from rpdstore.errors import ConflictError, NotFoundError
+from rpdstore.model import Fleet, GlobalParam, ModuleSettings, OpaqueTable, Robot
+
+from . import schema
+
+robot_t = schema.Robot.__table__
+selection_t = schema.Selection.__table__
+param_t = schema.GlobalParam.__table__
+settings_t = schema.ModuleSettings.__table__
+opaque_t = schema.OpaqueTable.__table__
+source_t = schema.SourceFile.__table__
+
+#: Rows per IN (...) list: well under SQLite's and PostgreSQL's parameter limits.
+CHUNK = 500
+
+
+def _chunks(items: Sequence[Any], n: int = CHUNK) -> Iterable[Sequence[Any]]:
+    for i in range(0, len(items), n):
+        yield items[i : i + n]
+
+
+@dataclass(frozen=True, slots=True)
+class Source:
+    """Where a fleet came from (a ``source_file`` row)."""
+
+    path: str
+    sha256: str
+    format: str
+
+
+@dataclass(frozen=True, slots=True)
+class SaveResult:
+    robots: int
+    replaced: tuple[str, ...]
+    tables: int
+    opaque: int
+    notes: tuple[str, ...]
+
+
+def _selected_name(conn: Connection) -> str | None:
+    row = conn.execute(
+        select(robot_t.c.name).join(selection_t, selection_t.c.robot_id == robot_t.c.id)
+    ).first()
+    return row[0] if row else None
+
+
+def set_selection(conn: Connection, robot_id: int) -> None:
+    conn.execute(delete(selection_t))
+    conn.execute(insert(selection_t).values(id=1, robot_id=robot_id))
+
+
+def save_fleet(conn: Connection, fleet: Fleet, *, source: Source, replace: bool) -> SaveResult:
+    """Add ``fleet`` to the store inside the caller's transaction.
+
+    A robot already in the store is a :class:`ConflictError` unless ``replace``,
+    which replaces that robot whole (its parameters, settings and opaque tables);
+    other robots are untouched.  Opaque tables not bound to a robot conflict by
+    name the same way.
+    """
+    existing = {
+        name: (rid, pos)
+        for rid, name, pos in conn.execute(
+            select(robot_t.c.id, robot_t.c.name, robot_t.c.position)
+        )
+    }
+    clash = [r.name for r in fleet.robots if r.name in existing]
+    free_opaque = [o.name for o in fleet.opaque if o.robot is None]
+    bound_opaque = [o.name for o in fleet.opaque if o.robot is not None]
+    opaque_clash: dict[str, int | None] = {}
+    for names in _chunks([*free_opaque, *bound_opaque]):
+        for name, rid in conn.execute(
+            select(opaque_t.c.name, opaque_t.c.robot_id).where(opaque_t.c.name.in_(names))
+        ):
+            opaque_clash[name] = rid
+    replaced_ids = {existing[n][0] for n in clash}
+    # A clashing opaque table bound to a robot we replace goes away with it.
+    opaque_clash = {n: rid for n, rid in opaque_clash.items() if rid not in replaced_ids}
+    if not replace and (clash or opaque_clash):
+        what = (
+            f"robot {clash[0]!r}" if clash else f"table {next(iter(opaque_clash))!r}"
+        )
+        more = len(clash) + len(opaque_clash) - 1
+        also = f" (and {more} more)" if more > 0 else ""
+        raise ConflictError(
+            f"{source.path}: {what}{also} is already in the store; "
+            "pass --replace to replace it"
+        )
+    notes: list[str] = []
+    previously_selected = _selected_name(conn)
+    for ids in _chunks(sorted(replaced_ids)):
+        conn.execute(delete(robot_t).where(robot_t.c.id.in_(ids)))
+    for names in _chunks(list(opaque_clash)):
+        conn.execute(delete(opaque_t).where(opaque_t.c.name.in_(names)))
+
+    source_id = conn.execute(
+        insert(source_t)
+        .values(
+            path=source.path,
+            sha256=source.sha256,
+            format=source.format,
+            imported_at=datetime.now(UTC),
+        )
+        .returning(source_t.c.id)
+    ).scalar_one()
+
+    next_id = (conn.execute(select(func.max(robot_t.c.id))).scalar() or 0) + 1
+    next_pos = (conn.execute(select(func.max(robot_t.c.position))).scalar() or -1) + 1
+    robot_rows, param_rows, settings_rows = [], [], []
+    ids: dict[str, int] = {}
+    for r in fleet.robots:
+        rid = existing[r.name][0] if r.name in existing else next_id
+        if r.name not in existing:
+            next_id += 1
+        if r.name in existing:
+            pos = existing[r.name][1]
+        else:
+            pos, next_pos = next_pos, next_pos + 1
+        ids[r.name] = rid
+        robot_rows.append(
+            {
+                "id": rid,
+                "name": r.name,
+                "position": pos,
+                "encoding": r.encoding,
+                "source_file_id": source_id,
+            }
+        )
+        param_rows += [
+            {"robot_id": rid, "position": i, "name": p.name, "value": p.value}
+            for i, p in enumerate(r.params)
+        ]
+        settings_rows += [
+            {"robot_id": rid, "module": s.module, "alias": s.alias, "config": s.config}
+            for s in r.settings
+        ]
+    next_opos = (conn.execute(select(func.max(opaque_t.c.position))).scalar() or -1) + 1
+    opaque_rows = [
+        {
+            "name": o.name,
+            "position": next_opos + i,
+            "fields": list(o.fields),
+            "records": [list(rec) for rec in o.records],
+            "encoding": o.encoding,
+            "robot_id": ids[o.robot] if o.robot is not None else None,
+            "source_file_id": source_id,
+        }
+        for i, o in enumerate(fleet.opaque)
+    ]
+    for table, rows in (
+        (robot_t, robot_rows),
+        (param_t, param_rows),
+        (settings_t, settings_rows),
+        (opaque_t, opaque_rows),
+    ):
+        if rows:
+            conn.execute(insert(table), rows)
+
+    current = _selected_name(conn)
+    if current is None and previously_selected is not None and previously_selected in ids:
+        # The selected robot was replaced: it stays selected.
+        set_selection(conn, ids[previously_selected])
+        current = previously_selected
+    if fleet.selected is not None:
+        if current is None:
+            set_selection(conn, ids[fleet.selected])
+        elif current != fleet.selected:
+            notes.append(
+                f"the store keeps {current!r} selected; the file selects {fleet.selected!r} "
+                f"(run 'rpdstore select {fleet.selected}' to change)"
+            )
+    tables = sum(len(r.settings) + (1 if r.params else 0) for r in fleet.robots)
+    return SaveResult(
+        robots=len(fleet.robots),
+        replaced=tuple(clash),
+        tables=tables,
+        opaque=len(fleet.opaque),
+        notes=tuple(notes),
+    )
+
+
+def robot_names(conn: Connection) -> list[str]:
+    return list(conn.execute(select(robot_t.c.name).order_by(robot_t.c.position)).scalars())
+
+
+def load_fleet(conn: Connection, robots: Sequence[str] | None = None) -> Fleet:
+    """The store (or only ``robots``, with their bound opaque tables) as a Fleet.
+
+    Unknown robot names raise :class:`NotFoundError`.  The selection is the
+    store's, whether or not the selected robot is among ``robots``.
+    """
+    rows = conn.execute(
+        select(robot_t.c.id, robot_t.c.name, robot_t.c.encoding).order_by(robot_t.c.position)
+    ).all()
+    if robots is not None:
+        wanted = list(dict.fromkeys(robots))
+        known = {name for _id, name, _enc in rows}
+        missing = [n for n in wanted if n not in known]
+        if missing:
+            raise NotFoundError(
+                f"unknown robot {missing[0]!r}; the store has {_listing(r[1] for r in rows)}"
+            )
+        keep = set(wanted)
+        rows = [r for r in rows if r[1] in keep]
+    ids = [r[0] for r in rows]
+    params: dict[int, list[GlobalParam]] = defaultdict(list)
+    settings: dict[int, list[ModuleSettings]] = defaultdict(list)
+    opaque_rows: list[Any] = []
+    whole = robots is None
+
+    def by_robot(stmt: Any, col: Any) -> Iterable[Any]:
+        if whole:
+            return conn.execute(stmt)
+        out: list[Any] = []
+        for chunk in _chunks(ids):
+            out += conn.execute(stmt.where(col.in_(chunk))).all()
+        return out
+
+    for rid, name, value in by_robot(
+        select(param_t.c.robot_id, param_t.c.name, param_t.c.value).order_by(
+            param_t.c.robot_id, param_t.c.position
+        ),
+        param_t.c.robot_id,
+    ):
+        params[rid].append(GlobalParam(name, value))
+    for rid, module, alias, config in by_robot(
+        select(
+            settings_t.c.robot_id, settings_t.c.module, settings_t.c.alias, settings_t.c.config
+        ).order_by(settings_t.c.id),
+        settings_t.c.robot_id,
+    ):
+        settings[rid].append(ModuleSettings(module, alias, config))
+    ostmt = select(
+        opaque_t.c.name,
+        opaque_t.c.fields,
+        opaque_t.c.records,
+        opaque_t.c.encoding,
+        opaque_t.c.robot_id,
+    ).order_by(opaque_t.c.position)
+    opaque_rows = list(conn.execute(ostmt)) if whole else list(by_robot(ostmt, opaque_t.c.robot_id))
+    name_of = {r[0]: r[1] for r in rows}
+    fleet_robots = tuple(
+        Robot(name, tuple(params[rid]), tuple(settings[rid]), enc) for rid, name, enc in rows
+    )
+    opaque = tuple(
+        OpaqueTable(
+            name,
+            tuple(fields),
+            tuple(tuple(rec) for rec in records),
+            enc,
+            name_of.get(rid) if rid is not None else None,
+        )
+        for name, fields, records, enc, rid in opaque_rows
+    )
+    return Fleet(fleet_robots, _selected_name(conn), opaque)
+
+
+def _listing(names: Iterable[str], limit: int = 10) -> str:
+    items = list(names)
+    if not items:
+        return "no robots"
+    shown = ", ".join(repr(n) for n in items[:limit])
+    return shown + (f" and {len(items) - limit} more" if len(items) > limit else "")

@@ -1,0 +1,159 @@
+"""The normalised schema (DESIGN.md §3) as SQLAlchemy typed declarative models.
+
+Every schema change goes through a migration in ``migrations/versions/``; a test
+runs ``alembic check`` so these models and the migrations cannot drift.
+"""
+
+from __future__ import annotations
+
+from datetime import UTC, datetime
+
+from sqlalchemy import (
+    JSON,
+    CheckConstraint,
+    DateTime,
+    Dialect,
+    ForeignKey,
+    Index,
+    MetaData,
+    String,
+    Text,
+    TypeDecorator,
+    UniqueConstraint,
+)
+from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
+
+#: Every constraint gets a predictable name, so a later batch migration can
+#: drop or alter it by name on SQLite and PostgreSQL alike.
+NAMING_CONVENTION = {
+    "ix": "ix_%(table_name)s_%(column_0_N_name)s",
+    "uq": "uq_%(table_name)s_%(column_0_N_name)s",
+    "ck": "ck_%(table_name)s_%(constraint_name)s",
+    "fk": "fk_%(table_name)s_%(column_0_name)s_%(referred_table_name)s",
+    "pk": "pk_%(table_name)s",
+}
+
+metadata = MetaData(naming_convention=NAMING_CONVENTION)
+
+#: Length of the ``encoding`` and ``format`` columns: codec and format names are short.
+SHORT = 16
+
+
+class UTCDateTime(TypeDecorator[datetime]):
+    """An aware datetime, stored in UTC and always read back aware (UTC).
+
+    SQLite has no timestamp type: SQLAlchemy stores the wall-clock digits and
+    drops the offset, so a non-UTC value would be silently shifted.  Converting
+    to UTC on the way in and attaching UTC on the way out gives both backends
+    the same behaviour.  Migrations render this as plain
+    ``sa.DateTime(timezone=True)`` (see ``migrations/env.py``).
+    """
+
+    impl = DateTime(timezone=True)
+    cache_ok = True
+
+    def process_bind_param(self, value: datetime | None, dialect: Dialect) -> datetime | None:
+        if value is None:
+            return None
+        if value.tzinfo is None:
+            raise ValueError(f"naive datetime {value!r}: pass an aware one (e.g. UTC)")
+        return value.astimezone(UTC)
+
+    def process_result_value(self, value: datetime | None, dialect: Dialect) -> datetime | None:
+        if value is None:
+            return None
+        if value.tzinfo is None:  # SQLite: we stored UTC digits without an offset
+            return value.replace(tzinfo=UTC)
+        return value.astimezone(UTC)
+
+
+class Base(DeclarativeBase):
+    metadata = metadata
+
+
+class SourceFile(Base):
+    """Provenance: a legacy file that was imported."""
+
+    __tablename__ = "source_file"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    path: Mapped[str] = mapped_column(Text)
+    sha256: Mapped[str] = mapped_column(String(64))
+    format: Mapped[str] = mapped_column(String(SHORT))  # 'xml' | 'binary' | 'gzip'
+    imported_at: Mapped[datetime] = mapped_column(UTCDateTime())
+
+
+class Robot(Base):
+    """One robot named in ``RPD_list``; ``position`` keeps the list order."""
+
+    __tablename__ = "robot"
+    __table_args__ = (UniqueConstraint("name"),)
+
+    # The loader assigns ids itself so bulk inserts need no RETURNING; no
+    # sequence/SERIAL on PostgreSQL that would fall out of step with them.
+    id: Mapped[int] = mapped_column(primary_key=True, autoincrement=False)
+    name: Mapped[str] = mapped_column(Text)
+    position: Mapped[int]
+    # The codec the robot's bytes were decoded with (model.ENCODINGS).
+    encoding: Mapped[str] = mapped_column(String(SHORT), default="utf-8", server_default="utf-8")
+    source_file_id: Mapped[int | None] = mapped_column(
+        ForeignKey("source_file.id", ondelete="SET NULL")
+    )
+
+
+class Selection(Base):
+    """The one ``selected_RPD`` record: the CHECK keeps it a single row."""
+
+    __tablename__ = "selection"
+    __table_args__ = (CheckConstraint("id = 1", name="single_row"),)
+
+    id: Mapped[int] = mapped_column(primary_key=True, autoincrement=False)
+    robot_id: Mapped[int] = mapped_column(ForeignKey("robot.id", ondelete="CASCADE"))
+
+
+class GlobalParam(Base):
+    """One record of ``<robot>:global_params``; duplicates kept in record order."""
+
+    __tablename__ = "global_param"
+    # Lookups by name return the first match by position, as MRPT's query() does.
+    __table_args__ = (Index(None, "robot_id", "name"),)
+
+    robot_id: Mapped[int] = mapped_column(
+        ForeignKey("robot.id", ondelete="CASCADE"), primary_key=True
+    )
+    position: Mapped[int] = mapped_column(primary_key=True, autoincrement=False)
+    name: Mapped[str] = mapped_column(Text)
+    value: Mapped[str] = mapped_column(Text)
+
+
+class ModuleSettings(Base):
+    """The ``config`` text of table ``<robot>:<module>:<alias>``, byte for byte."""
+
+    __tablename__ = "module_settings"
+    # The unique constraint's index also serves the lookup by (robot, module, alias).
+    __table_args__ = (UniqueConstraint("robot_id", "module", "alias"),)
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    robot_id: Mapped[int] = mapped_column(ForeignKey("robot.id", ondelete="CASCADE"))
+    module: Mapped[str] = mapped_column(Text)
+    alias: Mapped[str] = mapped_column(Text)
+    config: Mapped[str] = mapped_column(Text)
+
+
+class OpaqueTable(Base):
+    """A table the mapping does not interpret, kept verbatim."""
+
+    __tablename__ = "opaque_table"
+    __table_args__ = (UniqueConstraint("name"),)
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    name: Mapped[str] = mapped_column(Text)
+    position: Mapped[int]
+    fields: Mapped[list[str]] = mapped_column(JSON)
+    records: Mapped[list[list[str]]] = mapped_column(JSON)
+    encoding: Mapped[str] = mapped_column(String(SHORT), default="utf-8", server_default="utf-8")
+    # The robot whose name prefixes the table, if any: it travels with that robot.
+    robot_id: Mapped[int | None] = mapped_column(ForeignKey("robot.id", ondelete="CASCADE"))
+    source_file_id: Mapped[int | None] = mapped_column(
+        ForeignKey("source_file.id", ondelete="SET NULL")
+    )

@@ -1,0 +1,79 @@
+"""The errors rpdstore raises on purpose.
+
+Every error a user can cause derives from :class:`RpdstoreError`; ``str()`` of
+one is the single line the CLI prints.  Anything else escaping the library is a
+bug and keeps its traceback.
+"""
+
+from __future__ import annotations
+
+import os
+
+
+class RpdstoreError(Exception):
+    """Root of every error rpdstore raises for bad input or a bad request."""
+
+
+class InputError(RpdstoreError):
+    """A legacy file (or a value headed for one) that cannot be read or written.
+
+    ``str()`` gives ``path:line: table 'name': problem``, leaving out the parts
+    that are not known.
+    """
+
+    def __init__(
+        self,
+        path: str | os.PathLike[str] | None,
+        problem: str,
+        *,
+        table: str | None = None,
+        line: int | None = None,
+    ) -> None:
+        self.path = os.fspath(path) if path is not None else None
+        self.problem = problem
+        self.table = table
+        self.line = line
+        super().__init__(self._format())
+
+    def _format(self) -> str:
+        where = self.path or "<input>"
+        if self.line is not None:
+            where += f":{self.line}"
+        parts = [where]
+        if self.table is not None:
+            parts.append(f"table {self.table!r}")
+        parts.append(self.problem)
+        return ": ".join(parts)
+
+    def with_path(self, path: str | os.PathLike[str]) -> InputError:
+        """The same error, naming ``path`` (codecs that only see bytes leave it unset)."""
+        return InputError(path, self.problem, table=self.table, line=self.line)
+
+
+class StoreError(RpdstoreError):
+    """The store cannot be opened or used as asked (missing, behind head, busy...)."""
+
+
+class StoreVersionError(StoreError):
+    """The store's schema revision is not the one this code expects."""
+
+    def __init__(self, url: str, current: str | None, head: str) -> None:
+        self.url = url
+        self.current = current
+        self.head = head
+        have = current or "no revision (empty)"
+        super().__init__(
+            f"store {url} is at {have}, code expects {head}: run 'rpdstore db upgrade'"
+        )
+
+
+class NotFoundError(RpdstoreError):
+    """A robot, module, alias or parameter that the store does not have."""
+
+
+class ConflictError(RpdstoreError):
+    """An import would overwrite something already in the store."""
+
+
+class ShapeError(RpdstoreError):
+    """A ``shape_2D`` parameter that is not a 2xN matrix."""

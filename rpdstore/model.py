@@ -1,0 +1,74 @@
+"""The RPD domain as plain frozen dataclasses (no lxml, no SQLAlchemy here).
+
+Strings are real Unicode text: the mapping decodes each robot's bytes with the
+robot's ``encoding`` (see ``rpdstore.importers.csimpledb.mapping``) and the
+exporter encodes them back with the same codec, so the bytes round-trip.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+#: Codecs a robot's or opaque table's bytes may be decoded with, tried in order.
+#: Each is a bijection on the byte strings it accepts, so decode→encode is exact.
+ENCODINGS = ("utf-8", "cp1252", "latin-1")
+
+
+@dataclass(frozen=True, slots=True)
+class GlobalParam:
+    """One record of ``<robot>:global_params``; duplicates are kept in order."""
+
+    name: str
+    value: str
+
+
+@dataclass(frozen=True, slots=True)
+class ModuleSettings:
+    """The ``config`` text of table ``<robot>:<module>:<alias>``, byte for byte."""
+
+    module: str
+    alias: str
+    config: str
+
+
+@dataclass(frozen=True, slots=True)
+class Robot:
+    """One RPD: a name from ``RPD_list``, its global parameters and module settings."""
+
+    name: str
+    params: tuple[GlobalParam, ...] = ()
+    settings: tuple[ModuleSettings, ...] = ()
+    encoding: str = "utf-8"
+
+
+@dataclass(frozen=True, slots=True)
+class OpaqueTable:
+    """A table the mapping does not interpret, kept verbatim.
+
+    ``robot`` names the robot whose prefix the table carries, if any: it travels
+    (and is replaced) with that robot.
+    """
+
+    name: str
+    fields: tuple[str, ...]
+    records: tuple[tuple[str, ...], ...]
+    encoding: str = "utf-8"
+    robot: str | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class Fleet:
+    """Everything one legacy file (or one export) holds, in domain terms."""
+
+    robots: tuple[Robot, ...] = ()
+    selected: str | None = None
+    opaque: tuple[OpaqueTable, ...] = ()
+    warnings: tuple[str, ...] = field(default=(), compare=False)
+
+
+@dataclass(frozen=True, slots=True)
+class Shape2D:
+    """A robot's 2D footprint: polygon vertices ``(x[i], y[i])`` in metres."""
+
+    x: tuple[float, ...]
+    y: tuple[float, ...]

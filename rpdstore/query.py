@@ -1,0 +1,282 @@
+"""The RPD_Server services (DESIGN.md §4), answered from the store.
+
+Every service takes an optional robot; without one it answers for the selected
+robot, as BABEL's RPD_Server did.  The hot lookups run SQL that SQLAlchemy
+compiled once for the store's dialect directly on the driver connection, so a
+lookup costs about what the indexed query itself costs (see
+``benchmarks/bench_query.py``).  Errors (unknown robot, module, alias, parameter)
+are diagnosed with ordinary, slower queries only after the fast one found nothing.
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Sequence
+from typing import Any
+
+from sqlalchemy import Dialect, Select, bindparam, func, select
+from sqlalchemy.engine import Engine
+
+from rpdstore.db import schema
+from rpdstore.errors import NotFoundError, ShapeError
+from rpdstore.model import Shape2D
+
+robot_t = schema.Robot.__table__
+selection_t = schema.Selection.__table__
+param_t = schema.GlobalParam.__table__
+settings_t = schema.ModuleSettings.__table__
+
+#: The meta-parameters RPD_Server computes instead of storing.
+ROBOT_NAME = "robot_name"
+NUM_ALIAS = ":num_alias"
+SHAPE_PARAM = "shape_2D"
+
+_selected = select(robot_t.c.name).join(selection_t, selection_t.c.robot_id == robot_t.c.id)
+_robot_id = select(robot_t.c.id).where(robot_t.c.name == bindparam("robot"))
+_selected_id = select(selection_t.c.robot_id)
+
+
+def _for_robot(stmt: Select[Any], robot_col: Any, named: bool) -> Select[Any]:
+    if named:
+        return stmt.join(robot_t, robot_t.c.id == robot_col).where(
+            robot_t.c.name == bindparam("robot")
+        )
+    return stmt.join(selection_t, selection_t.c.robot_id == robot_col)
+
+
+def _settings(named: bool) -> Select[Any]:
+    stmt = select(settings_t.c.config).where(
+        settings_t.c.module == bindparam("module"), settings_t.c.alias == bindparam("alias")
+    )
+    return _for_robot(stmt, settings_t.c.robot_id, named)
+
+
+def _param(named: bool) -> Select[Any]:
+    stmt = (
+        select(param_t.c.value)
+        .where(param_t.c.name == bindparam("name"))
+        .order_by(param_t.c.position)
+        .limit(1)
+    )
+    return _for_robot(stmt, param_t.c.robot_id, named)
+
+
+def _alias_count(named: bool) -> Select[Any]:
+    stmt = select(func.count()).select_from(settings_t).where(
+        settings_t.c.module == bindparam("module")
+    )
+    return _for_robot(stmt, settings_t.c.robot_id, named)
+
+
+class _Prepared:
+    """A statement compiled once for a dialect, run on a DBAPI connection."""
+
+    def __init__(self, dialect: Dialect, stmt: Select[Any]) -> None:
+        compiled = stmt.compile(dialect=dialect, compile_kwargs={"render_postcompile": True})
+        self.sql = str(compiled)
+        self.order: Sequence[str] | None = compiled.positiontup if dialect.positional else None
+        # LIMIT may be rendered as a bound parameter with a fixed value.
+        self.fixed = {k: v for k, v in compiled.params.items() if v is not None}
+
+    def first(self, raw: Any, **params: Any) -> Any:
+        values = {**self.fixed, **params}
+        args: Any = tuple(values[k] for k in self.order) if self.order is not None else values
+        cur = raw.cursor()
+        try:
+            cur.execute(self.sql, args)
+            row = cur.fetchone()
+        finally:
+            cur.close()
+        return row[0] if row is not None else None
+
+
+class Queries:
+    """The services over one autocommit DBAPI connection of ``engine``."""
+
+    def __init__(self, engine: Engine, raw: Any) -> None:
+        d = engine.dialect
+        self.engine = engine
+        self.raw = raw
+        self._selected = _Prepared(d, _selected)
+        self._robot_id = _Prepared(d, _robot_id)
+        self._settings = {n: _Prepared(d, _settings(n)) for n in (True, False)}
+        self._param = {n: _Prepared(d, _param(n)) for n in (True, False)}
+        self._alias_count = {n: _Prepared(d, _alias_count(n)) for n in (True, False)}
+
+    # -- robots ------------------------------------------------------------------------
+
+    def robots(self) -> list[str]:
+        cur = self.raw.cursor()
+        try:
+            cur.execute(str(select(robot_t.c.name).order_by(robot_t.c.position).compile(
+                dialect=self.engine.dialect)))
+            return [r[0] for r in cur.fetchall()]
+        finally:
+            cur.close()
+
+    def robot_name(self) -> str:
+        """The selected robot (RPD_Server's getRobotName)."""
+        name = self._selected.first(self.raw)
+        if name is None:
+            raise NotFoundError(
+                f"no robot is selected; run 'rpdstore select NAME' ({_listing(self.robots())})"
+            )
+        return str(name)
+
+    def _check_robot(self, robot: str | None) -> str:
+        """The robot a service answers for; raises if it is unknown."""
+        if robot is None:
+            return self.robot_name()
+        if self._robot_id.first(self.raw, robot=robot) is None:
+            raise NotFoundError(f"unknown robot {robot!r}; {_listing(self.robots())}")
+        return robot
+
+    # -- services ----------------------------------------------------------------------
+
+    def settings_for_module(self, module: str, alias: str = "", robot: str | None = None) -> str:
+        """The ``config`` text of ``<robot>:<module>:<alias>``; a blank alias means ``"0"``."""
+        alias = alias if alias.strip() else "0"
+        value = self._settings[robot is not None].first(
+            self.raw, module=module, alias=alias, **({"robot": robot} if robot else {})
+        )
+        if value is not None:
+            return str(value)
+        who = self._check_robot(robot)
+        aliases = self._aliases(who, module)
+        if not aliases:
+            modules = self._modules(who)
+            raise NotFoundError(
+                f"robot {who!r} has no module {module!r}; "
+                + (f"its modules: {', '.join(modules)}" if modules else "it has no modules")
+            )
+        raise NotFoundError(
+            f"robot {who!r} module {module!r} has no alias {alias!r}; "
+            f"its aliases: {', '.join(aliases)}"
+        )
+
+    def alias_count(self, module: str, robot: str | None = None) -> int:
+        """How many settings tables ``module`` has (``<module>:num_alias``)."""
+        n = self._alias_count[robot is not None].first(
+            self.raw, module=module, **({"robot": robot} if robot else {})
+        )
+        if n:
+            return int(n)
+        who = self._check_robot(robot)
+        modules = self._modules(who)
+        raise NotFoundError(
+            f"robot {who!r} has no module {module!r}; "
+            + (f"its modules: {', '.join(modules)}" if modules else "it has no modules")
+        )
+
+    def get_param(self, name: str, robot: str | None = None) -> str:
+        """A global parameter, or a computed meta-parameter (RPD_Server's getParam).
+
+        ``robot_name`` and ``<module>:num_alias`` are computed and take precedence
+        over stored parameters of the same name.  Other names are looked up like
+        MRPT's ``query()``: the first record, compared ASCII case-insensitively.
+        """
+        if name == ROBOT_NAME:
+            return self._check_robot(robot)
+        if name.endswith(NUM_ALIAS) and len(name) > len(NUM_ALIAS):
+            return str(self.alias_count(name[: -len(NUM_ALIAS)], robot))
+        value = self._param[robot is not None].first(
+            self.raw, name=name, **({"robot": robot} if robot else {})
+        )
+        if value is not None:
+            return str(value)
+        who = self._check_robot(robot)
+        params = self._params(who)
+        want = _ascii_lower(name)
+        for k, v in params:
+            if _ascii_lower(k) == want:
+                return v
+        names = ", ".join(dict.fromkeys(k for k, _ in params)) or "none"
+        raise NotFoundError(
+            f"robot {who!r} has no parameter {name!r}; its parameters: {names} "
+            f"(and the computed {ROBOT_NAME}, <module>{NUM_ALIAS})"
+        )
+
+    def shape_2d(self, robot: str | None = None) -> Shape2D:
+        """The footprint from ``shape_2D`` (``[x1 x2 …; y1 y2 …]``)."""
+        who = self._check_robot(robot)
+        text = self.get_param(SHAPE_PARAM, who)
+        return parse_shape(text, who)
+
+    # -- diagnosis helpers (slow path) ----------------------------------------------------
+
+    def _rows(self, stmt: Select[Any], **params: Any) -> list[Any]:
+        with self.engine.connect() as conn:
+            return list(conn.execute(stmt, params).all())
+
+    def _modules(self, robot: str) -> list[str]:
+        stmt = (
+            select(settings_t.c.module)
+            .join(robot_t, robot_t.c.id == settings_t.c.robot_id)
+            .where(robot_t.c.name == robot)
+            .distinct()
+            .order_by(settings_t.c.module)
+        )
+        return [r[0] for r in self._rows(stmt)]
+
+    def _aliases(self, robot: str, module: str) -> list[str]:
+        stmt = (
+            select(settings_t.c.alias)
+            .join(robot_t, robot_t.c.id == settings_t.c.robot_id)
+            .where(robot_t.c.name == robot, settings_t.c.module == module)
+        )
+        return sorted((r[0] for r in self._rows(stmt)), key=_alias_key)
+
+    def _params(self, robot: str) -> list[tuple[str, str]]:
+        stmt = (
+            select(param_t.c.name, param_t.c.value)
+            .join(robot_t, robot_t.c.id == param_t.c.robot_id)
+            .where(robot_t.c.name == robot)
+            .order_by(param_t.c.position)
+        )
+        return [(r[0], r[1]) for r in self._rows(stmt)]
+
+
+def _alias_key(alias: str) -> tuple[int, int, str]:
+    return (0, int(alias), "") if alias.isdigit() else (1, 0, alias)
+
+
+def _ascii_lower(s: str) -> str:
+    return "".join(chr(ord(c) + 32) if "A" <= c <= "Z" else c for c in s)
+
+
+def _listing(names: Sequence[str], limit: int = 10) -> str:
+    if not names:
+        return "the store has no robots"
+    shown = ", ".join(repr(n) for n in names[:limit])
+    more = f" and {len(names) - limit} more" if len(names) > limit else ""
+    return f"robots: {shown}{more}"
+
+
+_NUMBER = re.compile(r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?")
+
+
+def parse_shape(text: str, robot: str = "?") -> Shape2D:
+    """Parse a MATLAB-style 2xN matrix ``[x1 x2 …; y1 y2 …]`` (commas also separate)."""
+    s = text.strip()
+    where = f"robot {robot!r}: {SHAPE_PARAM} {text!r}"
+    if not (s.startswith("[") and s.endswith("]")):
+        raise ShapeError(f"{where} is not a matrix: expected [x1 x2 ...; y1 y2 ...]")
+    rows = [r for r in s[1:-1].split(";")]
+    if len(rows) == 3 and not rows[2].strip():
+        rows = rows[:2]  # a trailing ';' is allowed in MATLAB
+    if len(rows) != 2:
+        raise ShapeError(f"{where} has {len(rows)} rows, expected 2 (x and y)")
+    parsed: list[list[float]] = []
+    for i, row in enumerate(rows, 1):
+        tokens = [t for t in re.split(r"[\s,]+", row.strip()) if t]
+        bad = [t for t in tokens if not _NUMBER.fullmatch(t)]
+        if bad:
+            raise ShapeError(f"{where}: row {i} has a non-number {bad[0]!r}")
+        parsed.append([float(t) for t in tokens])
+    if not parsed[0]:
+        raise ShapeError(f"{where} has no vertices")
+    if len(parsed[0]) != len(parsed[1]):
+        raise ShapeError(
+            f"{where}: x has {len(parsed[0])} values but y has {len(parsed[1])}"
+        )
+    return Shape2D(tuple(parsed[0]), tuple(parsed[1]))

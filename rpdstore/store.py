@@ -1,0 +1,122 @@
+"""The store as one object: ``open_store(path_or_url)`` is the Python API's front door."""
+
+from __future__ import annotations
+
+import contextlib
+import os
+from types import TracebackType
+from typing import Any
+
+from sqlalchemy import Engine
+
+from rpdstore import pipeline
+from rpdstore.db import engine as db_engine
+from rpdstore.db import migrate
+from rpdstore.db.load import robot_names, set_selection
+from rpdstore.errors import NotFoundError
+from rpdstore.model import Shape2D
+from rpdstore.query import Queries
+
+PathOrUrl = str | os.PathLike[str] | None
+
+
+class Store:
+    """An rpdstore store: RPD_Server services, import and export.
+
+    Reads need an existing store at head; the first write creates a missing
+    SQLite file at head.  Use as a context manager, or call :meth:`close`.
+    """
+
+    def __init__(self, path_or_url: PathOrUrl = None, *, wait: float = db_engine.DEFAULT_WAIT):
+        self.url = db_engine.resolve_url(path_or_url)
+        self.wait = wait
+        self._engine: Engine | None = None
+        self._writable = False
+        self._stack = contextlib.ExitStack()
+        self._queries: Queries | None = None
+
+    # -- lifecycle ---------------------------------------------------------------------
+
+    def __enter__(self) -> Store:
+        return self
+
+    def __exit__(
+        self, t: type[BaseException] | None, e: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        self.close()
+
+    def close(self) -> None:
+        self._stack.close()
+        self._queries = None
+        if self._engine is not None:
+            self._engine.dispose()
+            self._engine = None
+
+    @property
+    def display(self) -> str:
+        return db_engine.display_name(self.url)
+
+    def engine(self, *, write: bool = False) -> Engine:
+        """The store's engine; ``write=True`` creates and migrates a new store first."""
+        if self._engine is None or (write and not self._writable):
+            if self._engine is not None:
+                self.close()
+            opener = migrate.open_for_write if write else migrate.open_for_read
+            self._engine = opener(self.url, wait=self.wait)
+            self._writable = write
+        return self._engine
+
+    @property
+    def queries(self) -> Queries:
+        if self._queries is None:
+            eng = self.engine()
+            raw = self._stack.enter_context(db_engine.autocommit_dbapi(eng))
+            self._queries = Queries(eng, raw)
+        return self._queries
+
+    # -- RPD_Server services -----------------------------------------------------------
+
+    def robot_name(self) -> str:
+        return self.queries.robot_name()
+
+    def robots(self) -> list[str]:
+        return self.queries.robots()
+
+    def get_param(self, name: str, robot: str | None = None) -> str:
+        return self.queries.get_param(name, robot)
+
+    def settings_for_module(self, module: str, alias: str = "", robot: str | None = None) -> str:
+        return self.queries.settings_for_module(module, alias, robot)
+
+    def alias_count(self, module: str, robot: str | None = None) -> int:
+        return self.queries.alias_count(module, robot)
+
+    def shape_2d(self, robot: str | None = None) -> Shape2D:
+        return self.queries.shape_2d(robot)
+
+    def select(self, robot: str) -> None:
+        """Make ``robot`` the selected one (``selected_RPD``)."""
+        eng = self.engine(write=True)
+        with db_engine.write_transaction(eng) as conn:
+            from rpdstore.db.load import robot_t  # noqa: PLC0415
+
+            rid = conn.execute(robot_t.select().with_only_columns(robot_t.c.id).where(
+                robot_t.c.name == robot)).scalar()
+            if rid is None:
+                names = robot_names(conn)
+                shown = ", ".join(map(repr, names[:10])) or "none"
+                raise NotFoundError(f"unknown robot {robot!r}; robots: {shown}")
+            set_selection(conn, rid)
+
+    # -- import / export ---------------------------------------------------------------
+
+    def import_file(self, path: str | os.PathLike[str], *, replace: bool = False) -> pipeline.ImportSummary:
+        return pipeline.import_file(self.engine(write=True), path, replace=replace)
+
+    def export_file(self, out: str | os.PathLike[str], **kwargs: Any) -> str:
+        return pipeline.export_file(self.engine(), out, **kwargs)
+
+
+def open_store(path_or_url: PathOrUrl = None, *, wait: float = db_engine.DEFAULT_WAIT) -> Store:
+    """The store at ``path_or_url`` (a plain path means SQLite; None: $RPDSTORE_DB or ./rpdstore.sqlite)."""
+    return Store(path_or_url, wait=wait)
