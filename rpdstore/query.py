@@ -168,6 +168,11 @@ class Queries:
             + (f"its modules: {', '.join(modules)}" if modules else "it has no modules")
         )
 
+    def aliases(self, module: str, robot: str | None = None) -> list[str]:
+        """The aliases of ``module``, in numeric order (an unknown module raises)."""
+        self.alias_count(module, robot)
+        return self._aliases(self._check_robot(robot), module)
+
     def get_param(self, name: str, robot: str | None = None) -> str:
         """A global parameter, or a computed meta-parameter (RPD_Server's getParam).
 

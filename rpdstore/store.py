@@ -91,6 +91,9 @@ class Store:
     def alias_count(self, module: str, robot: str | None = None) -> int:
         return self.queries.alias_count(module, robot)
 
+    def aliases(self, module: str, robot: str | None = None) -> list[str]:
+        return self.queries.aliases(module, robot)
+
     def shape_2d(self, robot: str | None = None) -> Shape2D:
         return self.queries.shape_2d(robot)
 

@@ -1,0 +1,56 @@
+"""The ``rpdstore`` command: a thin layer over the library (one Typer sub-app per file)."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+import typer
+
+from rpdstore.cli import db, legacy, services, transfer
+from rpdstore.cli._context import Options
+
+app = typer.Typer(
+    name="rpdstore",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+    help="A configuration store for robot fleets' RPD descriptors (MRPT CSimpleDatabase).",
+)
+
+
+@app.callback()
+def _global(
+    ctx: typer.Context,
+    db_: Annotated[
+        str | None,
+        typer.Option(
+            "--db",
+            envvar="RPDSTORE_DB",
+            help="Store path (SQLite) or SQLAlchemy URL. Default: $RPDSTORE_DB, else ./rpdstore.sqlite.",
+        ),
+    ] = None,
+    wait: Annotated[
+        float, typer.Option("--wait", help="Seconds to wait for another writer before 'busy'.")
+    ] = 5.0,
+) -> None:
+    ctx.obj = Options(db=db_, wait=wait)
+
+
+app.add_typer(db.app, name="db")
+app.add_typer(legacy.app, name="legacy")
+app.command("import")(transfer.import_)
+app.command("export")(transfer.export)
+for _cmd in (
+    services.robots,
+    services.selected,
+    services.select,
+    services.param,
+    services.settings,
+    services.aliases,
+    services.shape,
+):
+    app.command()(_cmd)
+
+
+def main() -> None:
+    app()

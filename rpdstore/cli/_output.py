@@ -1,0 +1,34 @@
+"""Output flags and formats, defined once: ``--json``, and a rich table by default."""
+
+from __future__ import annotations
+
+import json
+import sys
+from collections.abc import Sequence
+from typing import Annotated, Any
+
+import typer
+from rich.console import Console
+from rich.table import Table
+
+JsonFlag = Annotated[bool, typer.Option("--json", help="Print JSON instead of text.")]
+RobotOption = Annotated[
+    str | None,
+    typer.Option("--robot", "-r", help="Answer for this robot instead of the selected one."),
+]
+
+
+def emit_json(obj: Any) -> None:
+    sys.stdout.write(json.dumps(obj, ensure_ascii=False, indent=2) + "\n")
+
+
+def emit_text(text: str) -> None:
+    """A value exactly as stored, plus a newline if it has none."""
+    sys.stdout.write(text if text.endswith("\n") else text + "\n")
+
+
+def emit_table(columns: Sequence[str], rows: Sequence[Sequence[Any]], title: str | None = None) -> None:
+    table = Table(*columns, title=title)
+    for row in rows:
+        table.add_row(*(str(v) for v in row))
+    Console(soft_wrap=True).print(table)

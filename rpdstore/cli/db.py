@@ -1,0 +1,79 @@
+"""``rpdstore db``: the store's schema revision."""
+
+from __future__ import annotations
+
+import typer
+
+from rpdstore.cli._context import store_of
+from rpdstore.cli._errors import cli_errors, fail
+from rpdstore.db import migrate
+from rpdstore.db.engine import display_name, resolve_url
+
+app = typer.Typer(no_args_is_help=True, help="Manage the store's schema (Alembic migrations).")
+
+
+def _url(ctx: typer.Context) -> str:
+    return store_of(ctx).url
+
+
+@app.command()
+def upgrade(ctx: typer.Context) -> None:
+    """Create the store or migrate it to the newest schema.
+
+    Example: rpdstore --db fleet.sqlite db upgrade
+    """
+    with cli_errors():
+        url = _url(ctx)
+        engine = migrate.open_engine(url, create=True)
+        try:
+            before = migrate.current_revision(engine)
+            migrate.upgrade(engine)
+            after = migrate.current_revision(engine)
+        finally:
+            engine.dispose()
+        name = display_name(url)
+        if before == after:
+            typer.echo(f"{name}: already at {after} (head)")
+        else:
+            typer.echo(f"{name}: upgraded from {before or 'empty'} to {after}")
+
+
+@app.command()
+def current(ctx: typer.Context) -> None:
+    """Print the store's schema revision and the code's head revision.
+
+    Example: rpdstore db current
+    """
+    with cli_errors():
+        url = _url(ctx)
+        engine = migrate.open_engine(url)
+        try:
+            rev = migrate.current_revision(engine)
+        finally:
+            engine.dispose()
+        head = migrate.head_revision()
+        state = "head" if rev == head else f"behind head {head}"
+        typer.echo(f"{display_name(url)}: {rev or 'empty'} ({state})")
+
+
+@app.command()
+def check(ctx: typer.Context) -> None:
+    """Exit 0 if the store is at head, 3 if it needs 'rpdstore db upgrade'.
+
+    Example: rpdstore db check || rpdstore db upgrade
+    """
+    with cli_errors():
+        url = resolve_url(store_of(ctx).url)
+        engine = migrate.open_engine(url)
+        try:
+            rev = migrate.current_revision(engine)
+        finally:
+            engine.dispose()
+        head = migrate.head_revision()
+        if rev != head:
+            raise fail(
+                f"store {display_name(url)} is at {rev or 'no revision (empty)'}, code expects "
+                f"{head}: run 'rpdstore db upgrade'",
+                3,
+            )
+        typer.echo(f"{display_name(url)}: at head ({head})")

@@ -1,0 +1,134 @@
+"""The RPD_Server services on the command line."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+import typer
+
+from rpdstore.cli._context import store_of
+from rpdstore.cli._errors import cli_errors
+from rpdstore.cli._output import JsonFlag, RobotOption, emit_json, emit_table, emit_text
+
+
+def robots(ctx: typer.Context, json: JsonFlag = False) -> None:
+    """List the robots in RPD_list order; the selected one is marked.
+
+    Example: rpdstore robots --json
+    """
+    with cli_errors(), store_of(ctx) as store:
+        names = store.robots()
+        if json:
+            emit_json(names)
+            return
+        try:
+            selected = store.robot_name()
+        except Exception:  # noqa: BLE001 - no selection is fine for a listing
+            selected = None
+        emit_table(["robot", "selected"], [(n, "*" if n == selected else "") for n in names])
+
+
+def selected(ctx: typer.Context, json: JsonFlag = False) -> None:
+    """Print the selected robot (RPD_Server's getRobotName).
+
+    Example: rpdstore selected
+    """
+    with cli_errors(), store_of(ctx) as store:
+        name = store.robot_name()
+        emit_json({"robot": name}) if json else emit_text(name)
+
+
+def select(
+    ctx: typer.Context, name: Annotated[str, typer.Argument(help="A robot in the store.")]
+) -> None:
+    """Make NAME the selected robot (written as selected_RPD on export).
+
+    Example: rpdstore select Picasso
+    """
+    with cli_errors(), store_of(ctx) as store:
+        store.select(name)
+        typer.echo(f"selected {name}")
+
+
+def param(
+    ctx: typer.Context,
+    name: Annotated[str, typer.Argument(help="A global parameter, robot_name or MODULE:num_alias.")],
+    robot: RobotOption = None,
+    json: JsonFlag = False,
+) -> None:
+    """Print a global parameter of the robot (RPD_Server's getParam).
+
+    Example: rpdstore param shape_2D --robot Picasso
+    """
+    with cli_errors(), store_of(ctx) as store:
+        value = store.get_param(name, robot)
+        if json:
+            emit_json({"robot": robot or store.robot_name(), "name": name, "value": value})
+        else:
+            emit_text(value)
+
+
+def settings(
+    ctx: typer.Context,
+    module: Annotated[str, typer.Argument(help="A module, e.g. HAD_GPS.")],
+    alias: Annotated[str, typer.Argument(help="The alias (blank means 0).")] = "",
+    robot: RobotOption = None,
+    json: JsonFlag = False,
+) -> None:
+    """Print the settings block of a module and alias (RPD_Server's getSettingsForModule).
+
+    Example: rpdstore settings HAD_SONAR 1 --robot Sancho
+    """
+    with cli_errors(), store_of(ctx) as store:
+        config = store.settings_for_module(module, alias, robot)
+        if json:
+            emit_json(
+                {
+                    "robot": robot or store.robot_name(),
+                    "module": module,
+                    "alias": alias if alias.strip() else "0",
+                    "config": config,
+                }
+            )
+        else:
+            emit_text(config)
+
+
+def aliases(
+    ctx: typer.Context,
+    module: Annotated[str, typer.Argument(help="A module, e.g. HAD_SONAR.")],
+    robot: RobotOption = None,
+    json: JsonFlag = False,
+) -> None:
+    """Print how many aliases (settings tables) a module has (MODULE:num_alias).
+
+    Example: rpdstore aliases HAD_SONAR --robot Sancho
+    """
+    with cli_errors(), store_of(ctx) as store:
+        names = store.aliases(module, robot)
+        if json:
+            emit_json(
+                {
+                    "robot": robot or store.robot_name(),
+                    "module": module,
+                    "num_alias": len(names),
+                    "aliases": names,
+                }
+            )
+        else:
+            emit_text(str(len(names)))
+
+
+def shape(ctx: typer.Context, robot: RobotOption = None, json: JsonFlag = False) -> None:
+    """Print the robot's 2D footprint polygon (from shape_2D).
+
+    Example: rpdstore shape --json
+    """
+    with cli_errors(), store_of(ctx) as store:
+        s = store.shape_2d(robot)
+        who = robot or store.robot_name()
+        if json:
+            emit_json({"robot": who, "x": list(s.x), "y": list(s.y)})
+        else:
+            emit_table(["vertex", "x", "y"], [(i, x, y) for i, (x, y) in enumerate(zip(s.x, s.y))],
+                       title=f"{who}: shape_2D")
