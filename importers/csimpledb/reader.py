@@ -20,9 +20,9 @@ import os
 from lxml import etree
 
 from rpdstore.errors import InputError
-from rpdstore.importers._xml import safe_parser
-from rpdstore.importers.csimpledb import xmlparser
-from rpdstore.importers.csimpledb.document import LegacyDocument, LegacyTable, from_bytes
+from .._xml import safe_parser
+from . import xmlparser
+from .document import LegacyDocument, LegacyTable, from_bytes
 
 ROOT = "csimpledatabase-mrpt-object"
 _BOM = b"\xef\xbb\xbf"

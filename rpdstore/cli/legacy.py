@@ -24,3 +24,14 @@ def dump(file: Annotated[Path, typer.Argument(help="A legacy file (XML, binary o
     """
     with cli_errors():
         sys.stdout.write(read_legacy(file).document.to_json())
+
+
+@app.command()
+def sample() -> None:
+    """Print the path of the bundled sample RPD database (4 robots, Picasso selected).
+
+    Example: rpdstore import "$(rpdstore legacy sample)"
+    """
+    from rpdstore.data import sample_path  # noqa: PLC0415
+
+    typer.echo(str(sample_path()))
