@@ -51,7 +51,9 @@ class ImportSummary:
         return f"{self.path}: imported {self.format}: " + ", ".join(parts)
 
 
-def import_file(engine: Engine, path: str | os.PathLike[str], *, replace: bool = False) -> ImportSummary:
+def import_file(
+    engine: Engine, path: str | os.PathLike[str], *, replace: bool = False
+) -> ImportSummary:
     """Read ``path`` like MRPT and add it to the store in one transaction.
 
     Raises InputError for a file MRPT would not load and ConflictError for a
@@ -94,7 +96,10 @@ def export_bytes(
     robots: list[str] | None = None,
     select: str | None = None,
 ) -> bytes:
-    """The legacy file for the store (or ``robots``), ``selected_RPD`` = ``select`` or the store's."""
+    """The legacy file's bytes for the store (or ``robots``).
+
+    ``selected_RPD`` is ``select`` if given, else the store's selection.
+    """
     with read_connection(engine) as conn:
         fleet = load_fleet(conn, robots or None)
     names = [r.name for r in fleet.robots]

@@ -12,19 +12,19 @@ from __future__ import annotations
 
 import re
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, cast
 
-from sqlalchemy import Dialect, Select, bindparam, func, select
+from sqlalchemy import Dialect, Select, Table, bindparam, func, select
 from sqlalchemy.engine import Engine
 
 from rpdstore.db import schema
 from rpdstore.errors import NotFoundError, ShapeError
 from rpdstore.model import Shape2D
 
-robot_t = schema.Robot.__table__
-selection_t = schema.Selection.__table__
-param_t = schema.GlobalParam.__table__
-settings_t = schema.ModuleSettings.__table__
+robot_t = cast(Table, schema.Robot.__table__)
+selection_t = cast(Table, schema.Selection.__table__)
+param_t = cast(Table, schema.GlobalParam.__table__)
+settings_t = cast(Table, schema.ModuleSettings.__table__)
 
 #: The meta-parameters RPD_Server computes instead of storing.
 ROBOT_NAME = "robot_name"
@@ -62,8 +62,10 @@ def _param(named: bool) -> Select[Any]:
 
 
 def _alias_count(named: bool) -> Select[Any]:
-    stmt = select(func.count()).select_from(settings_t).where(
-        settings_t.c.module == bindparam("module")
+    stmt = (
+        select(func.count())
+        .select_from(settings_t)
+        .where(settings_t.c.module == bindparam("module"))
     )
     return _for_robot(stmt, settings_t.c.robot_id, named)
 
@@ -108,8 +110,13 @@ class Queries:
     def robots(self) -> list[str]:
         cur = self.raw.cursor()
         try:
-            cur.execute(str(select(robot_t.c.name).order_by(robot_t.c.position).compile(
-                dialect=self.engine.dialect)))
+            cur.execute(
+                str(
+                    select(robot_t.c.name)
+                    .order_by(robot_t.c.position)
+                    .compile(dialect=self.engine.dialect)
+                )
+            )
             return [r[0] for r in cur.fetchall()]
         finally:
             cur.close()
@@ -281,7 +288,5 @@ def parse_shape(text: str, robot: str = "?") -> Shape2D:
     if not parsed[0]:
         raise ShapeError(f"{where} has no vertices")
     if len(parsed[0]) != len(parsed[1]):
-        raise ShapeError(
-            f"{where}: x has {len(parsed[0])} values but y has {len(parsed[1])}"
-        )
+        raise ShapeError(f"{where}: x has {len(parsed[0])} values but y has {len(parsed[1])}")
     return Shape2D(tuple(parsed[0]), tuple(parsed[1]))

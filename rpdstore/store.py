@@ -12,8 +12,7 @@ from sqlalchemy import Engine
 from rpdstore import pipeline
 from rpdstore.db import engine as db_engine
 from rpdstore.db import migrate
-from rpdstore.db.load import robot_names, set_selection
-from rpdstore.errors import NotFoundError
+from rpdstore.db.load import robot_id, set_selection
 from rpdstore.model import Shape2D
 from rpdstore.query import Queries
 
@@ -101,19 +100,13 @@ class Store:
         """Make ``robot`` the selected one (``selected_RPD``)."""
         eng = self.engine(write=True)
         with db_engine.write_transaction(eng) as conn:
-            from rpdstore.db.load import robot_t  # noqa: PLC0415
-
-            rid = conn.execute(robot_t.select().with_only_columns(robot_t.c.id).where(
-                robot_t.c.name == robot)).scalar()
-            if rid is None:
-                names = robot_names(conn)
-                shown = ", ".join(map(repr, names[:10])) or "none"
-                raise NotFoundError(f"unknown robot {robot!r}; robots: {shown}")
-            set_selection(conn, rid)
+            set_selection(conn, robot_id(conn, robot))
 
     # -- import / export ---------------------------------------------------------------
 
-    def import_file(self, path: str | os.PathLike[str], *, replace: bool = False) -> pipeline.ImportSummary:
+    def import_file(
+        self, path: str | os.PathLike[str], *, replace: bool = False
+    ) -> pipeline.ImportSummary:
         return pipeline.import_file(self.engine(write=True), path, replace=replace)
 
     def export_file(self, out: str | os.PathLike[str], **kwargs: Any) -> str:
@@ -121,5 +114,8 @@ class Store:
 
 
 def open_store(path_or_url: PathOrUrl = None, *, wait: float = db_engine.DEFAULT_WAIT) -> Store:
-    """The store at ``path_or_url`` (a plain path means SQLite; None: $RPDSTORE_DB or ./rpdstore.sqlite)."""
+    """The store at ``path_or_url``.
+
+    A plain path means SQLite; None means ``$RPDSTORE_DB``, else ``./rpdstore.sqlite``.
+    """
     return Store(path_or_url, wait=wait)

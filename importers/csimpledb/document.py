@@ -14,6 +14,8 @@ from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, NamedTuple
 
+_SURROGATE = re.compile("[\udc80-\udcff]")
+
 
 def to_bytes(s: str) -> bytes:
     """The raw bytes MRPT would hold for ``s``."""
@@ -23,6 +25,11 @@ def to_bytes(s: str) -> bytes:
 def from_bytes(b: bytes) -> str:
     """The document string for raw bytes ``b`` (lossless, see module doc)."""
     return b.decode("utf-8", "surrogateescape")
+
+
+def has_surrogates(s: str) -> bool:
+    """Whether ``s`` carries bytes that are not valid UTF-8."""
+    return _SURROGATE.search(s) is not None
 
 
 def map_order_key(name: str) -> bytes:
@@ -91,9 +98,6 @@ class LegacyDocument:
         return dump_json(self.to_json_obj())
 
 
-_SURROGATE = re.compile("[\udc80-\udcff]")
-
-
 def _q(s: str) -> str:
     # json.dumps(ensure_ascii=False) copies lone surrogates raw; the vectors write
     # them as \udcXX escapes so the JSON stays valid UTF-8.
@@ -111,11 +115,7 @@ def dump_json(obj: Mapping[str, Mapping[str, Sequence[Any]]]) -> str:
     parts = []
     for name, t in obj.items():
         records = t["records"]
-        if records:
-            recs = "[\n" + ",\n".join("   " + _row(r) for r in records) + "\n  ]"
-        else:
-            recs = "[]"
-        parts.append(
-            f" {_q(name)}: {{\n  \"fields\": {_row(t['fields'])},\n  \"records\": {recs}\n }}"
-        )
+        rows = ",\n".join("   " + _row(r) for r in records)
+        recs = f"[\n{rows}\n  ]" if records else "[]"
+        parts.append(f' {_q(name)}: {{\n  "fields": {_row(t["fields"])},\n  "records": {recs}\n }}')
     return "{\n" + ",\n".join(parts) + "\n}\n"

@@ -47,7 +47,9 @@ def read_bytes(path: str | os.PathLike[str]) -> bytes:
         raise InputError(p, f"cannot read: {e.strerror}") from None
 
 
-def decode(data: bytes, path: str | os.PathLike[str] | None = None) -> tuple[Format, LegacyDocument]:
+def decode(
+    data: bytes, path: str | os.PathLike[str] | None = None
+) -> tuple[Format, LegacyDocument]:
     """Detect the container and read it the way MRPT would."""
     fmt = detect_format(data)
     if fmt == "gzip":

@@ -23,11 +23,11 @@ encodes with the same codec, so the bytes come back unchanged.
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 
 from rpdstore.model import Fleet, GlobalParam, ModuleSettings, OpaqueTable, Robot
 
-from .document import LegacyDocument, LegacyTable, from_bytes, to_bytes
+from .document import LegacyDocument, LegacyTable, from_bytes, has_surrogates, to_bytes
 
 RPD_LIST = "RPD_list"
 SELECTED = "selected_RPD"
@@ -39,7 +39,7 @@ F_CONFIG = ("config",)
 
 
 def _has_surrogates(strings: Iterable[str]) -> bool:
-    return any(not s.isascii() and s != s.encode("utf-8", "replace").decode() for s in strings)
+    return any(not s.isascii() and has_surrogates(s) for s in strings)
 
 
 def _codec_for(strings: list[str]) -> str:
@@ -57,15 +57,21 @@ def _codec_for(strings: list[str]) -> str:
     raise AssertionError("latin-1 decodes any byte string")  # pragma: no cover
 
 
-def _decoder(codec: str):  # type: ignore[no-untyped-def]
+def _same(s: str) -> str:
+    return s
+
+
+def _decoder(codec: str) -> Callable[[str], str]:
+    """Document string (raw bytes) -> text decoded with ``codec``."""
     if codec == "utf-8":
-        return lambda s: s
+        return _same
     return lambda s: to_bytes(s).decode(codec)
 
 
-def _encoder(codec: str):  # type: ignore[no-untyped-def]
+def _encoder(codec: str) -> Callable[[str], str]:
+    """Text -> document string holding its bytes in ``codec``."""
     if codec == "utf-8":
-        return lambda s: s
+        return _same
     return lambda s: from_bytes(s.encode(codec))
 
 
@@ -82,7 +88,7 @@ def split_robot_table(name: str, robots: set[str]) -> tuple[str, str, str | None
     Robot names may contain ``:``; the longest listed prefix whose remainder is
     ``global_params`` or ``<module>:<alias>`` wins.
     """
-    best = None
+    best: tuple[str, str, str | None] | None = None
     i = name.find(":")
     while i >= 0:
         robot, rest = name[:i], name[i + 1 :]
@@ -171,10 +177,10 @@ def document_to_fleet(doc: LegacyDocument) -> Fleet:
                 encoding=codec,
             )
         )
-    codec_of = {n: r.encoding for n, r in zip(names, robots, strict=True)}
+    codec_of: dict[str, str] = {n: r.encoding for n, r in zip(names, robots, strict=True)}
 
     opaque = []
-    for t, robot, why in opaque_raw:
+    for t, owner, why in opaque_raw:
         codec = _codec_for(list(_strings(t)))
         dec = _decoder(codec)
         opaque.append(
@@ -183,7 +189,7 @@ def document_to_fleet(doc: LegacyDocument) -> Fleet:
                 fields=tuple(dec(f) for f in t.fields),
                 records=tuple(tuple(dec(v) for v in r) for r in t.records),
                 encoding=codec,
-                robot=_decoder(codec_of[robot])(robot) if robot is not None else None,
+                robot=_decoder(codec_of[owner])(owner) if owner is not None else None,
             )
         )
         warnings.append(f"table {t.name!r} kept verbatim as an opaque table: {why}")

@@ -20,6 +20,7 @@ import os
 from lxml import etree
 
 from rpdstore.errors import InputError
+
 from .._xml import safe_parser
 from . import xmlparser
 from .document import LegacyDocument, LegacyTable, from_bytes
@@ -100,7 +101,7 @@ def _walk(
         if name is None:
             name = _attribute_ci(t, "name")
             if name is None:
-                raise _missing_name(path, t.sourceline)
+                raise _missing_name(path, _line(t))
         if " " in name:
             # lxml turns TAB/LF in attribute values into spaces; MRPT keeps them.
             raise _Fallback
@@ -108,7 +109,7 @@ def _walk(
         seen += len(kids)
         fields_el = kids[0] if kids and kids[0].tag == "fields" else _child_ci(kids, "fields")
         if fields_el is None:
-            raise _missing_fields(path, name, t.sourceline)
+            raise _missing_fields(path, name, _line(t))
         seen += len(fields_el)
         field_list = [c.tag for c in fields_el.iterchildren(etree.Element)]
         key = tuple(field_list)
@@ -135,6 +136,11 @@ def _walk(
             records.append(tuple([_first_text(first.get(k)) for k in keys]))
         tables.append(LegacyTable(name, fields, tuple(records)))
     return tables, -1 if general else seen
+
+
+def _line(e: etree._Element) -> int | None:
+    line: int | None = getattr(e, "sourceline", None)  # lxml-stubs type it oddly
+    return line
 
 
 def _attribute_ci(e: etree._Element, name: str) -> str | None:
@@ -190,13 +196,13 @@ def _read_mrpt(data: bytes, path: str | os.PathLike[str] | None) -> LegacyDocume
         message = e.message.split(": ", 1)[-1]
         hint = ""
         if e.message == xmlparser.ERR_ENTITY:
-            hint = " (only &amp; &lt; &gt; &quot; &apos; and &#N; are known; write a bare & as &amp;)"
+            hint = (
+                " (only &amp; &lt; &gt; &quot; &apos; and &#N; are known; write a bare & as &amp;)"
+            )
         elif e.message == xmlparser.ERR_WIDE:
             hint = " (UTF-16/UTF-32 files are not supported by MRPT; save it as UTF-8)"
         where = f"column {e.column}: " if e.line else ""
-        raise InputError(
-            path, f"{where}{message}{hint}", line=e.line or None
-        ) from None
+        raise InputError(path, f"{where}{message}{hint}", line=e.line or None) from None
     main = top.child(b"CSimpleDatabase-MRPT-Object")
     if main is None:
         raise InputError(
@@ -207,7 +213,7 @@ def _read_mrpt(data: bytes, path: str | os.PathLike[str] | None) -> LegacyDocume
     body = data[3:] if data.startswith(_BOM) else data
     tables = []
     for t in main.children_named(b"table"):
-        found, raw_name = t.attribute(b"name")
+        _found, raw_name = t.attribute(b"name")
         if raw_name is None:
             raise _missing_name(path, xmlparser.line_of(body, t.pos))
         name = from_bytes(xmlparser.c_str(raw_name))
@@ -219,8 +225,8 @@ def _read_mrpt(data: bytes, path: str | os.PathLike[str] | None) -> LegacyDocume
         for r in t.children_named(b"record"):
             values = []
             for f in raw_fields:
-                e = r.child(f)
-                text = e.first_text() if e is not None else None
+                el = r.child(f)
+                text = el.first_text() if el is not None else None
                 values.append(from_bytes(xmlparser.c_str(text)) if text else "")
             records.append(tuple(values))
         tables.append(LegacyTable(name, tuple(from_bytes(f) for f in raw_fields), tuple(records)))

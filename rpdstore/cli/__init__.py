@@ -26,7 +26,7 @@ def _global(
         typer.Option(
             "--db",
             envvar="RPDSTORE_DB",
-            help="Store path (SQLite) or SQLAlchemy URL. Default: $RPDSTORE_DB, else ./rpdstore.sqlite.",
+            help="Store: a SQLite path or a SQLAlchemy URL [default: ./rpdstore.sqlite].",
         ),
     ] = None,
     wait: Annotated[

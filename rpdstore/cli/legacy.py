@@ -15,7 +15,9 @@ app = typer.Typer(no_args_is_help=True, help="Inspect legacy CSimpleDatabase fil
 
 
 @app.command()
-def dump(file: Annotated[Path, typer.Argument(help="A legacy file (XML, binary or gzip).")]) -> None:
+def dump(
+    file: Annotated[Path, typer.Argument(help="A legacy file (XML, binary or gzip).")],
+) -> None:
     """Print what MRPT would read from FILE, as JSON in the test vectors' shape.
 
     Tables come in MRPT's order; bytes that are not UTF-8 appear as \\udcXX escapes.
@@ -32,6 +34,6 @@ def sample() -> None:
 
     Example: rpdstore import "$(rpdstore legacy sample)"
     """
-    from rpdstore.data import sample_path  # noqa: PLC0415
+    from rpdstore.data import sample_path
 
     typer.echo(str(sample_path()))

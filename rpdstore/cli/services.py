@@ -23,7 +23,7 @@ def robots(ctx: typer.Context, json: JsonFlag = False) -> None:
             return
         try:
             selected = store.robot_name()
-        except Exception:  # noqa: BLE001 - no selection is fine for a listing
+        except Exception:
             selected = None
         emit_table(["robot", "selected"], [(n, "*" if n == selected else "") for n in names])
 
@@ -52,7 +52,9 @@ def select(
 
 def param(
     ctx: typer.Context,
-    name: Annotated[str, typer.Argument(help="A global parameter, robot_name or MODULE:num_alias.")],
+    name: Annotated[
+        str, typer.Argument(help="A global parameter, robot_name or MODULE:num_alias.")
+    ],
     robot: RobotOption = None,
     json: JsonFlag = False,
 ) -> None:
@@ -130,5 +132,8 @@ def shape(ctx: typer.Context, robot: RobotOption = None, json: JsonFlag = False)
         if json:
             emit_json({"robot": who, "x": list(s.x), "y": list(s.y)})
         else:
-            emit_table(["vertex", "x", "y"], [(i, x, y) for i, (x, y) in enumerate(zip(s.x, s.y))],
-                       title=f"{who}: shape_2D")
+            emit_table(
+                ["vertex", "x", "y"],
+                [(i, x, y) for i, (x, y) in enumerate(zip(s.x, s.y, strict=True))],
+                title=f"{who}: shape_2D",
+            )

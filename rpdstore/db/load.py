@@ -10,21 +10,21 @@ from collections import defaultdict
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from datetime import UTC, datetime
-from typing import Any
+from typing import Any, cast
 
-from sqlalchemy import Connection, delete, func, insert, select
+from sqlalchemy import Connection, Table, delete, func, insert, select
 
 from rpdstore.errors import ConflictError, NotFoundError
 from rpdstore.model import Fleet, GlobalParam, ModuleSettings, OpaqueTable, Robot
 
 from . import schema
 
-robot_t = schema.Robot.__table__
-selection_t = schema.Selection.__table__
-param_t = schema.GlobalParam.__table__
-settings_t = schema.ModuleSettings.__table__
-opaque_t = schema.OpaqueTable.__table__
-source_t = schema.SourceFile.__table__
+robot_t = cast(Table, schema.Robot.__table__)
+selection_t = cast(Table, schema.Selection.__table__)
+param_t = cast(Table, schema.GlobalParam.__table__)
+settings_t = cast(Table, schema.ModuleSettings.__table__)
+opaque_t = cast(Table, schema.OpaqueTable.__table__)
+source_t = cast(Table, schema.SourceFile.__table__)
 
 #: Rows per IN (...) list: well under SQLite's and PostgreSQL's parameter limits.
 CHUNK = 500
@@ -75,9 +75,7 @@ def save_fleet(conn: Connection, fleet: Fleet, *, source: Source, replace: bool)
     """
     existing = {
         name: (rid, pos)
-        for rid, name, pos in conn.execute(
-            select(robot_t.c.id, robot_t.c.name, robot_t.c.position)
-        )
+        for rid, name, pos in conn.execute(select(robot_t.c.id, robot_t.c.name, robot_t.c.position))
     }
     clash = [r.name for r in fleet.robots if r.name in existing]
     free_opaque = [o.name for o in fleet.opaque if o.robot is None]
@@ -92,19 +90,16 @@ def save_fleet(conn: Connection, fleet: Fleet, *, source: Source, replace: bool)
     # A clashing opaque table bound to a robot we replace goes away with it.
     opaque_clash = {n: rid for n, rid in opaque_clash.items() if rid not in replaced_ids}
     if not replace and (clash or opaque_clash):
-        what = (
-            f"robot {clash[0]!r}" if clash else f"table {next(iter(opaque_clash))!r}"
-        )
+        what = f"robot {clash[0]!r}" if clash else f"table {next(iter(opaque_clash))!r}"
         more = len(clash) + len(opaque_clash) - 1
         also = f" (and {more} more)" if more > 0 else ""
         raise ConflictError(
-            f"{source.path}: {what}{also} is already in the store; "
-            "pass --replace to replace it"
+            f"{source.path}: {what}{also} is already in the store; pass --replace to replace it"
         )
     notes: list[str] = []
     previously_selected = _selected_name(conn)
-    for ids in _chunks(sorted(replaced_ids)):
-        conn.execute(delete(robot_t).where(robot_t.c.id.in_(ids)))
+    for chunk in _chunks(sorted(replaced_ids)):
+        conn.execute(delete(robot_t).where(robot_t.c.id.in_(chunk)))
     for names in _chunks(list(opaque_clash)):
         conn.execute(delete(opaque_t).where(opaque_t.c.name.in_(names)))
 
@@ -121,7 +116,9 @@ def save_fleet(conn: Connection, fleet: Fleet, *, source: Source, replace: bool)
 
     next_id = (conn.execute(select(func.max(robot_t.c.id))).scalar() or 0) + 1
     next_pos = (conn.execute(select(func.max(robot_t.c.position))).scalar() or -1) + 1
-    robot_rows, param_rows, settings_rows = [], [], []
+    robot_rows: list[dict[str, Any]] = []
+    param_rows: list[dict[str, Any]] = []
+    settings_rows: list[dict[str, Any]] = []
     ids: dict[str, int] = {}
     for r in fleet.robots:
         rid = existing[r.name][0] if r.name in existing else next_id
@@ -196,6 +193,14 @@ def save_fleet(conn: Connection, fleet: Fleet, *, source: Source, replace: bool)
 
 def robot_names(conn: Connection) -> list[str]:
     return list(conn.execute(select(robot_t.c.name).order_by(robot_t.c.position)).scalars())
+
+
+def robot_id(conn: Connection, name: str) -> int:
+    """The id of robot ``name``; NotFoundError naming the robots there are."""
+    rid = conn.execute(select(robot_t.c.id).where(robot_t.c.name == name)).scalar()
+    if rid is None:
+        raise NotFoundError(f"unknown robot {name!r}; the store has {_listing(robot_names(conn))}")
+    return int(rid)
 
 
 def load_fleet(conn: Connection, robots: Sequence[str] | None = None) -> Fleet:
