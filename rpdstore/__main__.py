@@ -1,0 +1,5 @@
+"""``python -m rpdstore`` runs the CLI."""
+
+from rpdstore.cli import main
+
+main()

@@ -1,0 +1,78 @@
+"""Every command the README shows is run here, and shown output must match."""
+
+from __future__ import annotations
+
+import os
+import re
+import shlex
+import shutil
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from rpdstore.cli import app
+
+README = Path(__file__).parent.parent / "README.md"
+SAMPLE = Path(__file__).parent / "fixtures" / "legacy" / "seed_example.db"
+
+
+def _session() -> list[tuple[str, list[str]]]:
+    """(command, expected output lines) from the README's ```console block."""
+    block = re.search(r"```console\n(.*?)```", README.read_text(), re.S)
+    assert block, "README has a console session"
+    steps: list[tuple[str, list[str]]] = []
+    for line in block.group(1).splitlines():
+        if line.startswith("$ "):
+            steps.append((line[2:].split("  #")[0].strip(), []))
+        elif steps:
+            steps[-1][1].append(line)
+    return steps
+
+
+def test_readme_first_lines_are_the_two_commands() -> None:
+    blocks = re.findall(r"```sh\n(.*?)\n```", README.read_text(), re.S)
+    assert "pip install ." in blocks[0] and "rpdstore legacy sample" in blocks[0]
+    assert "pip install -e '.[test]'" in blocks[1] and blocks[1].endswith("pytest")
+    ci = (Path(__file__).parent.parent / ".ci" / "run").read_text()
+    assert blocks[1] in ci, ".ci/run runs the README's test command"
+
+
+def test_readme_session(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    shutil.copy(SAMPLE, tmp_path / "roboticPlatformDescriptors.db")
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.delenv("RPDSTORE_DB", raising=False)
+    runner = CliRunner()
+    steps = _session()
+    assert len(steps) >= 10
+    for command, expected in steps:
+        if command.startswith("export "):
+            name, value = command.removeprefix("export ").split("#")[0].strip().split("=", 1)
+            monkeypatch.setenv(name, value)
+            continue
+        argv = shlex.split(command.split("  #")[0])
+        assert argv[0] == "rpdstore"
+        result = runner.invoke(app, argv[1:], env=dict(os.environ))
+        assert result.exit_code == 0, (command, result.output)
+        if expected:
+            assert result.stdout.splitlines() == expected, command
+    assert (tmp_path / "Sancho.db").is_file()
+    assert (tmp_path / "fleet.bin").is_file()
+
+
+def test_readme_main_command_runs(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The first line's rpdstore part (the install is CI's job)."""
+    monkeypatch.chdir(tmp_path)
+    runner = CliRunner()
+    sample = runner.invoke(app, ["legacy", "sample"])
+    assert sample.exit_code == 0
+    path = sample.stdout.strip()
+    assert Path(path).is_file()
+    for argv in (
+        ["--db", "demo.sqlite", "import", path],
+        ["--db", "demo.sqlite", "robots"],
+        ["--db", "demo.sqlite", "settings", "HAD_GPS"],
+    ):
+        result = runner.invoke(app, argv)
+        assert result.exit_code == 0, (argv, result.output)
+    assert "baud_rate = 9600" in result.stdout
