@@ -9,21 +9,31 @@ lxml >= 6.2 is required: earlier releases let external entities through
 
 from __future__ import annotations
 
+import os
+
 from lxml import etree
+
+_SAFE = {
+    "encoding": "utf-8",  # MRPT never looks at encoding="…" (FORMAT.md §3.1)
+    "resolve_entities": False,
+    "load_dtd": False,
+    "dtd_validation": False,
+    "no_network": True,
+    "huge_tree": False,
+    "remove_blank_text": False,
+    "remove_comments": False,
+    "remove_pis": False,
+    "strip_cdata": False,
+}
+
+
+def safe_iterparse(
+    source: str | os.PathLike[str], *, tag: str
+) -> etree.iterparse[tuple[str, etree._Element]]:
+    """``etree.iterparse`` over a file with the same switches as :func:`safe_parser`."""
+    return etree.iterparse(os.fspath(source), events=("end",), tag=tag, **_SAFE)
 
 
 def safe_parser() -> etree.XMLParser:
     """A fresh parser that cannot be made to fetch, expand or load anything."""
-    return etree.XMLParser(
-        encoding="utf-8",  # MRPT never looks at encoding="…" (FORMAT.md §3.1)
-        resolve_entities=False,
-        load_dtd=False,
-        dtd_validation=False,
-        no_network=True,
-        huge_tree=False,
-        remove_blank_text=False,
-        remove_comments=False,
-        remove_pis=False,
-        strip_cdata=False,
-        collect_ids=False,
-    )
+    return etree.XMLParser(collect_ids=False, **_SAFE)

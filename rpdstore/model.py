@@ -8,22 +8,26 @@ exporter encodes them back with the same codec, so the bytes round-trip.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 #: Codecs a robot's or opaque table's bytes may be decoded with, tried in order.
 #: Each is a bijection on the byte strings it accepts, so decode→encode is exact.
 ENCODINGS = ("utf-8", "cp1252", "latin-1")
 
 
-@dataclass(frozen=True, slots=True)
-class GlobalParam:
+# GlobalParam and ModuleSettings are named tuples rather than frozen dataclasses:
+# a large fleet has 10^5-10^6 of them and tuple construction is several times
+# cheaper (import and export time).  Both are just as immutable and typed.
+
+
+class GlobalParam(NamedTuple):
     """One record of ``<robot>:global_params``; duplicates are kept in order."""
 
     name: str
     value: str
 
 
-@dataclass(frozen=True, slots=True)
-class ModuleSettings:
+class ModuleSettings(NamedTuple):
     """The ``config`` text of table ``<robot>:<module>:<alias>``, byte for byte."""
 
     module: str

@@ -11,7 +11,7 @@ from __future__ import annotations
 import json
 import re
 from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, NamedTuple
 
 _SURROGATE = re.compile("[\udc80-\udcff]")
@@ -51,12 +51,18 @@ class LegacyTable(NamedTuple):
 
 @dataclass(frozen=True, slots=True)
 class LegacyDocument:
-    """Tables in MRPT's map order, names unique (build with :meth:`from_tables`)."""
+    """Tables in MRPT's map order, names unique (build with :meth:`from_tables`).
+
+    ``utf8`` promises that no string holds a non-UTF-8 byte (a surrogate); readers
+    that know it (lxml only yields valid UTF-8) set it so the mapping can skip
+    checking every value.  It takes no part in equality.
+    """
 
     tables: tuple[LegacyTable, ...] = ()
+    utf8: bool = field(default=False, compare=False)
 
     @classmethod
-    def from_tables(cls, tables: Iterable[LegacyTable]) -> LegacyDocument:
+    def from_tables(cls, tables: Iterable[LegacyTable], *, utf8: bool = False) -> LegacyDocument:
         """Store ``tables`` the way MRPT's map does: the last of a name wins, map order."""
         by_name: dict[str, LegacyTable] = {}
         for t in tables:
@@ -66,7 +72,7 @@ class LegacyDocument:
             names.sort(key=map_order_key)
         else:
             names.sort()  # without surrogates, code point order is UTF-8 byte order
-        return cls(tuple(by_name[n] for n in names))
+        return cls(tuple(by_name[n] for n in names), utf8)
 
     def table(self, name: str) -> LegacyTable | None:
         for t in self.tables:

@@ -12,24 +12,41 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from rpdstore.errors import InputError
+from rpdstore.model import Fleet
 
 from .binary import Format, detect_format, gunzip, read_binary, write_binary, write_gzip
 from .document import LegacyDocument
-from .reader import read_xml
+from .mapping import FleetBuilder, document_to_fleet
+from .reader import FastPathScan, FastPathUnavailable, read_xml, read_xml_file, stream_tables
 from .writer import write_xml
 
 FORMATS: tuple[Format, ...] = ("xml", "binary", "gzip")
 
 
 @dataclass(frozen=True, slots=True)
-class LegacyFile:
-    """A legacy file as read: what MRPT would load from it, and where it came from."""
+class LegacySource:
+    """Where legacy content came from: the file, its container and checksum."""
 
     path: str
     format: Format
     sha256: str
     size: int
+
+
+@dataclass(frozen=True, slots=True)
+class LegacyFile:
+    """A legacy file as read: what MRPT would load from it, and where it came from."""
+
+    source: LegacySource
     document: LegacyDocument
+
+    @property
+    def format(self) -> Format:
+        return self.source.format
+
+    @property
+    def sha256(self) -> str:
+        return self.source.sha256
 
 
 def read_bytes(path: str | os.PathLike[str]) -> bytes:
@@ -60,10 +77,56 @@ def decode(
     return fmt, read_xml(data, path)
 
 
+_CHUNK = 1 << 22
+
+
+def _scan(path: str | os.PathLike[str]) -> tuple[LegacySource, FastPathScan]:
+    """One streaming pass: checksum, container, and whether lxml may stream it."""
+    p = Path(path)
+    digest = hashlib.sha256()
+    scan = FastPathScan()
+    head = b""
+    size = 0
+    try:
+        with p.open("rb") as f:
+            while chunk := f.read(_CHUNK):
+                if len(head) < 64:
+                    head += chunk[:64]
+                digest.update(chunk)
+                scan.feed(chunk)
+                size += len(chunk)
+    except OSError:
+        read_bytes(p)  # raises the one-line InputError for this kind of failure
+        raise
+    fmt = detect_format(head) if size else "xml"
+    return LegacySource(os.fspath(path), fmt, digest.hexdigest(), size), scan
+
+
 def read_legacy(path: str | os.PathLike[str]) -> LegacyFile:
-    data = read_bytes(path)
-    fmt, doc = decode(data, path)
-    return LegacyFile(os.fspath(path), fmt, hashlib.sha256(data).hexdigest(), len(data), doc)
+    """Read a legacy file the way MRPT would; plain XML is streamed, not held in memory."""
+    source, scan = _scan(path)
+    if source.format == "xml" and source.size:
+        return LegacyFile(source, read_xml_file(path, scan))
+    _fmt, doc = decode(read_bytes(path), path)
+    return LegacyFile(source, doc)
+
+
+def read_fleet(path: str | os.PathLike[str]) -> tuple[LegacySource, Fleet]:
+    """Read a legacy file straight into the domain (the import path).
+
+    Plain XML streams from lxml into a :class:`FleetBuilder`, so no document or
+    tree of the whole file is ever held; anything else is read whole first.
+    """
+    source, scan = _scan(path)
+    if source.format == "xml" and source.size and scan.fast:
+        builder = FleetBuilder(utf8=True)
+        try:
+            for table in stream_tables(path):
+                builder.add(table)
+            return source, builder.finish()
+        except FastPathUnavailable:
+            pass
+    return source, document_to_fleet(read_legacy(path).document)
 
 
 def encode(doc: LegacyDocument, fmt: Format) -> bytes:

@@ -27,7 +27,14 @@ from collections.abc import Callable, Iterable, Iterator
 
 from rpdstore.model import Fleet, GlobalParam, ModuleSettings, OpaqueTable, Robot
 
-from .document import LegacyDocument, LegacyTable, from_bytes, has_surrogates, to_bytes
+from .document import (
+    LegacyDocument,
+    LegacyTable,
+    from_bytes,
+    has_surrogates,
+    map_order_key,
+    to_bytes,
+)
 
 RPD_LIST = "RPD_list"
 SELECTED = "selected_RPD"
@@ -107,94 +114,213 @@ def split_robot_table(name: str, robots: set[str]) -> tuple[str, str, str | None
 
 def document_to_fleet(doc: LegacyDocument) -> Fleet:
     """Interpret ``doc`` (see module doc); nothing is dropped."""
-    warnings: list[str] = []
-    opaque_raw: list[tuple[LegacyTable, str | None, str]] = []
+    builder = FleetBuilder(utf8=doc.utf8)
+    for t in doc.tables:
+        builder.add(t)
+    return builder.finish()
 
-    def keep(t: LegacyTable, robot: str | None, why: str) -> None:
-        opaque_raw.append((t, robot, why))
 
-    names: list[str] = []
-    by_name = {t.name: t for t in doc.tables}
-    rpd = by_name.pop(RPD_LIST, None)
-    if rpd is not None:
-        listed = [r[0] for r in rpd.records] if rpd.fields == F_ROBOT else []
+_Opaque = tuple[LegacyTable, str | None, str]  # table, owning robot, why it is opaque
+
+
+class FleetBuilder:
+    """Interprets tables one at a time, as a reader streams them (see module doc).
+
+    Memory stays near the size of the content: a module table is kept as one
+    ``config`` string under its robot and (module, alias), not as a table, and
+    MRPT's "the last table of a name wins" falls out of the keyed storage.
+    Which robots exist is only known from ``RPD_list``, which may come last, so
+    entries are filed under the name's first ``:`` part and checked in
+    :meth:`finish`.  ``utf8=True`` promises no non-UTF-8 bytes (see
+    ``LegacyDocument.utf8``).
+    """
+
+    def __init__(self, *, utf8: bool = False) -> None:
+        self.utf8 = utf8
+        self._rpd: LegacyTable | None = None
+        self._sel: LegacyTable | None = None
+        self._params: dict[str, LegacyTable] = {}
+        self._settings: dict[str, dict[tuple[str, str], str]] = {}
+        self._other: dict[str, LegacyTable] = {}
+        self._pool: dict[str, str] = {}
+
+    def add(self, t: LegacyTable) -> None:
+        name = t.name
+        if name == RPD_LIST:
+            self._rpd = t
+            return
+        if name == SELECTED:
+            self._sel = t
+            return
+        parts = name.split(":")
+        n = len(parts)
+        if n == 3 and parts[1] and t.fields == F_CONFIG and len(t.records) == 1:
+            pool = self._pool
+            robot = pool.setdefault(parts[0], parts[0])
+            by_key = self._settings.get(robot)
+            if by_key is None:
+                by_key = self._settings[robot] = {}
+            key = (pool.setdefault(parts[1], parts[1]), pool.setdefault(parts[2], parts[2]))
+            by_key[key] = t.records[0][0]
+            if self._other:
+                self._other.pop(name, None)
+            return
+        if n == 2 and parts[1] == GLOBAL_PARAMS and t.fields == F_PARAMS and t.records:
+            self._params[parts[0]] = t
+            if self._other:
+                self._other.pop(name, None)
+            return
+        # Not a domain table: it also replaces a same-named one read earlier.
+        if n == 3:
+            self._settings.get(parts[0], {}).pop((parts[1], parts[2]), None)
+        elif n == 2 and parts[1] == GLOBAL_PARAMS:
+            self._params.pop(parts[0], None)
+        self._other[name] = t
+
+    # -- finish --------------------------------------------------------------------------
+
+    def _robot_list(self, opaque: list[_Opaque]) -> list[str]:
+        rpd = self._rpd
+        if rpd is None:
+            return []
         if rpd.fields != F_ROBOT:
-            keep(rpd, None, f"fields are {list(rpd.fields)}, expected {list(F_ROBOT)}")
-        elif not listed:
-            keep(rpd, None, "it lists no robot")
-        elif len(set(listed)) != len(listed):
-            keep(rpd, None, "it lists a robot more than once")
-        else:
-            names = listed
-    robot_set = set(names)
+            opaque.append((rpd, None, f"fields are {list(rpd.fields)}, expected {list(F_ROBOT)}"))
+            return []
+        listed = [r[0] for r in rpd.records]
+        if not listed:
+            opaque.append((rpd, None, "it lists no robot"))
+            return []
+        if len(set(listed)) != len(listed):
+            opaque.append((rpd, None, "it lists a robot more than once"))
+            return []
+        return listed
 
-    selected: str | None = None
-    sel = by_name.pop(SELECTED, None)
-    if sel is not None:
+    def _selection(self, robots: set[str], opaque: list[_Opaque]) -> str | None:
+        sel = self._sel
+        if sel is None:
+            return None
         if sel.fields != F_SELECTED or len(sel.records) != 1:
-            keep(sel, None, f"expected one record with field {F_SELECTED[0]!r}")
-        elif sel.records[0][0] not in robot_set:
-            keep(sel, None, f"it selects {sel.records[0][0]!r}, which RPD_list does not list")
-        else:
-            selected = sel.records[0][0]
+            opaque.append((sel, None, f"expected one record with field {F_SELECTED[0]!r}"))
+            return None
+        if sel.records[0][0] not in robots:
+            why = f"it selects {sel.records[0][0]!r}, which RPD_list does not list"
+            opaque.append((sel, None, why))
+            return None
+        return sel.records[0][0]
 
+    def _all_tables(self) -> list[LegacyTable]:
+        """Every table but RPD_list and selected_RPD, as read."""
+        tables = list(self._other.values()) + list(self._params.values())
+        for robot, by_key in self._settings.items():
+            for (module, alias), config in by_key.items():
+                tables.append(LegacyTable(f"{robot}:{module}:{alias}", F_CONFIG, ((config,),)))
+        return tables
+
+    def finish(self) -> Fleet:
+        opaque_raw: list[_Opaque] = []
+        names = self._robot_list(opaque_raw)
+        robot_set = set(names)
+        selected = self._selection(robot_set, opaque_raw)
+        if any(":" in n for n in names):
+            # A robot name with ':' makes the first-part filing ambiguous: classify
+            # every table again by the longest listed prefix.
+            params, settings = _classify(self._all_tables(), robot_set, opaque_raw)
+        else:
+            params = {r: t for r, t in self._params.items() if r in robot_set}
+            settings = {r: d for r, d in self._settings.items() if r in robot_set}
+            for r, t in self._params.items():
+                if r not in robot_set:
+                    opaque_raw.append((t, None, "not an RPD table"))
+            for r, by_key in self._settings.items():
+                if r not in robot_set:
+                    for (m, a), config in by_key.items():
+                        t = LegacyTable(f"{r}:{m}:{a}", F_CONFIG, ((config,),))
+                        opaque_raw.append((t, None, "not an RPD table"))
+            for t in self._other.values():
+                opaque_raw.append(_why_opaque(t, robot_set))
+        robots = [self._robot(n, params.get(n), settings.get(n, {})) for n in names]
+        codec_of = {n: r.encoding for n, r in zip(names, robots, strict=True)}
+        opaque_raw.sort(key=lambda o: map_order_key(o[0].name))
+        opaque = [_opaque(t, owner, codec_of) for t, owner, _why in opaque_raw]
+        warnings = tuple(
+            f"table {t.name!r} kept verbatim as an opaque table: {why}" for t, _o, why in opaque_raw
+        )
+        sel_name = _decoder(codec_of[selected])(selected) if selected is not None else None
+        return Fleet(tuple(robots), sel_name, tuple(opaque), warnings)
+
+    def _robot(self, name: str, p: LegacyTable | None, own: dict[tuple[str, str], str]) -> Robot:
+        codec = "utf-8"
+        if not self.utf8:
+            strings = [name, *(s for key in own for s in key), *own.values()]
+            if p is not None:
+                strings += _strings(p)
+            codec = _codec_for(strings)
+        if codec == "utf-8":
+            return Robot(
+                name,
+                tuple([GlobalParam(k, v) for k, v in p.records]) if p else (),
+                tuple([ModuleSettings(m, a, c) for (m, a), c in own.items()]),
+            )
+        dec = _decoder(codec)
+        return Robot(
+            name=dec(name),
+            params=tuple(GlobalParam(dec(k), dec(v)) for k, v in p.records) if p else (),
+            settings=tuple(ModuleSettings(dec(m), dec(a), dec(c)) for (m, a), c in own.items()),
+            encoding=codec,
+        )
+
+
+def _why_opaque(t: LegacyTable, robots: set[str]) -> _Opaque:
+    parts = t.name.split(":")
+    owner = parts[0] if len(parts) > 1 and parts[0] in robots else None
+    if owner is None:
+        return t, None, "not an RPD table"
+    if len(parts) == 2 and parts[1] == GLOBAL_PARAMS:
+        return t, owner, f"expected fields {list(F_PARAMS)} and at least one record"
+    if len(parts) == 3 and parts[1]:
+        return t, owner, "expected one record with field 'config'"
+    return t, owner, "not <robot>:global_params or <robot>:<module>:<alias>"
+
+
+def _classify(
+    tables: list[LegacyTable], robots: set[str], opaque: list[_Opaque]
+) -> tuple[dict[str, LegacyTable], dict[str, dict[tuple[str, str], str]]]:
+    """The general classification, by the longest listed robot prefix of each name."""
     params: dict[str, LegacyTable] = {}
-    settings: dict[str, list[tuple[str, str, LegacyTable]]] = {n: [] for n in names}
-    for t in by_name.values():
-        split = split_robot_table(t.name, robot_set) if robot_set else None
+    settings: dict[str, dict[tuple[str, str], str]] = {}
+    for t in tables:
+        split = split_robot_table(t.name, robots)
         if split is None:
-            keep(t, None, "not an RPD table")
+            opaque.append((t, None, "not an RPD table"))
             continue
         robot, module, alias = split
         if module == GLOBAL_PARAMS and alias is None:
             if t.fields == F_PARAMS and t.records:
                 params[robot] = t
             else:
-                keep(t, robot, f"expected fields {list(F_PARAMS)} and at least one record")
+                why = f"expected fields {list(F_PARAMS)} and at least one record"
+                opaque.append((t, robot, why))
         elif module and alias is not None:
             if t.fields == F_CONFIG and len(t.records) == 1:
-                settings[robot].append((module, alias, t))
+                settings.setdefault(robot, {})[(module, alias)] = t.records[0][0]
             else:
-                keep(t, robot, "expected one record with field 'config'")
+                opaque.append((t, robot, "expected one record with field 'config'"))
         else:
-            keep(t, robot, "not <robot>:global_params or <robot>:<module>:<alias>")
+            why = "not <robot>:global_params or <robot>:<module>:<alias>"
+            opaque.append((t, robot, why))
+    return params, settings
 
-    robots = []
-    for name in names:
-        own = [params[name]] if name in params else []
-        own += [t for _m, _a, t in settings[name]]
-        codec = _codec_for([name, *(s for t in own for s in _strings(t))])
-        dec = _decoder(codec)
-        p = params.get(name)
-        robots.append(
-            Robot(
-                name=dec(name),
-                params=tuple(GlobalParam(dec(k), dec(v)) for k, v in p.records) if p else (),
-                settings=tuple(
-                    ModuleSettings(dec(m), dec(a), dec(t.records[0][0]))
-                    for m, a, t in settings[name]
-                ),
-                encoding=codec,
-            )
-        )
-    codec_of: dict[str, str] = {n: r.encoding for n, r in zip(names, robots, strict=True)}
 
-    opaque = []
-    for t, owner, why in opaque_raw:
-        codec = _codec_for(list(_strings(t)))
-        dec = _decoder(codec)
-        opaque.append(
-            OpaqueTable(
-                name=dec(t.name),
-                fields=tuple(dec(f) for f in t.fields),
-                records=tuple(tuple(dec(v) for v in r) for r in t.records),
-                encoding=codec,
-                robot=_decoder(codec_of[owner])(owner) if owner is not None else None,
-            )
-        )
-        warnings.append(f"table {t.name!r} kept verbatim as an opaque table: {why}")
-    sel_name = _decoder(codec_of[selected])(selected) if selected is not None else None
-    return Fleet(tuple(robots), sel_name, tuple(opaque), tuple(warnings))
+def _opaque(t: LegacyTable, owner: str | None, codec_of: dict[str, str]) -> OpaqueTable:
+    codec = _codec_for(list(_strings(t)))
+    dec = _decoder(codec)
+    return OpaqueTable(
+        name=dec(t.name),
+        fields=tuple(dec(f) for f in t.fields),
+        records=tuple(tuple(dec(v) for v in r) for r in t.records),
+        encoding=codec,
+        robot=_decoder(codec_of[owner])(owner) if owner is not None else None,
+    )
 
 
 class CollisionError(ValueError):

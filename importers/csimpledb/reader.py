@@ -16,12 +16,13 @@ Two paths give the same answer:
 from __future__ import annotations
 
 import os
+from collections.abc import Iterator
 
 from lxml import etree
 
 from rpdstore.errors import InputError
 
-from .._xml import safe_parser
+from .._xml import safe_iterparse, safe_parser
 from . import xmlparser
 from .document import LegacyDocument, LegacyTable, from_bytes
 
@@ -33,8 +34,11 @@ _LXML_DIFFERS = (b"\x00", b"\r", b"&#", b"<![CDATA[", b"<!DOCTYPE", b"<PRE>", b"
 _ASCII_LOWER = {c: c + 32 for c in range(ord("A"), ord("Z") + 1)}
 
 
-class _Fallback(Exception):
-    """The fast path cannot decide this file; the MRPT tokenizer must."""
+class FastPathUnavailable(Exception):
+    """The lxml fast path cannot decide this file; the MRPT tokenizer must."""
+
+
+_Fallback = FastPathUnavailable
 
 
 def _alower(s: str) -> str:
@@ -60,11 +64,102 @@ def read_xml(
 # -- fast path ----------------------------------------------------------------------
 
 
+def _blocked(body: bytes) -> bool:
+    """Whether lxml must not read ``body`` (BOM stripped): see the module doc."""
+    return not body.startswith(b"<?xml") or any(body.find(s, 5) >= 0 for s in _LXML_DIFFERS)
+
+
+class FastPathScan:
+    """Decides, chunk by chunk, whether a file may take the lxml fast path.
+
+    Lets a caller that streams the file anyway (for its checksum) avoid holding
+    it in memory: the fast path then parses it incrementally.
+    """
+
+    _KEEP = max(len(s) for s in _LXML_DIFFERS) - 1
+
+    def __init__(self) -> None:
+        self._head = b""
+        self._tail = b""
+        self._started = False
+        self.blocked = False
+
+    def feed(self, chunk: bytes) -> None:
+        if not self._started:
+            self._head += chunk
+            if len(self._head) < 8 and chunk:
+                return
+            self._started = True
+            body = self._head[3:] if self._head.startswith(_BOM) else self._head
+            self.blocked = _blocked(body)
+            self._tail = body[-self._KEEP :]
+            return
+        if self.blocked:
+            return
+        window = self._tail + chunk
+        self.blocked = any(window.find(s) >= 0 for s in _LXML_DIFFERS)
+        self._tail = window[-self._KEEP :]
+
+    @property
+    def fast(self) -> bool:
+        if not self._started:
+            self.feed(b"")
+        return not self.blocked
+
+
+def read_xml_file(path: str | os.PathLike[str], scan: FastPathScan) -> LegacyDocument:
+    """Read a file like :func:`read_xml`, streaming it through lxml when ``scan`` allows."""
+    if scan.fast:
+        try:
+            return LegacyDocument.from_tables(stream_tables(path), utf8=True)
+        except FastPathUnavailable:
+            pass
+    return _read_mrpt(_read_all(path), path)
+
+
+def _read_all(path: str | os.PathLike[str]) -> bytes:
+    with open(path, "rb") as f:
+        return f.read()
+
+
+def stream_tables(path: str | os.PathLike[str]) -> Iterator[LegacyTable]:
+    """The file's tables in file order, by MRPT's rules, parsed incrementally by lxml.
+
+    Each table's elements are dropped once read, so memory stays near the size of
+    the content rather than of an lxml tree (about ten times more).  Raises
+    :class:`FastPathUnavailable`, possibly after yielding some tables, when the
+    file needs the MRPT tokenizer; only call it when :class:`FastPathScan` allows.
+    Duplicate names are yielded as they come (the last one wins for MRPT).
+    """
+    shapes: _Shapes = {}
+    context = safe_iterparse(path, tag="table")
+    try:
+        for _event, t in context:
+            parent = t.getparent()
+            if parent is None or parent.getparent() is not None:
+                continue  # a <table> below the root level: not a table for MRPT
+            yield _table_checked(t, path, shapes)
+            t.clear()
+            while (prev := t.getprevious()) is not None:
+                ptag = prev.tag
+                if isinstance(ptag, str) and ptag != "table" and _alower(ptag) == "table":
+                    raise _Fallback  # a <TABLE> in other case: the general walk decides
+                del parent[0]
+        root = context.root
+    except etree.XMLSyntaxError:
+        raise _Fallback from None
+    if root is None or not isinstance(root.tag, str) or _alower(root.tag) != ROOT:
+        raise _Fallback
+    for c in root.iterchildren(etree.Element):
+        if c.tag != "table" and _alower(c.tag) == "table":
+            raise _Fallback
+
+
 def _read_lxml(data: bytes, path: str | os.PathLike[str] | None) -> LegacyDocument:
     body = data[3:] if data.startswith(_BOM) else data
     # Without the declaration MRPT cannot find its root (FORMAT.md §3.1); let
     # the tokenizer give MRPT's verdict for that and for every other oddity.
-    if not body.startswith(b"<?xml") or any(body.find(s, 5) >= 0 for s in _LXML_DIFFERS):
+    if _blocked(body):
         raise _Fallback
     try:
         root = etree.fromstring(body, safe_parser())
@@ -72,70 +167,78 @@ def _read_lxml(data: bytes, path: str | os.PathLike[str] | None) -> LegacyDocume
         raise _Fallback from None
     if not isinstance(root.tag, str) or _alower(root.tag) != ROOT:
         raise _Fallback
-    # Most files are "plain": every value element holds text only, and no
-    # comment, PI or nested element sits anywhere below a table.  The walk
-    # first assumes that, reading a record whose element names are the field
-    # names in order without the general rules, and counts the nodes it saw;
-    # if the tree holds more nodes than that, the assumption was wrong and the
-    # walk is redone with the general rules.
-    tables, seen = _walk(root, path, plain=True)
-    if seen != sum(1 for _ in root.iter()):
-        tables, _ = _walk(root, path, plain=False)
-    return LegacyDocument.from_tables(tables)
-
-
-def _walk(
-    root: etree._Element, path: str | os.PathLike[str] | None, *, plain: bool
-) -> tuple[list[LegacyTable], int]:
-    """Tables under ``root`` by MRPT's rules, and the number of nodes visited (-1: unknown)."""
-    tables = []
-    seen = 1 + len(root)
-    general = False
-    # Per distinct field list: (field tuple, lower-case keys, may use the plain shortcut).
     shapes: dict[tuple[str, ...], tuple[tuple[str, ...], list[str], bool]] = {}
+    tables = []
     for t in root.iterchildren(etree.Element):
-        tag = t.tag
-        if tag != "table" and _alower(tag) != "table":
-            continue
-        name = t.get("name")
+        if t.tag == "table" or _alower(t.tag) == "table":
+            tables.append(_table_checked(t, path, shapes))
+    return LegacyDocument.from_tables(tables, utf8=True)
+
+
+_Shapes = dict[tuple[str, ...], tuple[tuple[str, ...], list[str], bool]]
+
+
+def _table_checked(
+    t: etree._Element, path: str | os.PathLike[str] | None, shapes: _Shapes
+) -> LegacyTable:
+    """One table by MRPT's rules.
+
+    Most tables are "plain": every value element holds text only, and no comment,
+    PI or nested element sits anywhere below the table.  The walk first assumes
+    that (reading a record whose element names are the field names in order
+    without the general rules) and counts the nodes it saw; if the table holds
+    more nodes than that, it is read again with the general rules.
+    """
+    table, seen = _table(t, path, shapes, plain=True)
+    if seen < 0 or seen != sum(1 for _ in t.iter()):
+        table, _ = _table(t, path, shapes, plain=False)
+    return table
+
+
+def _table(
+    t: etree._Element, path: str | os.PathLike[str] | None, shapes: _Shapes, *, plain: bool
+) -> tuple[LegacyTable, int]:
+    """The table and the number of nodes visited (-1: the general rules were used)."""
+    name = t.get("name")
+    if name is None:
+        name = _attribute_ci(t, "name")
         if name is None:
-            name = _attribute_ci(t, "name")
-            if name is None:
-                raise _missing_name(path, _line(t))
-        if " " in name:
-            # lxml turns TAB/LF in attribute values into spaces; MRPT keeps them.
-            raise _Fallback
-        kids = list(t)
-        seen += len(kids)
-        fields_el = kids[0] if kids and kids[0].tag == "fields" else _child_ci(kids, "fields")
-        if fields_el is None:
-            raise _missing_fields(path, name, _line(t))
-        seen += len(fields_el)
-        field_list = [c.tag for c in fields_el.iterchildren(etree.Element)]
-        key = tuple(field_list)
-        shape = shapes.get(key)
-        if shape is None:
-            keys = [_alower(f) for f in key]
-            shape = shapes[key] = (key, keys, plain and len(set(keys)) == len(keys))
-        fields, keys, simple = shape
-        records = []
-        for r in kids:
-            rtag = r.tag
-            if rtag != "record" and (not isinstance(rtag, str) or _alower(rtag) != "record"):
+            raise _missing_name(path, _line(t))
+    if " " in name:
+        # lxml turns TAB/LF in attribute values into spaces; MRPT keeps them.
+        raise _Fallback
+    kids = list(t)
+    seen = 1 + len(kids)
+    fields_el = kids[0] if kids and kids[0].tag == "fields" else _child_ci(kids, "fields")
+    if fields_el is None:
+        raise _missing_fields(path, name, _line(t))
+    seen += len(fields_el)
+    field_list = [c.tag for c in fields_el.iterchildren(etree.Element)]
+    key = tuple(field_list)
+    shape = shapes.get(key)
+    if shape is None:
+        keys = [_alower(f) for f in key]
+        shape = shapes[key] = (key, keys, len(set(keys)) == len(keys))
+    fields, keys, unique = shape
+    simple = plain and unique
+    general = False
+    records = []
+    for r in kids:
+        rtag = r.tag
+        if rtag != "record" and (not isinstance(rtag, str) or _alower(rtag) != "record"):
+            continue
+        if simple:
+            cells = list(r)
+            if [c.tag for c in cells] == field_list:
+                seen += len(cells)
+                records.append(tuple([(c.text or "").strip(_WS) for c in cells]))
                 continue
-            if simple:
-                cells = list(r)
-                if [c.tag for c in cells] == field_list:
-                    seen += len(cells)
-                    records.append(tuple([(c.text or "").strip(_WS) for c in cells]))
-                    continue
-            general = True
-            first: dict[str, etree._Element] = {}
-            for c in r.iterchildren(etree.Element):
-                first.setdefault(_alower(c.tag), c)
-            records.append(tuple([_first_text(first.get(k)) for k in keys]))
-        tables.append(LegacyTable(name, fields, tuple(records)))
-    return tables, -1 if general else seen
+        general = True
+        first: dict[str, etree._Element] = {}
+        for c in r.iterchildren(etree.Element):
+            first.setdefault(_alower(c.tag), c)
+        records.append(tuple([_first_text(first.get(k)) for k in keys]))
+    return LegacyTable(name, fields, tuple(records)), -1 if general else seen
 
 
 def _line(e: etree._Element) -> int | None:

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 from datetime import UTC, datetime
 from typing import Any, cast
 
-from sqlalchemy import Connection, Table, delete, func, insert, select
+from sqlalchemy import Connection, Table, bindparam, delete, func, insert, select
 
 from rpdstore.errors import ConflictError, NotFoundError
 from rpdstore.model import Fleet, GlobalParam, ModuleSettings, OpaqueTable, Robot
@@ -51,6 +51,37 @@ class SaveResult:
     tables: int
     opaque: int
     notes: tuple[str, ...]
+
+
+#: Rows per executemany batch: bounds the memory of a large import.
+BATCH = 20_000
+
+
+def _bulk_insert(
+    conn: Connection, table: Table, columns: tuple[str, ...], rows: Iterable[tuple[Any, ...]]
+) -> None:
+    """INSERT plain rows in batches, straight through the driver's executemany.
+
+    Core's ``execute(insert(t), [dict, ...])`` spends more time building each
+    row's parameters than SQLite spends writing it (profiled: 0.8 s of 2 s for
+    326k rows); the SQL is still compiled by SQLAlchemy for this dialect.  Only
+    for columns needing no type processing (ints and text).
+    """
+    compiled = (
+        insert(table).values({c: bindparam(c) for c in columns}).compile(dialect=conn.dialect)
+    )
+    sql = str(compiled)
+    positional = conn.dialect.positional
+    if positional:
+        assert tuple(compiled.positiontup or ()) == columns
+    batch: list[Any] = []
+    for row in rows:
+        batch.append(row if positional else dict(zip(columns, row, strict=True)))
+        if len(batch) >= BATCH:
+            conn.exec_driver_sql(sql, batch)
+            batch = []
+    if batch:
+        conn.exec_driver_sql(sql, batch)
 
 
 def _selected_name(conn: Connection) -> str | None:
@@ -116,36 +147,32 @@ def save_fleet(conn: Connection, fleet: Fleet, *, source: Source, replace: bool)
 
     next_id = (conn.execute(select(func.max(robot_t.c.id))).scalar() or 0) + 1
     next_pos = (conn.execute(select(func.max(robot_t.c.position))).scalar() or -1) + 1
-    robot_rows: list[dict[str, Any]] = []
-    param_rows: list[dict[str, Any]] = []
-    settings_rows: list[dict[str, Any]] = []
+    robot_rows: list[tuple[Any, ...]] = []
     ids: dict[str, int] = {}
     for r in fleet.robots:
-        rid = existing[r.name][0] if r.name in existing else next_id
-        if r.name not in existing:
-            next_id += 1
         if r.name in existing:
-            pos = existing[r.name][1]
+            rid, pos = existing[r.name]
         else:
-            pos, next_pos = next_pos, next_pos + 1
+            rid, pos = next_id, next_pos
+            next_id += 1
+            next_pos += 1
         ids[r.name] = rid
-        robot_rows.append(
-            {
-                "id": rid,
-                "name": r.name,
-                "position": pos,
-                "encoding": r.encoding,
-                "source_file_id": source_id,
-            }
-        )
-        param_rows += [
-            {"robot_id": rid, "position": i, "name": p.name, "value": p.value}
-            for i, p in enumerate(r.params)
-        ]
-        settings_rows += [
-            {"robot_id": rid, "module": s.module, "alias": s.alias, "config": s.config}
-            for s in r.settings
-        ]
+        robot_rows.append((rid, r.name, pos, r.encoding, source_id))
+    _bulk_insert(
+        conn, robot_t, ("id", "name", "position", "encoding", "source_file_id"), robot_rows
+    )
+    _bulk_insert(
+        conn,
+        param_t,
+        ("robot_id", "position", "name", "value"),
+        ((ids[r.name], i, p.name, p.value) for r in fleet.robots for i, p in enumerate(r.params)),
+    )
+    _bulk_insert(
+        conn,
+        settings_t,
+        ("robot_id", "module", "alias", "config"),
+        ((ids[r.name], s.module, s.alias, s.config) for r in fleet.robots for s in r.settings),
+    )
     next_opos = (conn.execute(select(func.max(opaque_t.c.position))).scalar() or -1) + 1
     opaque_rows = [
         {
@@ -159,14 +186,8 @@ def save_fleet(conn: Connection, fleet: Fleet, *, source: Source, replace: bool)
         }
         for i, o in enumerate(fleet.opaque)
     ]
-    for table, rows in (
-        (robot_t, robot_rows),
-        (param_t, param_rows),
-        (settings_t, settings_rows),
-        (opaque_t, opaque_rows),
-    ):
-        if rows:
-            conn.execute(insert(table), rows)
+    if opaque_rows:
+        conn.execute(insert(opaque_t), opaque_rows)
 
     current = _selected_name(conn)
     if current is None and previously_selected is not None and previously_selected in ids:
