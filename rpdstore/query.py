@@ -52,9 +52,12 @@ def _settings(named: bool) -> Select[Any]:
 
 
 def _param(named: bool) -> Select[Any]:
+    # MRPT's query() returns the first record whose name matches ASCII
+    # case-insensitively (SQLite's lower() is ASCII-only, like strcasecmp); the
+    # (robot_id, name) index narrows the scan to the robot's few parameters.
     stmt = (
         select(param_t.c.value)
-        .where(param_t.c.name == bindparam("name"))
+        .where(func.lower(param_t.c.name) == func.lower(bindparam("name")))
         .order_by(param_t.c.position)
         .limit(1)
     )
@@ -197,12 +200,7 @@ class Queries:
         if value is not None:
             return str(value)
         who = self._check_robot(robot)
-        params = self._params(who)
-        want = _ascii_lower(name)
-        for k, v in params:
-            if _ascii_lower(k) == want:
-                return v
-        names = ", ".join(dict.fromkeys(k for k, _ in params)) or "none"
+        names = ", ".join(dict.fromkeys(k for k, _ in self._params(who))) or "none"
         raise NotFoundError(
             f"robot {who!r} has no parameter {name!r}; its parameters: {names} "
             f"(and the computed {ROBOT_NAME}, <module>{NUM_ALIAS})"
@@ -250,10 +248,6 @@ class Queries:
 
 def _alias_key(alias: str) -> tuple[int, int, str]:
     return (0, int(alias), "") if alias.isdigit() else (1, 0, alias)
-
-
-def _ascii_lower(s: str) -> str:
-    return "".join(chr(ord(c) + 32) if "A" <= c <= "Z" else c for c in s)
 
 
 def _listing(names: Sequence[str], limit: int = 10) -> str:

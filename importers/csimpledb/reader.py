@@ -199,11 +199,12 @@ def _table(
     t: etree._Element, path: str | os.PathLike[str] | None, shapes: _Shapes, *, plain: bool
 ) -> tuple[LegacyTable, int]:
     """The table and the number of nodes visited (-1: the general rules were used)."""
-    name = t.get("name")
+    attrib = t.attrib
+    name = attrib.get("name") if len(attrib) == 1 else _attribute_ci(t, "name")
     if name is None:
-        name = _attribute_ci(t, "name")
-        if name is None:
-            raise _missing_name(path, _line(t))
+        # MRPT parses the whole file before it looks at tables, so a parse error
+        # later in the file wins over this one: let the tokenizer decide.
+        raise _Fallback
     if " " in name:
         # lxml turns TAB/LF in attribute values into spaces; MRPT keeps them.
         raise _Fallback
@@ -211,12 +212,14 @@ def _table(
     seen = 1 + len(kids)
     fields_el = kids[0] if kids and kids[0].tag == "fields" else _child_ci(kids, "fields")
     if fields_el is None:
-        raise _missing_fields(path, name, _line(t))
+        raise _Fallback  # as for a missing name: the tokenizer gives MRPT's verdict
     seen += len(fields_el)
     field_list = [c.tag for c in fields_el.iterchildren(etree.Element)]
     key = tuple(field_list)
     shape = shapes.get(key)
     if shape is None:
+        if any(f.startswith("{") for f in key):
+            raise _Fallback  # lxml resolved a prefix such as xml: (MRPT keeps "xml:lang")
         keys = [_alower(f) for f in key]
         shape = shapes[key] = (key, keys, len(set(keys)) == len(keys))
     fields, keys, unique = shape
@@ -239,11 +242,6 @@ def _table(
             first.setdefault(_alower(c.tag), c)
         records.append(tuple([_first_text(first.get(k)) for k in keys]))
     return LegacyTable(name, fields, tuple(records)), -1 if general else seen
-
-
-def _line(e: etree._Element) -> int | None:
-    line: int | None = getattr(e, "sourceline", None)  # lxml-stubs type it oddly
-    return line
 
 
 def _attribute_ci(e: etree._Element, name: str) -> str | None:
