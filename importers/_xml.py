@@ -10,10 +10,11 @@ lxml >= 6.2 is required: earlier releases let external entities through
 from __future__ import annotations
 
 import os
+from typing import Any
 
 from lxml import etree
 
-_SAFE = {
+_SAFE: dict[str, Any] = {
     "encoding": "utf-8",  # MRPT never looks at encoding="…" (FORMAT.md §3.1)
     "resolve_entities": False,
     "load_dtd": False,

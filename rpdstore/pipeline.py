@@ -11,14 +11,32 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
-from sqlalchemy import Engine
+from sqlalchemy import Connection, Engine
 
 from rpdstore.atomic import atomic_write
 from rpdstore.db.engine import read_connection, write_transaction
-from rpdstore.db.load import SaveResult, Source, load_fleet, save_fleet
-from rpdstore.errors import InputError, NotFoundError, RpdstoreError
+from rpdstore.db.load import (
+    SaveResult,
+    Source,
+    delete_opaque,
+    has_table,
+    load_fleet,
+    opaque_owners,
+    robot_ids,
+    save_fleet,
+    selected_name,
+)
+from rpdstore.errors import ConflictError, InputError, NotFoundError, RpdstoreError
 from rpdstore.importers.csimpledb.files import encode, read_fleet
-from rpdstore.importers.csimpledb.mapping import CollisionError, fleet_to_document
+from rpdstore.importers.csimpledb.mapping import (
+    GLOBAL_PARAMS,
+    RPD_LIST,
+    SELECTED,
+    CollisionError,
+    fleet_to_document,
+    split_robot_table,
+)
+from rpdstore.model import Fleet
 
 Format = Literal["xml", "binary", "gzip"]
 
@@ -80,6 +98,7 @@ def import_file(
         legacy, fleet = read_fleet(path)
         source = Source(str(Path(path).resolve()), legacy.sha256, legacy.format)
         with write_transaction(engine) as conn:
+            _refuse_duplicate_names(conn, fleet, replace=replace, path=source.path)
             result: SaveResult = save_fleet(conn, fleet, source=source, replace=replace)
     return ImportSummary(
         path=os.fspath(path),
@@ -90,6 +109,68 @@ def import_file(
         opaque=result.opaque,
         warnings=fleet.warnings + result.notes,
     )
+
+
+def _refuse_duplicate_names(conn: Connection, fleet: Fleet, *, replace: bool, path: str) -> None:
+    """Refuse an import after which an export would write one table name twice.
+
+    A verbatim (opaque) table can carry the name of a robot's own table, e.g.
+    ``B:global_params`` read from a file whose RPD_list lacks B, before a later
+    file brings robot B.  Nothing read may be dropped, so the import that would
+    make the store unexportable is refused (with ``replace``, the store's
+    verbatim table gives way to the new robot's table).  Robot name clashes
+    themselves are ``save_fleet``'s to report.
+    """
+    robots = robot_ids(conn)
+    if not replace and any(r.name in robots for r in fleet.robots):
+        return
+    incoming = {r.name for r in fleet.robots}
+    replaced = {robots[n] for n in incoming if n in robots}
+    kept = {n: rid for n, rid in robots.items() if rid not in replaced}
+    store_opaque = {n: rid for n, rid in opaque_owners(conn).items() if rid not in replaced}
+    if store_opaque and fleet.robots:
+        for name in _generated_names(fleet):
+            if name in store_opaque:
+                if not replace:
+                    raise ConflictError(
+                        f"{path}: its robots write table {name!r}, which the store keeps "
+                        "verbatim from an earlier file; pass --replace to replace it"
+                    )
+                delete_opaque(conn, name)
+    has_selection = selected_name(conn) is not None
+    for o in fleet.opaque:
+        owner = None
+        if o.name == RPD_LIST and (kept or fleet.robots):
+            owner = "the store's robots"
+        elif o.name == SELECTED and (has_selection or fleet.selected):
+            owner = "the store's selection"
+        elif kept and (split := split_robot_table(o.name, set(kept))):
+            robot, module, alias = split
+            if module == GLOBAL_PARAMS and alias is None:
+                found = has_table(conn, kept[robot], None, None)
+            else:
+                found = bool(module) and alias is not None
+                found = found and has_table(conn, kept[robot], module, alias)
+            if found:
+                owner = f"robot {robot!r} in the store"
+        if owner is not None:
+            raise ConflictError(
+                f"{path}: table {o.name!r} would be kept verbatim, but {owner} already "
+                "writes a table of that name; rename or remove it in the file"
+            )
+
+
+def _generated_names(fleet: Fleet) -> Iterator[str]:
+    """The names of the tables an export writes for ``fleet``'s robots."""
+    if fleet.robots:
+        yield RPD_LIST
+    if fleet.selected is not None:
+        yield SELECTED
+    for r in fleet.robots:
+        if r.params:
+            yield f"{r.name}:{GLOBAL_PARAMS}"
+        for s in r.settings:
+            yield f"{r.name}:{s.module}:{s.alias}"
 
 
 def format_for(path: str | os.PathLike[str], fmt: str | None) -> Format:

@@ -98,6 +98,7 @@ class Store:
 
     def select(self, robot: str) -> None:
         """Make ``robot`` the selected one (``selected_RPD``)."""
+        self.engine()  # an existing store: selecting must not create an empty one
         eng = self.engine(write=True)
         with db_engine.write_transaction(eng) as conn:
             set_selection(conn, robot_id(conn, robot))

@@ -14,11 +14,14 @@ above whose shape does not fit, is kept as an :class:`OpaqueTable`, verbatim, an
 named in a warning.  Opaque tables whose name starts with ``<robot>:`` travel with
 that robot.
 
-Encodings: a legacy file holds bytes.  Each robot (its ``RPD_list`` entry and
-domain tables) and each opaque table is decoded with the first codec of
-``rpdstore.model.ENCODINGS`` that accepts all of its bytes (``utf-8``, then
-``cp1252``, then ``latin-1``, which accepts anything) and remembers it; export
-encodes with the same codec, so the bytes come back unchanged.
+Encodings: a legacy file holds bytes.  The whole file is decoded with the first
+codec of ``rpdstore.model.ENCODINGS`` that accepts all of its bytes (``utf-8``,
+then ``cp1252``, then ``latin-1``, which accepts anything), and every robot and
+opaque table remembers it; export encodes with the same codec, so the bytes come
+back unchanged.  One codec per file rather than per robot: each is injective, so
+two different names in a file never decode to the same text (``Jos\xe9`` in
+cp1252 and ``Jos\xc3\xa9`` in UTF-8 are both "José"); the price is that the UTF-8
+part of a file that mixes encodings shows as mojibake, losslessly.
 """
 
 from __future__ import annotations
@@ -93,23 +96,23 @@ def split_robot_table(name: str, robots: set[str]) -> tuple[str, str, str | None
     """``(robot, module_or_global_params, alias)`` for a name ``<robot>:…``, or None.
 
     Robot names may contain ``:``; the longest listed prefix whose remainder is
-    ``global_params`` or ``<module>:<alias>`` wins.
+    ``global_params`` or ``<module>:<alias>`` wins.  If no remainder fits, the
+    longest listed prefix owns the table as ``(robot, "", None)``.
     """
-    best: tuple[str, str, str | None] | None = None
+    fits: tuple[str, str, str | None] | None = None
+    owner: tuple[str, str, str | None] | None = None
     i = name.find(":")
     while i >= 0:
         robot, rest = name[:i], name[i + 1 :]
         if robot in robots:
+            owner = (robot, "", None)
+            parts = rest.split(":")
             if rest == GLOBAL_PARAMS:
-                best = (robot, rest, None)
-            else:
-                parts = rest.split(":")
-                if len(parts) == 2 and parts[0]:
-                    best = (robot, parts[0], parts[1])
-                elif best is None or best[0] != robot:
-                    best = (robot, "", None)  # robot-bound, but not a domain table
+                fits = (robot, rest, None)
+            elif len(parts) == 2 and parts[0]:
+                fits = (robot, parts[0], parts[1])
         i = name.find(":", i + 1)
-    return best
+    return fits or owner
 
 
 def document_to_fleet(doc: LegacyDocument) -> Fleet:
@@ -216,7 +219,19 @@ class FleetBuilder:
                 tables.append(LegacyTable(f"{robot}:{module}:{alias}", F_CONFIG, ((config,),)))
         return tables
 
+    def _strings(self) -> Iterator[str]:
+        for t in (self._rpd, self._sel, *self._params.values(), *self._other.values()):
+            if t is not None:
+                yield from _strings(t)
+        for robot, by_key in self._settings.items():
+            yield robot
+            for (module, alias), config in by_key.items():
+                yield module
+                yield alias
+                yield config
+
     def finish(self) -> Fleet:
+        codec = "utf-8" if self.utf8 else _codec_for(list(self._strings()))
         opaque_raw: list[_Opaque] = []
         names = self._robot_list(opaque_raw)
         robot_set = set(names)
@@ -238,23 +253,23 @@ class FleetBuilder:
                         opaque_raw.append((t, None, "not an RPD table"))
             for t in self._other.values():
                 opaque_raw.append(_why_opaque(t, robot_set))
-        robots = [self._robot(n, params.get(n), settings.get(n, {})) for n in names]
-        codec_of = {n: r.encoding for n, r in zip(names, robots, strict=True)}
+        robots = [self._robot(n, params.get(n), settings.get(n, {}), codec) for n in names]
         opaque_raw.sort(key=lambda o: map_order_key(o[0].name))
-        opaque = [_opaque(t, owner, codec_of) for t, owner, _why in opaque_raw]
+        opaque = [_opaque(t, owner, codec) for t, owner, _why in opaque_raw]
         warnings = tuple(
             f"table {t.name!r} kept verbatim as an opaque table: {why}" for t, _o, why in opaque_raw
         )
-        sel_name = _decoder(codec_of[selected])(selected) if selected is not None else None
+        sel_name = _decoder(codec)(selected) if selected is not None else None
         return Fleet(tuple(robots), sel_name, tuple(opaque), warnings)
 
-    def _robot(self, name: str, p: LegacyTable | None, own: dict[tuple[str, str], str]) -> Robot:
-        codec = "utf-8"
-        if not self.utf8:
-            strings = [name, *(s for key in own for s in key), *own.values()]
-            if p is not None:
-                strings += _strings(p)
-            codec = _codec_for(strings)
+    def _robot(
+        self, name: str, p: LegacyTable | None, own: dict[tuple[str, str], str], codec: str
+    ) -> Robot:
+        # Settings in map order (that of their table names), whatever the file order.
+        keys = [f"{m}:{a}" for m, a in own]
+        if any(keys[i] > keys[i + 1] for i in range(len(keys) - 1)) or not self.utf8:
+            order = sorted(zip(keys, own, strict=True), key=lambda ka: map_order_key(ka[0]))
+            own = {k: own[k] for _s, k in order}
         if codec == "utf-8":
             return Robot(
                 name,
@@ -311,15 +326,14 @@ def _classify(
     return params, settings
 
 
-def _opaque(t: LegacyTable, owner: str | None, codec_of: dict[str, str]) -> OpaqueTable:
-    codec = _codec_for(list(_strings(t)))
+def _opaque(t: LegacyTable, owner: str | None, codec: str) -> OpaqueTable:
     dec = _decoder(codec)
     return OpaqueTable(
         name=dec(t.name),
         fields=tuple(dec(f) for f in t.fields),
         records=tuple(tuple(dec(v) for v in r) for r in t.records),
         encoding=codec,
-        robot=_decoder(codec_of[owner])(owner) if owner is not None else None,
+        robot=dec(owner) if owner is not None else None,
     )
 
 

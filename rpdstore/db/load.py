@@ -212,6 +212,40 @@ def save_fleet(conn: Connection, fleet: Fleet, *, source: Source, replace: bool)
     )
 
 
+def robot_ids(conn: Connection) -> dict[str, int]:
+    return {name: rid for rid, name in conn.execute(select(robot_t.c.id, robot_t.c.name))}
+
+
+def opaque_owners(conn: Connection) -> dict[str, int | None]:
+    """Every opaque table's name and the id of the robot it travels with (or None)."""
+    return {n: rid for n, rid in conn.execute(select(opaque_t.c.name, opaque_t.c.robot_id))}
+
+
+def delete_opaque(conn: Connection, name: str) -> None:
+    conn.execute(delete(opaque_t).where(opaque_t.c.name == name))
+
+
+def has_table(conn: Connection, robot_id: int, module: str | None, alias: str | None) -> bool:
+    """Whether the robot has global parameters (module None) or that settings table."""
+    if module is None:
+        q = select(func.count()).select_from(param_t).where(param_t.c.robot_id == robot_id)
+    else:
+        q = (
+            select(func.count())
+            .select_from(settings_t)
+            .where(
+                settings_t.c.robot_id == robot_id,
+                settings_t.c.module == module,
+                settings_t.c.alias == alias,
+            )
+        )
+    return bool(conn.execute(q).scalar())
+
+
+def selected_name(conn: Connection) -> str | None:
+    return _selected_name(conn)
+
+
 def robot_names(conn: Connection) -> list[str]:
     return list(conn.execute(select(robot_t.c.name).order_by(robot_t.c.position)).scalars())
 
