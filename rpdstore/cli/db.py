@@ -38,6 +38,16 @@ def upgrade(ctx: typer.Context) -> None:
             typer.echo(f"{name}: upgraded from {before or 'empty'} to {after}")
 
 
+def _revisions(ctx: typer.Context) -> tuple[str, str | None, str]:
+    """(store URL, its revision or None when empty, the code's head revision)."""
+    url = resolve_url(store_of(ctx).url)
+    engine = migrate.open_engine(url)
+    try:
+        return url, migrate.current_revision(engine), migrate.head_revision()
+    finally:
+        engine.dispose()
+
+
 @app.command()
 def current(ctx: typer.Context) -> None:
     """Print the store's schema revision and the code's head revision.
@@ -45,13 +55,7 @@ def current(ctx: typer.Context) -> None:
     Example: rpdstore db current
     """
     with cli_errors():
-        url = _url(ctx)
-        engine = migrate.open_engine(url)
-        try:
-            rev = migrate.current_revision(engine)
-        finally:
-            engine.dispose()
-        head = migrate.head_revision()
+        url, rev, head = _revisions(ctx)
         state = "head" if rev == head else f"behind head {head}"
         typer.echo(f"{display_name(url)}: {rev or 'empty'} ({state})")
 
@@ -63,13 +67,7 @@ def check(ctx: typer.Context) -> None:
     Example: rpdstore db check || rpdstore db upgrade
     """
     with cli_errors():
-        url = resolve_url(store_of(ctx).url)
-        engine = migrate.open_engine(url)
-        try:
-            rev = migrate.current_revision(engine)
-        finally:
-            engine.dispose()
-        head = migrate.head_revision()
+        url, rev, head = _revisions(ctx)
         if rev != head:
             raise fail(
                 f"store {display_name(url)} is at {rev or 'no revision (empty)'}, code expects "
