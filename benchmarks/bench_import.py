@@ -180,9 +180,9 @@ def rpdstore_document_path(xml: Path, db: Path) -> dict[str, Any]:
     path of files that cannot be streamed, and of every reader of documents.)
     """
     from _timing import rss_mb
+
     from rpdstore.importers.csimpledb.files import read_legacy
     from rpdstore.importers.csimpledb.mapping import document_to_fleet
-
     from rpdstore.pipeline import gc_paused
 
     stages: dict[str, float] = {}

@@ -26,7 +26,6 @@ from typing import Final
 
 from rpdstore.importers.csimpledb.document import LegacyDocument, LegacyTable
 from rpdstore.importers.csimpledb.writer import write_xml
-
 from rpdstore.store import open_store
 
 #: (module, most aliases, ini section, keys of the section)

@@ -7,36 +7,22 @@ import json
 import random
 import struct
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from rpdstore.errors import InputError
-
-if TYPE_CHECKING:
-    # mypy cannot follow the editable install's import hook that maps importers/ to
-    # rpdstore.importers, so it checks the same source files under their tree name.
-    from importers.csimpledb.binary import (
-        MAX_EMPTY_RECORDS,
-        detect_format,
-        gunzip,
-        read_binary,
-        write_binary,
-        write_gzip,
-    )
-    from importers.csimpledb.document import LegacyDocument, LegacyTable, from_bytes
-else:
-    from rpdstore.importers.csimpledb.binary import (
-        MAX_EMPTY_RECORDS,
-        detect_format,
-        gunzip,
-        read_binary,
-        write_binary,
-        write_gzip,
-    )
-    from rpdstore.importers.csimpledb.document import LegacyDocument, LegacyTable, from_bytes
+from rpdstore.importers.csimpledb.binary import (
+    MAX_EMPTY_RECORDS,
+    detect_format,
+    gunzip,
+    read_binary,
+    write_binary,
+    write_gzip,
+)
+from rpdstore.importers.csimpledb.document import LegacyDocument, LegacyTable, from_bytes
 
 LEGACY = Path(__file__).parent / "fixtures" / "legacy"
 VECTORS: list[dict[str, Any]] = json.loads((LEGACY / "MANIFEST.json").read_text("utf-8"))["vectors"]

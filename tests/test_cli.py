@@ -13,7 +13,7 @@ import sqlite3
 import subprocess
 from collections.abc import Iterator
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import pytest
 import typer
@@ -22,17 +22,9 @@ from typer.testing import CliRunner, Result
 
 from rpdstore.cli import app
 from rpdstore.db import migrate
-
-if TYPE_CHECKING:
-    # mypy cannot follow the editable install's remapping of importers/ to
-    # rpdstore.importers, so it checks the same source files under their tree name.
-    from importers.csimpledb.document import LegacyDocument, LegacyTable
-    from importers.csimpledb.files import read_legacy
-    from importers.csimpledb.writer import write_xml
-else:
-    from rpdstore.importers.csimpledb.document import LegacyDocument, LegacyTable
-    from rpdstore.importers.csimpledb.files import read_legacy
-    from rpdstore.importers.csimpledb.writer import write_xml
+from rpdstore.importers.csimpledb.document import LegacyDocument, LegacyTable
+from rpdstore.importers.csimpledb.files import read_legacy
+from rpdstore.importers.csimpledb.writer import write_xml
 
 LEGACY = Path(__file__).parent / "fixtures" / "legacy"
 SEED = LEGACY / "seed_example.db"

@@ -6,31 +6,22 @@ import dataclasses
 import json
 import pathlib
 from collections.abc import Iterable, Iterator
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import pytest
 from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
+from rpdstore.importers.csimpledb.document import (
+    LegacyDocument,
+    LegacyTable,
+    from_bytes,
+    to_bytes,
+)
+from rpdstore.importers.csimpledb.files import read_fleet, read_legacy
+from rpdstore.importers.csimpledb.mapping import document_to_fleet, fleet_to_document
+from rpdstore.importers.csimpledb.writer import write_xml
 from rpdstore.model import ENCODINGS, Fleet, GlobalParam, ModuleSettings, OpaqueTable, Robot
-
-if TYPE_CHECKING:
-    # mypy reads the source tree (importers/); at run time the editable install
-    # maps it to rpdstore.importers, the only name code may import it by.
-    from importers.csimpledb.document import LegacyDocument, LegacyTable, from_bytes, to_bytes
-    from importers.csimpledb.files import read_fleet, read_legacy
-    from importers.csimpledb.mapping import document_to_fleet, fleet_to_document
-    from importers.csimpledb.writer import write_xml
-else:
-    from rpdstore.importers.csimpledb.document import (
-        LegacyDocument,
-        LegacyTable,
-        from_bytes,
-        to_bytes,
-    )
-    from rpdstore.importers.csimpledb.files import read_fleet, read_legacy
-    from rpdstore.importers.csimpledb.mapping import document_to_fleet, fleet_to_document
-    from rpdstore.importers.csimpledb.writer import write_xml
 
 LEGACY = pathlib.Path(__file__).parent / "fixtures" / "legacy"
 ROBOT = ("robot_name",)

@@ -12,7 +12,7 @@ import json
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -22,24 +22,15 @@ from typer.testing import CliRunner
 import rpdstore
 from rpdstore.cli import app
 from rpdstore.errors import InputError
-
-if TYPE_CHECKING:
-    # mypy cannot follow the editable install's remapping of importers/ to
-    # rpdstore.importers, so it checks the same source files under their tree name.
-    from importers.csimpledb.binary import write_binary
-    from importers.csimpledb.document import LegacyDocument, LegacyTable, from_bytes, to_bytes
-    from importers.csimpledb.files import read_legacy
-    from importers.csimpledb.writer import write_xml
-else:
-    from rpdstore.importers.csimpledb.binary import write_binary
-    from rpdstore.importers.csimpledb.document import (
-        LegacyDocument,
-        LegacyTable,
-        from_bytes,
-        to_bytes,
-    )
-    from rpdstore.importers.csimpledb.files import read_legacy
-    from rpdstore.importers.csimpledb.writer import write_xml
+from rpdstore.importers.csimpledb.binary import write_binary
+from rpdstore.importers.csimpledb.document import (
+    LegacyDocument,
+    LegacyTable,
+    from_bytes,
+    to_bytes,
+)
+from rpdstore.importers.csimpledb.files import read_legacy
+from rpdstore.importers.csimpledb.writer import write_xml
 
 LEGACY = Path(__file__).parent / "fixtures" / "legacy"
 VECTORS: list[dict[str, Any]] = json.loads((LEGACY / "MANIFEST.json").read_text("utf-8"))["vectors"]

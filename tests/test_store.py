@@ -15,7 +15,6 @@ import sqlite3
 import subprocess
 from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import pytest
 
@@ -30,20 +29,11 @@ from rpdstore import (
     StoreVersionError,
 )
 from rpdstore.atomic import OutputError
+from rpdstore.importers.csimpledb.binary import write_binary
+from rpdstore.importers.csimpledb.document import LegacyDocument, LegacyTable
+from rpdstore.importers.csimpledb.files import read_legacy
+from rpdstore.importers.csimpledb.writer import write_xml
 from rpdstore.pipeline import ExportError
-
-if TYPE_CHECKING:
-    # mypy cannot follow the editable install's remapping of importers/ to
-    # rpdstore.importers, so it checks the same source files under their tree name.
-    from importers.csimpledb.binary import write_binary
-    from importers.csimpledb.document import LegacyDocument, LegacyTable
-    from importers.csimpledb.files import read_legacy
-    from importers.csimpledb.writer import write_xml
-else:
-    from rpdstore.importers.csimpledb.binary import write_binary
-    from rpdstore.importers.csimpledb.document import LegacyDocument, LegacyTable
-    from rpdstore.importers.csimpledb.files import read_legacy
-    from rpdstore.importers.csimpledb.writer import write_xml
 
 LEGACY = Path(__file__).parent / "fixtures" / "legacy"
 SEED = LEGACY / "seed_example.db"

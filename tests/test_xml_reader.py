@@ -19,35 +19,24 @@ import resource
 import tempfile
 import time
 from collections.abc import Callable, Iterator
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from rpdstore.errors import InputError
-
-if TYPE_CHECKING:
-    # mypy reads the source tree (importers/); at run time the editable install
-    # maps it to rpdstore.importers, the only name code may import it by.
-    from importers.csimpledb import files, xmlparser
-    from importers.csimpledb.document import LegacyDocument, LegacyTable, from_bytes, to_bytes
-    from importers.csimpledb.files import read_fleet, read_legacy
-    from importers.csimpledb.mapping import document_to_fleet
-    from importers.csimpledb.reader import read_xml
-    from importers.csimpledb.writer import write_xml
-else:
-    from rpdstore.importers.csimpledb import files, xmlparser
-    from rpdstore.importers.csimpledb.document import (
-        LegacyDocument,
-        LegacyTable,
-        from_bytes,
-        to_bytes,
-    )
-    from rpdstore.importers.csimpledb.files import read_fleet, read_legacy
-    from rpdstore.importers.csimpledb.mapping import document_to_fleet
-    from rpdstore.importers.csimpledb.reader import read_xml
-    from rpdstore.importers.csimpledb.writer import write_xml
+from rpdstore.importers.csimpledb import files, xmlparser
+from rpdstore.importers.csimpledb.document import (
+    LegacyDocument,
+    LegacyTable,
+    from_bytes,
+    to_bytes,
+)
+from rpdstore.importers.csimpledb.files import read_fleet, read_legacy
+from rpdstore.importers.csimpledb.mapping import document_to_fleet
+from rpdstore.importers.csimpledb.reader import read_xml
+from rpdstore.importers.csimpledb.writer import write_xml
 
 FIXTURES = pathlib.Path(__file__).parent / "fixtures"
 LEGACY = FIXTURES / "legacy"

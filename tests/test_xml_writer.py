@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 import pathlib
 import re
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import pytest
 from hypothesis import given, settings
@@ -13,15 +13,8 @@ from hypothesis import strategies as st
 from lxml import etree
 
 from rpdstore.errors import InputError
-
-if TYPE_CHECKING:
-    # mypy reads the source tree (importers/); at run time the editable install
-    # maps it to rpdstore.importers, the only name code may import it by.
-    from importers.csimpledb.document import LegacyDocument, LegacyTable
-    from importers.csimpledb.writer import write_xml
-else:
-    from rpdstore.importers.csimpledb.document import LegacyDocument, LegacyTable
-    from rpdstore.importers.csimpledb.writer import write_xml
+from rpdstore.importers.csimpledb.document import LegacyDocument, LegacyTable
+from rpdstore.importers.csimpledb.writer import write_xml
 
 LEGACY = pathlib.Path(__file__).parent / "fixtures" / "legacy"
 HEAD = b'\xef\xbb\xbf<?xml version="1.0" encoding="utf-8"?>\n'

@@ -29,8 +29,30 @@ from .document import LegacyDocument, LegacyTable, from_bytes
 ROOT = "csimpledatabase-mrpt-object"
 _BOM = b"\xef\xbb\xbf"
 _WS = " \t\r\n"
-# Byte sequences that lxml reads differently from MRPT (see module doc).
+# Byte sequences that lxml reads differently from MRPT (see module doc), each
+# with a rarer byte to look for first: bytes.find of one byte is a memchr, while
+# a pattern starting with the frequent '<' costs several times more.
 _LXML_DIFFERS = (b"\x00", b"\r", b"&#", b"<![CDATA[", b"<!DOCTYPE", b"<PRE>", b"<?", b"xmlns")
+_GATES = (
+    (b"\x00", ()),
+    (b"\r", ()),
+    (b"&", (b"&#",)),
+    (b"!", (b"<![CDATA[", b"<!DOCTYPE")),
+    (b"?", (b"<?",)),
+    (b"PRE>", (b"<PRE>",)),
+    (b"xmlns", ()),
+)
+
+
+def _contains_blocker(data: bytes, start: int = 0) -> bool:
+    for gate, patterns in _GATES:
+        if data.find(gate, start) >= 0 and (
+            not patterns or any(data.find(p, start) >= 0 for p in patterns)
+        ):
+            return True
+    return False
+
+
 _ASCII_LOWER = {c: c + 32 for c in range(ord("A"), ord("Z") + 1)}
 
 
@@ -66,7 +88,7 @@ def read_xml(
 
 def _blocked(body: bytes) -> bool:
     """Whether lxml must not read ``body`` (BOM stripped): see the module doc."""
-    return not body.startswith(b"<?xml") or any(body.find(s, 5) >= 0 for s in _LXML_DIFFERS)
+    return not body.startswith(b"<?xml") or _contains_blocker(body, 5)
 
 
 class FastPathScan:
@@ -97,7 +119,7 @@ class FastPathScan:
         if self.blocked:
             return
         window = self._tail + chunk
-        self.blocked = any(window.find(s) >= 0 for s in _LXML_DIFFERS)
+        self.blocked = _contains_blocker(window)
         self._tail = window[-self._KEEP :]
 
     @property
@@ -138,7 +160,7 @@ def stream_tables(path: str | os.PathLike[str]) -> Iterator[LegacyTable]:
             parent = t.getparent()
             if parent is None or parent.getparent() is not None:
                 continue  # a <table> below the root level: not a table for MRPT
-            yield _table_checked(t, path, shapes)
+            yield _table(t, path, shapes)
             t.clear()
             while (prev := t.getprevious()) is not None:
                 ptag = prev.tag
@@ -171,34 +193,20 @@ def _read_lxml(data: bytes, path: str | os.PathLike[str] | None) -> LegacyDocume
     tables = []
     for t in root.iterchildren(etree.Element):
         if t.tag == "table" or _alower(t.tag) == "table":
-            tables.append(_table_checked(t, path, shapes))
+            tables.append(_table(t, path, shapes))
     return LegacyDocument.from_tables(tables, utf8=True)
 
 
 _Shapes = dict[tuple[str, ...], tuple[tuple[str, ...], list[str], bool]]
 
 
-def _table_checked(
-    t: etree._Element, path: str | os.PathLike[str] | None, shapes: _Shapes
-) -> LegacyTable:
-    """One table by MRPT's rules.
+def _table(t: etree._Element, path: str | os.PathLike[str] | None, shapes: _Shapes) -> LegacyTable:
+    """One ``<table>`` element by MRPT's rules (FORMAT.md §3.2).
 
-    Most tables are "plain": every value element holds text only, and no comment,
-    PI or nested element sits anywhere below the table.  The walk first assumes
-    that (reading a record whose element names are the field names in order
-    without the general rules) and counts the nodes it saw; if the table holds
-    more nodes than that, it is read again with the general rules.
+    Most records are "plain": their children are exactly the field elements, in
+    order, each holding text only.  Such a record is read directly; any other
+    goes through the general rules (first matching element, first text run).
     """
-    table, seen = _table(t, path, shapes, plain=True)
-    if seen < 0 or seen != sum(1 for _ in t.iter()):
-        table, _ = _table(t, path, shapes, plain=False)
-    return table
-
-
-def _table(
-    t: etree._Element, path: str | os.PathLike[str] | None, shapes: _Shapes, *, plain: bool
-) -> tuple[LegacyTable, int]:
-    """The table and the number of nodes visited (-1: the general rules were used)."""
     attrib = t.attrib
     name = attrib.get("name") if len(attrib) == 1 else _attribute_ci(t, "name")
     if name is None:
@@ -209,11 +217,9 @@ def _table(
         # lxml turns TAB/LF in attribute values into spaces; MRPT keeps them.
         raise _Fallback
     kids = list(t)
-    seen = 1 + len(kids)
     fields_el = kids[0] if kids and kids[0].tag == "fields" else _child_ci(kids, "fields")
     if fields_el is None:
         raise _Fallback  # as for a missing name: the tokenizer gives MRPT's verdict
-    seen += len(fields_el)
     field_list = [c.tag for c in fields_el.iterchildren(etree.Element)]
     key = tuple(field_list)
     shape = shapes.get(key)
@@ -223,25 +229,22 @@ def _table(
         keys = [_alower(f) for f in key]
         shape = shapes[key] = (key, keys, len(set(keys)) == len(keys))
     fields, keys, unique = shape
-    simple = plain and unique
-    general = False
     records = []
     for r in kids:
         rtag = r.tag
         if rtag != "record" and (not isinstance(rtag, str) or _alower(rtag) != "record"):
             continue
-        if simple:
+        if unique:
             cells = list(r)
-            if [c.tag for c in cells] == field_list:
-                seen += len(cells)
+            # Comments and PIs are children too, so the tag list also rules them out.
+            if [c.tag for c in cells] == field_list and not any(len(c) for c in cells):
                 records.append(tuple([(c.text or "").strip(_WS) for c in cells]))
                 continue
-        general = True
         first: dict[str, etree._Element] = {}
         for c in r.iterchildren(etree.Element):
             first.setdefault(_alower(c.tag), c)
         records.append(tuple([_first_text(first.get(k)) for k in keys]))
-    return LegacyTable(name, fields, tuple(records)), -1 if general else seen
+    return LegacyTable(name, fields, tuple(records))
 
 
 def _attribute_ci(e: etree._Element, name: str) -> str | None:
