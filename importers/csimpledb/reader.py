@@ -30,10 +30,9 @@ ROOT = "csimpledatabase-mrpt-object"
 _BOM = b"\xef\xbb\xbf"
 _WS = " \t\r\n"
 # Byte sequences that lxml reads differently from MRPT (see module doc), each
-# with a rarer byte to look for first: bytes.find of one byte is a memchr, while
-# a pattern starting with the frequent '<' costs several times more.
-_LXML_DIFFERS = (b"\x00", b"\r", b"&#", b"<![CDATA[", b"<!DOCTYPE", b"<PRE>", b"<?", b"xmlns")
-_GATES = (
+# behind a rarer "gate" to look for first: bytes.find of one byte is a memchr,
+# while a pattern starting with the frequent '<' costs several times more.
+_GATES: tuple[tuple[bytes, tuple[bytes, ...]], ...] = (
     (b"\x00", ()),
     (b"\r", ()),
     (b"&", (b"&#",)),
@@ -56,11 +55,12 @@ def _contains_blocker(data: bytes, start: int = 0) -> bool:
 _ASCII_LOWER = {c: c + 32 for c in range(ord("A"), ord("Z") + 1)}
 
 
+#: Per distinct field list: (the fields, their lower-case keys, keys unique).
+_Shapes = dict[tuple[str, ...], tuple[tuple[str, ...], list[str], bool]]
+
+
 class FastPathUnavailable(Exception):
     """The lxml fast path cannot decide this file; the MRPT tokenizer must."""
-
-
-_Fallback = FastPathUnavailable
 
 
 def _alower(s: str) -> str:
@@ -77,8 +77,8 @@ def read_xml(
     """
     if fast:
         try:
-            return _read_lxml(data, path)
-        except _Fallback:
+            return _read_lxml(data)
+        except FastPathUnavailable:
             pass
     return _read_mrpt(data, path)
 
@@ -98,7 +98,8 @@ class FastPathScan:
     it in memory: the fast path then parses it incrementally.
     """
 
-    _KEEP = max(len(s) for s in _LXML_DIFFERS) - 1
+    # Bytes carried over between chunks so a pattern split across them is found.
+    _KEEP = max(len(p) for gate, patterns in _GATES for p in (gate, *patterns)) - 1
 
     def __init__(self) -> None:
         self._head = b""
@@ -160,47 +161,44 @@ def stream_tables(path: str | os.PathLike[str]) -> Iterator[LegacyTable]:
             parent = t.getparent()
             if parent is None or parent.getparent() is not None:
                 continue  # a <table> below the root level: not a table for MRPT
-            yield _table(t, path, shapes)
+            yield _table(t, shapes)
             t.clear()
             while (prev := t.getprevious()) is not None:
                 ptag = prev.tag
                 if isinstance(ptag, str) and ptag != "table" and _alower(ptag) == "table":
-                    raise _Fallback  # a <TABLE> in other case: the general walk decides
+                    raise FastPathUnavailable  # a <TABLE> in other case: the general walk decides
                 del parent[0]
         root = context.root
     except etree.XMLSyntaxError:
-        raise _Fallback from None
+        raise FastPathUnavailable from None
     if root is None or not isinstance(root.tag, str) or _alower(root.tag) != ROOT:
-        raise _Fallback
+        raise FastPathUnavailable
     for c in root.iterchildren(etree.Element):
         if c.tag != "table" and _alower(c.tag) == "table":
-            raise _Fallback
+            raise FastPathUnavailable
 
 
-def _read_lxml(data: bytes, path: str | os.PathLike[str] | None) -> LegacyDocument:
+def _read_lxml(data: bytes) -> LegacyDocument:
     body = data[3:] if data.startswith(_BOM) else data
     # Without the declaration MRPT cannot find its root (FORMAT.md §3.1); let
     # the tokenizer give MRPT's verdict for that and for every other oddity.
     if _blocked(body):
-        raise _Fallback
+        raise FastPathUnavailable
     try:
         root = etree.fromstring(body, safe_parser())
     except etree.XMLSyntaxError:
-        raise _Fallback from None
+        raise FastPathUnavailable from None
     if not isinstance(root.tag, str) or _alower(root.tag) != ROOT:
-        raise _Fallback
-    shapes: dict[tuple[str, ...], tuple[tuple[str, ...], list[str], bool]] = {}
+        raise FastPathUnavailable
+    shapes: _Shapes = {}
     tables = []
     for t in root.iterchildren(etree.Element):
         if t.tag == "table" or _alower(t.tag) == "table":
-            tables.append(_table(t, path, shapes))
+            tables.append(_table(t, shapes))
     return LegacyDocument.from_tables(tables, utf8=True)
 
 
-_Shapes = dict[tuple[str, ...], tuple[tuple[str, ...], list[str], bool]]
-
-
-def _table(t: etree._Element, path: str | os.PathLike[str] | None, shapes: _Shapes) -> LegacyTable:
+def _table(t: etree._Element, shapes: _Shapes) -> LegacyTable:
     """One ``<table>`` element by MRPT's rules (FORMAT.md §3.2).
 
     Most records are "plain": their children are exactly the field elements, in
@@ -212,20 +210,20 @@ def _table(t: etree._Element, path: str | os.PathLike[str] | None, shapes: _Shap
     if name is None:
         # MRPT parses the whole file before it looks at tables, so a parse error
         # later in the file wins over this one: let the tokenizer decide.
-        raise _Fallback
+        raise FastPathUnavailable
     if " " in name:
         # lxml turns TAB/LF in attribute values into spaces; MRPT keeps them.
-        raise _Fallback
+        raise FastPathUnavailable
     kids = list(t)
     fields_el = kids[0] if kids and kids[0].tag == "fields" else _child_ci(kids, "fields")
     if fields_el is None:
-        raise _Fallback  # as for a missing name: the tokenizer gives MRPT's verdict
+        raise FastPathUnavailable  # as for a missing name: the tokenizer gives MRPT's verdict
     field_list = [c.tag for c in fields_el.iterchildren(etree.Element)]
     key = tuple(field_list)
     shape = shapes.get(key)
     if shape is None:
         if any(f.startswith("{") for f in key):
-            raise _Fallback  # lxml resolved a prefix such as xml: (MRPT keeps "xml:lang")
+            raise FastPathUnavailable  # lxml resolved a prefix such as xml: (MRPT keeps "xml:lang")
         keys = [_alower(f) for f in key]
         shape = shapes[key] = (key, keys, len(set(keys)) == len(keys))
     fields, keys, unique = shape
