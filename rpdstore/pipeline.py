@@ -19,15 +19,18 @@ from rpdstore.db.load import (
     SaveResult,
     Source,
     delete_opaque,
+    find_conflicts,
     has_table,
+    last_import_sha256,
     load_fleet,
     opaque_owners,
     robot_ids,
     save_fleet,
     selected_name,
+    without,
 )
 from rpdstore.errors import ConflictError, InputError, NotFoundError, RpdstoreError
-from rpdstore.importers.csimpledb.files import encode, read_fleet
+from rpdstore.importers.csimpledb.files import encode, read_fleet, scan_file
 from rpdstore.importers.csimpledb.mapping import (
     GLOBAL_PARAMS,
     RPD_LIST,
@@ -63,51 +66,116 @@ class ExportError(RpdstoreError):
     """The store's content cannot be written as asked."""
 
 
+OnConflict = Literal["error", "skip", "replace"]
+ON_CONFLICT: tuple[OnConflict, ...] = ("error", "skip", "replace")
+Status = Literal["imported", "unchanged", "skipped"]
+
+
 @dataclass(frozen=True, slots=True)
 class ImportSummary:
-    """What one import did; ``str()`` is the one-line summary the CLI prints."""
+    """What one import did; ``str()`` is the one-line summary the CLI prints.
+
+    ``status``: "imported" (something was written), "unchanged" (the file's
+    content is what was last imported from that path: nothing was written), or
+    "skipped" (``on_conflict="skip"`` left nothing new to write).
+    """
 
     path: str
     format: str
+    status: Status
     robots: int
-    replaced: tuple[str, ...]
     tables: int
     opaque: int
-    warnings: tuple[str, ...]
+    replaced: tuple[str, ...] = ()
+    skipped: tuple[str, ...] = ()
+    warnings: tuple[str, ...] = ()
+    size: int = 0
 
     def __str__(self) -> str:
+        if self.status == "unchanged":
+            return f"{self.path}: unchanged since it was last imported"
         parts = [f"{self.robots} robot{'s' if self.robots != 1 else ''}"]
         if self.replaced:
             parts[0] += f" ({len(self.replaced)} replaced)"
+        if self.skipped:
+            parts.append(f"{len(self.skipped)} skipped (already in the store)")
         parts.append(f"{self.tables + self.opaque} tables")
         if self.opaque:
             parts[-1] += f" ({self.opaque} kept verbatim)"
         parts.append(f"{len(self.warnings)} warning{'s' if len(self.warnings) != 1 else ''}")
-        return f"{self.path}: imported {self.format}: " + ", ".join(parts)
+        return f"{self.path}: {self.status} {self.format}: " + ", ".join(parts)
 
 
 def import_file(
-    engine: Engine, path: str | os.PathLike[str], *, replace: bool = False
+    engine: Engine,
+    path: str | os.PathLike[str],
+    *,
+    on_conflict: OnConflict = "error",
+    force: bool = False,
 ) -> ImportSummary:
     """Read ``path`` like MRPT and add it to the store in one transaction.
 
-    Raises InputError for a file MRPT would not load and ConflictError for a
-    robot already in the store (unless ``replace``); the store is then unchanged.
+    Raises InputError for a file MRPT would not load, and ConflictError for a
+    robot or table already in the store when ``on_conflict`` is "error" (naming
+    both files); the store is then unchanged.  "replace" replaces such robots
+    whole, "skip" keeps the store's.  A file whose content is what was last
+    imported from the same path is not read again, unless ``force``.
     """
+    if on_conflict not in ON_CONFLICT:
+        raise ValueError(f"on_conflict must be one of {ON_CONFLICT}, not {on_conflict!r}")
+    resolved = str(Path(path).resolve())
     with gc_paused():
-        legacy, fleet = read_fleet(path)
-        source = Source(str(Path(path).resolve()), legacy.sha256, legacy.format)
+        scanned = scan_file(path)
+        source_info = scanned[0]
+        if not force:
+            with read_connection(engine) as conn:
+                if last_import_sha256(conn, resolved) == source_info.sha256:
+                    return ImportSummary(
+                        os.fspath(path),
+                        source_info.format,
+                        "unchanged",
+                        0,
+                        0,
+                        0,
+                        size=source_info.size,
+                    )
+        _source, fleet = read_fleet(path, scanned=scanned)
+        warnings = fleet.warnings
+        source = Source(resolved, source_info.sha256, source_info.format)
+        skipped: tuple[str, ...] = ()
         with write_transaction(engine) as conn:
-            _refuse_duplicate_names(conn, fleet, replace=replace, path=source.path)
+            conflicts = find_conflicts(conn, fleet)
+            if conflicts and on_conflict == "error":
+                raise ConflictError(conflicts.message(os.fspath(path)))
+            if conflicts and on_conflict == "skip":
+                skipped = tuple(conflicts.robots)
+                fleet = without(fleet, conflicts)
+                if not fleet.robots and not fleet.opaque:
+                    return ImportSummary(
+                        os.fspath(path),
+                        source.format,
+                        "skipped",
+                        0,
+                        0,
+                        0,
+                        skipped=skipped,
+                        warnings=warnings,
+                        size=source_info.size,
+                    )
+            replace = on_conflict == "replace"
+            _refuse_duplicate_names(conn, fleet, replace=replace, path=os.fspath(path))
             result: SaveResult = save_fleet(conn, fleet, source=source, replace=replace)
     return ImportSummary(
         path=os.fspath(path),
-        format=legacy.format,
+        format=source.format,
+        status="imported",
         robots=result.robots,
-        replaced=result.replaced,
         tables=result.tables + (1 if fleet.robots else 0) + (1 if fleet.selected else 0),
         opaque=result.opaque,
-        warnings=fleet.warnings + result.notes,
+        replaced=result.replaced,
+        skipped=skipped,
+        warnings=warnings + result.notes,
+        size=source_info.size,
     )
 
 
@@ -118,25 +186,25 @@ def _refuse_duplicate_names(conn: Connection, fleet: Fleet, *, replace: bool, pa
     ``B:global_params`` read from a file whose RPD_list lacks B, before a later
     file brings robot B.  Nothing read may be dropped, so the import that would
     make the store unexportable is refused (with ``replace``, the store's
-    verbatim table gives way to the new robot's table).  Robot name clashes
-    themselves are ``save_fleet``'s to report.
+    verbatim table gives way to the new robot's table).  Clashes of robots and
+    of opaque names themselves are ``find_conflicts``'s to report.
     """
-    robots = robot_ids(conn)
-    if not replace and any(r.name in robots for r in fleet.robots):
-        return
-    incoming = {r.name for r in fleet.robots}
-    replaced = {robots[n] for n in incoming if n in robots}
-    kept = {n: rid for n, rid in robots.items() if rid not in replaced}
-    store_opaque = {n: rid for n, rid in opaque_owners(conn).items() if rid not in replaced}
+    store_opaque = opaque_owners(conn)
+    incoming_ids = robot_ids(conn, [r.name for r in fleet.robots]) if store_opaque else {}
+    replaced = set(incoming_ids.values()) if replace else set()
+    store_opaque = {n: rid for n, rid in store_opaque.items() if rid not in replaced}
     if store_opaque and fleet.robots:
         for name in _generated_names(fleet):
             if name in store_opaque:
                 if not replace:
                     raise ConflictError(
                         f"{path}: its robots write table {name!r}, which the store keeps "
-                        "verbatim from an earlier file; pass --replace to replace it"
+                        "verbatim from an earlier file; pass --on-conflict replace to replace it"
                     )
                 delete_opaque(conn, name)
+    if not fleet.opaque:
+        return
+    kept = {n: rid for n, rid in robot_ids(conn).items() if rid not in replaced}
     has_selection = selected_name(conn) is not None
     for o in fleet.opaque:
         owner = None

@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import contextlib
 import os
+from collections.abc import Sequence
 from types import TracebackType
 from typing import Any
 
 from sqlalchemy import Engine
 
-from rpdstore import pipeline
+from rpdstore import bulk, pipeline
 from rpdstore.db import engine as db_engine
 from rpdstore.db import migrate
 from rpdstore.db.load import robot_id, set_selection
@@ -106,9 +107,39 @@ class Store:
     # -- import / export ---------------------------------------------------------------
 
     def import_file(
-        self, path: str | os.PathLike[str], *, replace: bool = False
+        self,
+        path: str | os.PathLike[str],
+        *,
+        on_conflict: pipeline.OnConflict = "error",
+        replace: bool = False,
+        force: bool = False,
     ) -> pipeline.ImportSummary:
-        return pipeline.import_file(self.engine(write=True), path, replace=replace)
+        """Import one legacy file in one transaction (``replace=True``: on_conflict "replace")."""
+        return pipeline.import_file(
+            self.engine(write=True),
+            path,
+            on_conflict="replace" if replace else on_conflict,
+            force=force,
+        )
+
+    def import_paths(
+        self,
+        paths: Sequence[str | os.PathLike[str]],
+        *,
+        pattern: str = "*",
+        on_conflict: pipeline.OnConflict = "error",
+        force: bool = False,
+        progress: bulk.Progress | None = None,
+    ) -> bulk.BulkResult:
+        """Import files and folders (recursively), each file in its own transaction."""
+        return bulk.import_paths(
+            self.engine(write=True),
+            paths,
+            pattern=pattern,
+            on_conflict=on_conflict,
+            force=force,
+            progress=progress,
+        )
 
     def export_file(self, out: str | os.PathLike[str], **kwargs: Any) -> str:
         return pipeline.export_file(self.engine(), out, **kwargs)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import sqlite3
 import subprocess
 from collections.abc import Iterator
@@ -178,6 +179,8 @@ def test_json_shapes(db: Path) -> None:
 
 
 def test_user_errors_are_one_line_exit_1(db: Path, tmp_path: Path) -> None:
+    copy = tmp_path / "seed_copy.db"
+    shutil.copy(SEED, copy)
     cases: list[tuple[list[str], list[str]]] = [
         (["param", "wheel_radius"], ["'wheel_radius'", "'Picasso'", "shape_2D"]),
         (["param", "shape_2D", "-r", "Nobody"], ["'Nobody'", "'SENA'"]),
@@ -190,7 +193,8 @@ def test_user_errors_are_one_line_exit_1(db: Path, tmp_path: Path) -> None:
         (["export", str(tmp_path / "x.db"), "--format", "yaml"], ["'yaml'", "xml, binary or gzip"]),
         (["export", str(tmp_path / "no" / "x.db")], ["does not exist"]),
         (["import", str(tmp_path / "missing.db")], ["missing.db", "no such file"]),
-        (["import", str(SEED)], ["'SENA'", "--replace"]),
+        # The same robots from another file: a conflict naming both files.
+        (["import", str(copy)], ["'SENA'", "seed_copy.db", "seed_example.db", "--on-conflict"]),
     ]
     for args, needles in cases:
         line = one_error(invoke("--db", db, *args))
@@ -314,17 +318,28 @@ def test_import_several_files_one_failing(tmp_path: Path) -> None:
     result = invoke("--db", db, "import", a, bad, b)
     line = one_error(result)
     assert str(bad) in line and "Unknown character entity" in line
-    assert result.stdout.splitlines() == [
+    lines = result.stdout.splitlines()
+    assert lines[:2] == [
         f"{a}: imported xml: 1 robot, 3 tables, 0 warnings",
         f"{b}: imported xml: 1 robot, 2 tables, 0 warnings",
     ]
+    # Then the summary table: files, robots and tables per outcome.
+    rows = {cells[0]: cells[1:] for cells in (_cells(line) for line in lines[2:]) if cells}
+    assert rows["imported"] == ["2", "2", "5"]
+    assert rows["failed"] == ["1", "0", "0"]
+    assert rows["unchanged"] == ["0", "0", "0"] and rows["skipped"] == ["0", "0", "0"]
     assert json.loads(ok(invoke("--db", db, "robots", "--json"))) == ["A", "B"]
+
+
+def _cells(line: str) -> list[str]:
+    """The cells of one row of a rich table ('│ a │ b │' -> ['a', 'b'])."""
+    return [c.strip() for c in line.strip().strip("│┃").split("│") if "━" not in c and "─" not in c]
 
 
 def test_import_replace(db: Path, tmp_path: Path) -> None:
     new = rpd_file(tmp_path / "picasso.db", ["Picasso"])
     line = one_error(invoke("--db", db, "import", new))
-    assert "'Picasso'" in line and "--replace" in line
+    assert "'Picasso'" in line and "--on-conflict replace" in line
     out = ok(invoke("--db", db, "import", "--replace", new))
     assert out == f"{new}: imported xml: 1 robot (1 replaced), 2 tables, 0 warnings\n"
     assert ok(invoke("--db", db, "param", "wheels")) == "4\n"

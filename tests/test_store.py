@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import os
 import resource
+import shutil
 import signal
 import sqlite3
 import subprocess
@@ -356,12 +357,27 @@ def test_shape_2d_parsing(tmp_path: Path) -> None:
 
 
 def test_conflict_without_replace_changes_nothing(db: Path, tmp_path: Path) -> None:
+    copy = tmp_path / "seed_copy.db"
+    shutil.copy(SEED, copy)
     before = snapshot(db, tmp_path)
     with rpdstore.open_store(db) as store, pytest.raises(ConflictError) as err:
-        store.import_file(SEED)
+        store.import_file(copy)
     msg = str(err.value)
-    assert "'SENA'" in msg and "--replace" in msg and str(SEED) in msg
+    # Names the robot, both files, and the way out.
+    assert "'SENA'" in msg and "--on-conflict replace" in msg
+    assert str(copy) in msg and str(SEED) in msg
     assert snapshot(db, tmp_path) == before
+
+
+def test_reimporting_an_unchanged_file_writes_nothing(db: Path, tmp_path: Path) -> None:
+    before = snapshot(db, tmp_path)
+    with rpdstore.open_store(db) as store:
+        summary = store.import_file(SEED)
+        assert summary.status == "unchanged" and summary.robots == 0
+        assert "unchanged" in str(summary)
+    assert snapshot(db, tmp_path) == before
+    with rpdstore.open_store(db) as store, pytest.raises(ConflictError):
+        store.import_file(SEED, force=True)  # forced: read again, and it conflicts
 
 
 def test_partial_conflict_adds_no_robot(db: Path, tmp_path: Path) -> None:

@@ -80,7 +80,7 @@ def decode(
 _CHUNK = 1 << 22
 
 
-def _scan(path: str | os.PathLike[str]) -> tuple[LegacySource, FastPathScan]:
+def scan_file(path: str | os.PathLike[str]) -> tuple[LegacySource, FastPathScan]:
     """One streaming pass: checksum, container, and whether lxml may stream it."""
     p = Path(path)
     digest = hashlib.sha256()
@@ -104,20 +104,25 @@ def _scan(path: str | os.PathLike[str]) -> tuple[LegacySource, FastPathScan]:
 
 def read_legacy(path: str | os.PathLike[str]) -> LegacyFile:
     """Read a legacy file the way MRPT would; plain XML is streamed, not held in memory."""
-    source, scan = _scan(path)
+    source, scan = scan_file(path)
     if source.format == "xml" and source.size:
         return LegacyFile(source, read_xml_file(path, scan))
     _fmt, doc = decode(read_bytes(path), path)
     return LegacyFile(source, doc)
 
 
-def read_fleet(path: str | os.PathLike[str]) -> tuple[LegacySource, Fleet]:
+def read_fleet(
+    path: str | os.PathLike[str],
+    *,
+    scanned: tuple[LegacySource, FastPathScan] | None = None,
+) -> tuple[LegacySource, Fleet]:
     """Read a legacy file straight into the domain (the import path).
 
     Plain XML streams from lxml into a :class:`FleetBuilder`, so no document or
     tree of the whole file is ever held; anything else is read whole first.
+    ``scanned`` is :func:`scan_file`'s result when the caller already has it.
     """
-    source, scan = _scan(path)
+    source, scan = scanned or scan_file(path)
     if source.format == "xml" and source.size and scan.fast:
         builder = FleetBuilder(utf8=True)
         try:

@@ -8,37 +8,58 @@ from typing import Annotated
 import typer
 
 from rpdstore.cli._context import store_of
-from rpdstore.cli._errors import cli_errors
-from rpdstore.errors import RpdstoreError
+from rpdstore.cli._errors import cli_errors, fail
+from rpdstore.cli._progress import ImportReporter
+from rpdstore.pipeline import ON_CONFLICT
 
 
 def import_(
     ctx: typer.Context,
-    files: Annotated[list[Path], typer.Argument(help="Legacy files (XML, binary or gzip).")],
+    paths: Annotated[
+        list[Path], typer.Argument(help="Legacy files (XML, binary or gzip) and folders.")
+    ],
+    glob: Annotated[
+        str, typer.Option("--glob", help="In folders, import the files matching this pattern.")
+    ] = "*",
+    on_conflict: Annotated[
+        str,
+        typer.Option(
+            "--on-conflict",
+            help="A robot already in the store (or in an earlier file): error, skip or replace.",
+        ),
+    ] = "error",
     replace: Annotated[
-        bool, typer.Option("--replace", help="Replace robots (and tables) already in the store.")
+        bool, typer.Option("--replace", help="Same as --on-conflict replace.")
     ] = False,
+    force: Annotated[
+        bool, typer.Option("--force", help="Re-import files whose content is unchanged.")
+    ] = False,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="Print nothing but errors.")] = False,
 ) -> None:
-    """Import legacy RPD files into the store, each file in one transaction.
+    """Import legacy RPD files and folders (recursively), each file in one transaction.
 
-    A robot already in the store is an error unless --replace, which replaces that
-    robot whole.  A file that fails changes nothing; the others are still imported.
+    A file that fails changes nothing and the others are still imported; the run
+    ends with a summary and exits 1 if any file failed.  A robot already in the
+    store is an error naming both files unless --on-conflict skip|replace.  A file
+    whose content is what was last imported from it is reported unchanged.
 
-    Example: rpdstore import roboticPlatformDescriptors.db
+    Example: rpdstore import fleet/ --glob '*.db' --on-conflict replace
     """
-    failed = 0
+    policy = "replace" if replace else on_conflict
+    if policy not in ON_CONFLICT:
+        raise fail(f"--on-conflict must be error, skip or replace, not {policy!r}", 2)
     with cli_errors(), store_of(ctx) as store:
-        for f in files:
-            try:
-                summary = store.import_file(f, replace=replace)
-            except RpdstoreError as e:
-                typer.echo(f"error: {e}", err=True)
-                failed += 1
-                continue
-            typer.echo(str(summary))
-            for w in summary.warnings:
-                typer.echo(f"warning: {f}: {w}", err=True)
-    if failed:
+        with ImportReporter(paths, glob, quiet=quiet) as reporter:
+            result = store.import_paths(
+                paths,
+                pattern=glob,
+                on_conflict=policy,
+                force=force,
+                progress=reporter.file_done,
+            )
+        if not quiet and len(result.results) > 1:
+            reporter.summary(result)
+    if result.failed:
         raise typer.Exit(1)
 
 

@@ -96,37 +96,90 @@ def set_selection(conn: Connection, robot_id: int) -> None:
     conn.execute(insert(selection_t).values(id=1, robot_id=robot_id))
 
 
+@dataclass(frozen=True, slots=True)
+class Conflicts:
+    """What of a fleet is already in the store, with the file each came from."""
+
+    robots: dict[str, str | None]
+    tables: dict[str, str | None]  # opaque tables not travelling with a clashing robot
+
+    def __bool__(self) -> bool:
+        return bool(self.robots or self.tables)
+
+    def message(self, path: str) -> str:
+        """One line naming the first clash, both sources, and the options."""
+        if self.robots:
+            name, origin = next(iter(self.robots.items()))
+            what = f"robot {name!r}"
+        else:
+            name, origin = next(iter(self.tables.items()))
+            what = f"table {name!r}"
+        more = len(self.robots) + len(self.tables) - 1
+        also = f" (and {more} more)" if more > 0 else ""
+        came = f" (imported from {origin})" if origin else ""
+        return (
+            f"{path}: {what}{also} is already in the store{came}; "
+            "pass --on-conflict replace or --on-conflict skip"
+        )
+
+
+def find_conflicts(conn: Connection, fleet: Fleet) -> Conflicts:
+    """The fleet's robots and opaque tables that the store already has.
+
+    Only the incoming names are looked up, so the cost follows the file, not the
+    store (a bulk import of many small files stays linear).
+    """
+    robots: dict[str, str | None] = {}
+    from_file = robot_t.outerjoin(source_t, source_t.c.id == robot_t.c.source_file_id)
+    for chunk in _chunks([r.name for r in fleet.robots]):
+        q = select(robot_t.c.name, source_t.c.path).select_from(from_file)
+        for name, path in conn.execute(q.where(robot_t.c.name.in_(chunk))):
+            robots[name] = path
+    robots = {r.name: robots[r.name] for r in fleet.robots if r.name in robots}  # file order
+    tables: dict[str, str | None] = {}
+    owner = opaque_t.outerjoin(robot_t, robot_t.c.id == opaque_t.c.robot_id).outerjoin(
+        source_t, source_t.c.id == opaque_t.c.source_file_id
+    )
+    owner_name: str | None
+    for chunk in _chunks([o.name for o in fleet.opaque]):
+        q = select(opaque_t.c.name, robot_t.c.name, source_t.c.path).select_from(owner)
+        for name, owner_name, path in conn.execute(q.where(opaque_t.c.name.in_(chunk))):
+            # A table travelling with a clashing robot goes (or stays) with it.
+            if owner_name is None or owner_name not in robots:
+                tables[name] = path
+    return Conflicts(robots, tables)
+
+
+def without(fleet: Fleet, conflicts: Conflicts) -> Fleet:
+    """``fleet`` less what conflicts (``--on-conflict skip``): the store keeps its own."""
+    robots = tuple(r for r in fleet.robots if r.name not in conflicts.robots)
+    opaque = tuple(
+        o
+        for o in fleet.opaque
+        if o.name not in conflicts.tables and (o.robot is None or o.robot not in conflicts.robots)
+    )
+    return Fleet(robots, fleet.selected, opaque, fleet.warnings)
+
+
 def save_fleet(conn: Connection, fleet: Fleet, *, source: Source, replace: bool) -> SaveResult:
     """Add ``fleet`` to the store inside the caller's transaction.
 
     A robot already in the store is a :class:`ConflictError` unless ``replace``,
     which replaces that robot whole (its parameters, settings and opaque tables);
     other robots are untouched.  Opaque tables not bound to a robot conflict by
-    name the same way.
+    name the same way.  ``fleet.selected`` may name a robot already in the store.
     """
-    existing = {
-        name: (rid, pos)
-        for rid, name, pos in conn.execute(select(robot_t.c.id, robot_t.c.name, robot_t.c.position))
-    }
-    clash = [r.name for r in fleet.robots if r.name in existing]
-    free_opaque = [o.name for o in fleet.opaque if o.robot is None]
-    bound_opaque = [o.name for o in fleet.opaque if o.robot is not None]
-    opaque_clash: dict[str, int | None] = {}
-    for names in _chunks([*free_opaque, *bound_opaque]):
-        for name, rid in conn.execute(
-            select(opaque_t.c.name, opaque_t.c.robot_id).where(opaque_t.c.name.in_(names))
-        ):
-            opaque_clash[name] = rid
-    replaced_ids = {existing[n][0] for n in clash}
-    # A clashing opaque table bound to a robot we replace goes away with it.
-    opaque_clash = {n: rid for n, rid in opaque_clash.items() if rid not in replaced_ids}
-    if not replace and (clash or opaque_clash):
-        what = f"robot {clash[0]!r}" if clash else f"table {next(iter(opaque_clash))!r}"
-        more = len(clash) + len(opaque_clash) - 1
-        also = f" (and {more} more)" if more > 0 else ""
-        raise ConflictError(
-            f"{source.path}: {what}{also} is already in the store; pass --replace to replace it"
-        )
+    conflicts = find_conflicts(conn, fleet)
+    if conflicts and not replace:
+        raise ConflictError(conflicts.message(source.path))
+    existing: dict[str, tuple[int, int]] = {}
+    for chunk in _chunks(list(conflicts.robots)):
+        q = select(robot_t.c.id, robot_t.c.name, robot_t.c.position)
+        for rid, name, pos in conn.execute(q.where(robot_t.c.name.in_(chunk))):
+            existing[name] = (rid, pos)
+    clash = list(existing)
+    replaced_ids = {rid for rid, _pos in existing.values()}
+    opaque_clash = conflicts.tables
     notes: list[str] = []
     previously_selected = _selected_name(conn)
     for chunk in _chunks(sorted(replaced_ids)):
@@ -196,7 +249,7 @@ def save_fleet(conn: Connection, fleet: Fleet, *, source: Source, replace: bool)
         current = previously_selected
     if fleet.selected is not None:
         if current is None:
-            set_selection(conn, ids[fleet.selected])
+            set_selection(conn, ids.get(fleet.selected) or robot_id(conn, fleet.selected))
         elif current != fleet.selected:
             notes.append(
                 f"the store keeps {current!r} selected; the file selects {fleet.selected!r} "
@@ -212,8 +265,26 @@ def save_fleet(conn: Connection, fleet: Fleet, *, source: Source, replace: bool)
     )
 
 
-def robot_ids(conn: Connection) -> dict[str, int]:
-    return {name: rid for rid, name in conn.execute(select(robot_t.c.id, robot_t.c.name))}
+def robot_ids(conn: Connection, names: Sequence[str] | None = None) -> dict[str, int]:
+    """Robot name -> id, for all robots or only those of ``names`` that exist."""
+    q = select(robot_t.c.id, robot_t.c.name)
+    if names is None:
+        return {name: rid for rid, name in conn.execute(q)}
+    out: dict[str, int] = {}
+    for chunk in _chunks(list(names)):
+        out.update({name: rid for rid, name in conn.execute(q.where(robot_t.c.name.in_(chunk)))})
+    return out
+
+
+def last_import_sha256(conn: Connection, path: str) -> str | None:
+    """The checksum of what was last imported from ``path`` (a resolved path), if anything."""
+    q = (
+        select(source_t.c.sha256)
+        .where(source_t.c.path == path)
+        .order_by(source_t.c.id.desc())
+        .limit(1)
+    )
+    return conn.execute(q).scalar()
 
 
 def opaque_owners(conn: Connection) -> dict[str, int | None]:
