@@ -30,6 +30,7 @@ from rpdstore.db.load import (
     without,
 )
 from rpdstore.errors import ConflictError, InputError, NotFoundError, RpdstoreError
+from rpdstore.filenames import deployment_names, inside
 from rpdstore.importers.csimpledb.files import encode, read_fleet, scan_file
 from rpdstore.importers.csimpledb.mapping import (
     GLOBAL_PARAMS,
@@ -39,7 +40,7 @@ from rpdstore.importers.csimpledb.mapping import (
     fleet_to_document,
     split_robot_table,
 )
-from rpdstore.model import Fleet
+from rpdstore.model import Fleet, OpaqueTable
 
 Format = Literal["xml", "binary", "gzip"]
 
@@ -310,3 +311,71 @@ def export_file(
         raise e.with_path(out) from None
     atomic_write(out, data)
     return chosen
+
+
+SUFFIX: dict[str, str] = {"xml": ".db", "binary": ".bin", "gzip": ".bin.gz"}
+
+
+@dataclass(frozen=True, slots=True)
+class DeployedFile:
+    robot: str
+    path: Path
+    written: bool  # False: the file already held exactly these bytes
+
+
+def export_per_robot(
+    engine: Engine,
+    folder: str | os.PathLike[str],
+    *,
+    fmt: str | None = None,
+    robots: list[str] | None = None,
+) -> list[DeployedFile]:
+    """One legacy file per robot in ``folder``, each selecting its own robot.
+
+    So the old RPD_Server on each robot reads exactly its own descriptor: its
+    RPD_list entry, global parameters, settings and the opaque tables that
+    travel with it (tables bound to no robot are not deployed).  File names
+    come from robot names through ``rpdstore.filenames`` (safe, distinct, inside
+    ``folder``).  A file that would not change is not rewritten; each written
+    file is replaced atomically.  Files of robots no longer in the store are
+    left alone.
+    """
+    chosen = format_for("", fmt)
+    target = Path(folder)
+    try:
+        target.mkdir(exist_ok=True)
+    except FileExistsError:
+        raise ExportError(f"{target}: exists and is not a folder") from None
+    except OSError as e:
+        raise ExportError(f"{target}: cannot create the folder: {e.strerror}") from None
+    with gc_paused():
+        with read_connection(engine) as conn:
+            fleet = load_fleet(conn, robots or None)
+        names = deployment_names([r.name for r in fleet.robots], SUFFIX[chosen])
+        bound: dict[str, list[OpaqueTable]] = {}
+        for o in fleet.opaque:
+            if o.robot is not None:
+                bound.setdefault(o.robot, []).append(o)
+        out = []
+        for r in fleet.robots:
+            path = inside(target, names[r.name])
+            one = Fleet((r,), r.name, tuple(bound.get(r.name, ())))
+            try:
+                data = encode(fleet_to_document(one), chosen)
+            except InputError as e:
+                raise e.with_path(path) from None
+            if _same_bytes(path, data):
+                out.append(DeployedFile(r.name, path, False))
+                continue
+            atomic_write(path, data)
+            out.append(DeployedFile(r.name, path, True))
+    return out
+
+
+def _same_bytes(path: Path, data: bytes) -> bool:
+    try:
+        if path.stat().st_size != len(data):
+            return False
+        return path.read_bytes() == data
+    except OSError:
+        return False

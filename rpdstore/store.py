@@ -142,7 +142,18 @@ class Store:
         )
 
     def export_file(self, out: str | os.PathLike[str], **kwargs: Any) -> str:
+        """Write the store (``robots=[...]``, ``select=``, ``fmt=``) as one legacy file."""
         return pipeline.export_file(self.engine(), out, **kwargs)
+
+    def export_per_robot(
+        self,
+        folder: str | os.PathLike[str],
+        *,
+        fmt: str | None = None,
+        robots: list[str] | None = None,
+    ) -> list[pipeline.DeployedFile]:
+        """One deployment file per robot in ``folder`` (see ``pipeline.export_per_robot``)."""
+        return pipeline.export_per_robot(self.engine(), folder, fmt=fmt, robots=robots)
 
 
 def open_store(path_or_url: PathOrUrl = None, *, wait: float = db_engine.DEFAULT_WAIT) -> Store:

@@ -65,7 +65,9 @@ def import_(
 
 def export(
     ctx: typer.Context,
-    out: Annotated[Path, typer.Argument(help="The legacy file to write.")],
+    out: Annotated[
+        Path | None, typer.Argument(help="The legacy file to write (not with --per-robot).")
+    ] = None,
     fmt: Annotated[
         str | None,
         typer.Option(
@@ -78,14 +80,36 @@ def export(
     select: Annotated[
         str | None, typer.Option("--select", help="Write this robot as selected_RPD.")
     ] = None,
+    per_robot: Annotated[
+        Path | None,
+        typer.Option(
+            "--per-robot",
+            help="Write one file per robot into this folder, each selecting its robot.",
+        ),
+    ] = None,
 ) -> None:
     """Write the store (or some robots) as a legacy file that MRPT reads.
 
     The file is written to a temporary name and renamed, so a failed export never
-    leaves a half-written file.
+    leaves a half-written file.  With --per-robot DIR, each robot gets its own
+    deployment file (safe names derived from the robot names; unchanged files are
+    not rewritten).
 
     Example: rpdstore export roboticPlatformDescriptors.db --robot Picasso --select Picasso
     """
+    if (out is None) == (per_robot is None):
+        raise fail("give either OUT or --per-robot DIR", 2)
+    if per_robot is not None and select is not None:
+        raise fail("--select does not go with --per-robot: each file selects its own robot", 2)
     with cli_errors(), store_of(ctx) as store:
-        written = store.export_file(out, fmt=fmt, robots=robot, select=select)
-        typer.echo(f"{out}: wrote {written}")
+        if per_robot is not None:
+            files = store.export_per_robot(per_robot, fmt=fmt, robots=robot)
+            written = sum(1 for f in files if f.written)
+            typer.echo(
+                f"{per_robot}: {len(files)} robot files, {written} written, "
+                f"{len(files) - written} unchanged"
+            )
+            return
+        assert out is not None
+        fmt_written = store.export_file(out, fmt=fmt, robots=robot, select=select)
+        typer.echo(f"{out}: wrote {fmt_written}")
