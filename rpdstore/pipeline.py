@@ -23,12 +23,14 @@ from rpdstore.db.load import (
     has_table,
     last_import_sha256,
     load_fleet,
+    load_opaque,
     opaque_owners,
     robot_ids,
     save_fleet,
     selected_name,
     without,
 )
+from rpdstore.diff import FleetDiff, diff_fleets
 from rpdstore.errors import ConflictError, InputError, NotFoundError, RpdstoreError
 from rpdstore.filenames import deployment_names, inside
 from rpdstore.importers.csimpledb.files import encode, read_fleet, scan_file
@@ -379,3 +381,24 @@ def _same_bytes(path: Path, data: bytes) -> bool:
         return path.read_bytes() == data
     except OSError:
         return False
+
+
+def preview_import(engine: Engine | None, path: str | os.PathLike[str]) -> FleetDiff:
+    """What importing ``path`` with ``on_conflict="replace"`` would change (nothing is written).
+
+    Side a is the store's current version of the file's robots and of its
+    verbatim tables; side b is the file.  The selection changes only where the
+    store has none.
+    """
+    _source, fleet = read_fleet(path)
+    if engine is None:  # no store yet: everything is new
+        return diff_fleets(Fleet(), fleet, "store", os.fspath(path))
+    names = [r.name for r in fleet.robots]
+    with read_connection(engine) as conn:
+        present = [n for n in names if n in robot_ids(conn, names)]
+        current = load_fleet(conn, present)
+        shared = load_opaque(conn, [o.name for o in fleet.opaque if o.robot is None])
+        store_selection = selected_name(conn)
+    before = Fleet(current.robots, store_selection, current.opaque + shared)
+    after = dataclasses.replace(fleet, selected=store_selection or fleet.selected)
+    return diff_fleets(before, after, "store", os.fspath(path))

@@ -10,11 +10,11 @@ from typing import Any
 
 from sqlalchemy import Engine
 
-from rpdstore import bulk, pipeline
+from rpdstore import bulk, diff, pipeline
 from rpdstore.db import engine as db_engine
 from rpdstore.db import migrate
-from rpdstore.db.load import robot_id, set_selection
-from rpdstore.model import Shape2D
+from rpdstore.db.load import load_fleet, robot_id, set_selection
+from rpdstore.model import Fleet, Shape2D
 from rpdstore.query import Queries
 
 PathOrUrl = str | os.PathLike[str] | None
@@ -122,6 +122,15 @@ class Store:
             force=force,
         )
 
+    def preview_import(self, path: str | os.PathLike[str]) -> diff.FleetDiff:
+        """What importing ``path`` (replacing its robots) would change; writes nothing.
+
+        A store that does not exist yet counts as empty (and is not created).
+        """
+        if not db_engine.store_exists(self.url):
+            return pipeline.preview_import(None, path)
+        return pipeline.preview_import(self.engine(), path)
+
     def import_paths(
         self,
         paths: Sequence[str | os.PathLike[str]],
@@ -144,6 +153,23 @@ class Store:
     def export_file(self, out: str | os.PathLike[str], **kwargs: Any) -> str:
         """Write the store (``robots=[...]``, ``select=``, ``fmt=``) as one legacy file."""
         return pipeline.export_file(self.engine(), out, **kwargs)
+
+    def diff(self, a: str, b: str) -> diff.FleetDiff:
+        """Compare two sides: legacy files, ``store``, ``store:ROBOT`` (``@ID`` later).
+
+        With a ``store:ROBOT`` side, both sides are narrowed to that robot.
+        """
+
+        def load(robots: list[str] | None) -> Fleet:
+            with db_engine.read_connection(self.engine()) as conn:
+                return load_fleet(conn, robots)
+
+        a_name, a_fleet = diff.resolve_side(a, load)
+        b_name, b_fleet = diff.resolve_side(b, load)
+        scoped = [s.split(":", 1)[1] for s in (a, b) if s.startswith("store:")]
+        if scoped:
+            a_fleet, b_fleet = diff.only(a_fleet, scoped), diff.only(b_fleet, scoped)
+        return diff.diff_fleets(a_fleet, b_fleet, a_name, b_name)
 
     def export_per_robot(
         self,

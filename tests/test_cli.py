@@ -424,7 +424,7 @@ def test_every_command_has_help_with_an_example() -> None:
     found = list(_commands(root))
     names = {" ".join(p) for p, _ in found}
     assert names == {
-        "import", "export", "robots", "selected", "select", "param", "settings", "aliases",
+        "import", "export", "diff", "robots", "selected", "select", "param", "settings", "aliases",
         "shape", "db", "db upgrade", "db current", "db check", "legacy", "legacy dump",
         "legacy sample",
     }  # fmt: skip

@@ -6,7 +6,7 @@ from typing import Annotated
 
 import typer
 
-from rpdstore.cli import db, legacy, services, transfer
+from rpdstore.cli import compare, db, legacy, services, transfer
 from rpdstore.cli._context import Options
 
 app = typer.Typer(
@@ -40,6 +40,7 @@ app.add_typer(db.app, name="db")
 app.add_typer(legacy.app, name="legacy")
 app.command("import")(transfer.import_)
 app.command("export")(transfer.export)
+app.command("diff")(compare.diff)
 for _cmd in (
     services.robots,
     services.selected,

@@ -7,9 +7,12 @@ from typing import Annotated
 
 import typer
 
+from rpdstore.bulk import expand
 from rpdstore.cli._context import store_of
 from rpdstore.cli._errors import cli_errors, fail
+from rpdstore.cli._output import emit_text
 from rpdstore.cli._progress import ImportReporter
+from rpdstore.errors import RpdstoreError
 from rpdstore.pipeline import ON_CONFLICT
 
 
@@ -35,6 +38,10 @@ def import_(
         bool, typer.Option("--force", help="Re-import files whose content is unchanged.")
     ] = False,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="Print nothing but errors.")] = False,
+    dry_run: Annotated[
+        bool,
+        typer.Option("--dry-run", help="Print what each file would change; write nothing."),
+    ] = False,
 ) -> None:
     """Import legacy RPD files and folders (recursively), each file in one transaction.
 
@@ -48,6 +55,9 @@ def import_(
     policy = "replace" if replace else on_conflict
     if policy not in ON_CONFLICT:
         raise fail(f"--on-conflict must be error, skip or replace, not {policy!r}", 2)
+    if dry_run:
+        _dry_run(ctx, paths, glob)
+        return
     with cli_errors(), store_of(ctx) as store:
         with ImportReporter(paths, glob, quiet=quiet) as reporter:
             result = store.import_paths(
@@ -61,6 +71,25 @@ def import_(
             reporter.summary(result)
     if result.failed:
         raise typer.Exit(1)
+
+
+def _dry_run(ctx: typer.Context, paths: list[Path], glob: str) -> None:
+    """``import --dry-run``: the diff of each file against the store; exit 3 if any differs."""
+    differs = failed = False
+    with cli_errors(), store_of(ctx) as store:
+        for path in expand(paths, glob):
+            try:
+                preview = store.preview_import(path)
+            except RpdstoreError as e:
+                typer.echo(f"error: {e}", err=True)
+                failed = True
+                continue
+            differs = differs or not preview.equal
+            emit_text("\n".join(preview.lines()))
+    if failed:
+        raise typer.Exit(1)
+    if differs:
+        raise typer.Exit(3)
 
 
 def export(

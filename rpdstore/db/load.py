@@ -401,6 +401,17 @@ def load_fleet(conn: Connection, robots: Sequence[str] | None = None) -> Fleet:
     return Fleet(fleet_robots, _selected_name(conn), opaque)
 
 
+def load_opaque(conn: Connection, names: Sequence[str]) -> tuple[OpaqueTable, ...]:
+    """The store's opaque tables bound to no robot among ``names``."""
+    out: list[OpaqueTable] = []
+    cols = (opaque_t.c.name, opaque_t.c.fields, opaque_t.c.records, opaque_t.c.encoding)
+    for chunk in _chunks(list(names)):
+        q = select(*cols).where(opaque_t.c.name.in_(chunk), opaque_t.c.robot_id.is_(None))
+        for name, fields, records, enc in conn.execute(q):
+            out.append(OpaqueTable(name, tuple(fields), tuple(tuple(r) for r in records), enc))
+    return tuple(out)
+
+
 def _listing(names: Iterable[str], limit: int = 10) -> str:
     items = list(names)
     if not items:

@@ -1,0 +1,34 @@
+"""``rpdstore diff``: what differs between legacy files and the store."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+import typer
+
+from rpdstore.cli._context import store_of
+from rpdstore.cli._errors import cli_errors
+from rpdstore.cli._output import JsonFlag, emit_json, emit_text
+
+
+def diff(
+    ctx: typer.Context,
+    a: Annotated[str, typer.Argument(help="A legacy file, store, store:ROBOT or @CHANGESET.")],
+    b: Annotated[str, typer.Argument(help="The other side, the same kinds.")],
+    json: JsonFlag = False,
+) -> None:
+    """Show what changes from A to B, robot by robot; exit 0 if equal, 3 if not.
+
+    Parameters and settings tables added, removed and changed (settings text as a
+    unified diff), verbatim tables, and the selection.
+
+    Example: rpdstore diff store roboticPlatformDescriptors.db
+    """
+    with cli_errors(), store_of(ctx) as store:
+        result = store.diff(a, b)
+        if json:
+            emit_json(result.to_json())
+        else:
+            emit_text("\n".join(result.lines()))
+    if not result.equal:
+        raise typer.Exit(3)
