@@ -7,8 +7,10 @@
 
 from rpdstore.errors import (
     ConflictError,
+    ExportError,
     InputError,
     NotFoundError,
+    OutputError,
     RpdstoreError,
     ShapeError,
     StoreError,
@@ -19,8 +21,10 @@ from rpdstore.store import Store, open_store
 
 __all__ = [
     "ConflictError",
+    "ExportError",
     "InputError",
     "NotFoundError",
+    "OutputError",
     "RpdstoreError",
     "Shape2D",
     "ShapeError",

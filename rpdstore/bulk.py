@@ -49,7 +49,7 @@ class BulkResult:
 
 
 def expand(paths: Sequence[str | os.PathLike[str]], pattern: str = "*") -> Iterator[Path]:
-    """Files named directly, then the files below each folder matching ``pattern``.
+    """The paths in the order given, each folder replaced by its files matching ``pattern``.
 
     Folders are walked recursively in sorted order; hidden files and folders
     (a leading '.') are passed over.  A path that does not exist is yielded as is

@@ -75,5 +75,13 @@ class ConflictError(RpdstoreError):
     """An import would overwrite something already in the store."""
 
 
+class ExportError(RpdstoreError):
+    """The store's content cannot be written as asked."""
+
+
+class OutputError(RpdstoreError):
+    """An output file that cannot be written."""
+
+
 class ShapeError(RpdstoreError):
     """A ``shape_2D`` parameter that is not a 2xN matrix."""

@@ -14,8 +14,9 @@ from typing import Literal
 from sqlalchemy import Connection, Engine
 
 from rpdstore.atomic import atomic_write
-from rpdstore.db.engine import read_connection, write_transaction
+from rpdstore.db.engine import read_connection, sqlite_path, write_transaction
 from rpdstore.db.load import (
+    Conflicts,
     SaveResult,
     Source,
     delete_opaque,
@@ -31,7 +32,7 @@ from rpdstore.db.load import (
     without,
 )
 from rpdstore.diff import FleetDiff, diff_fleets
-from rpdstore.errors import ConflictError, InputError, NotFoundError, RpdstoreError
+from rpdstore.errors import ConflictError, ExportError, InputError, NotFoundError
 from rpdstore.filenames import deployment_names, inside
 from rpdstore.importers.csimpledb.files import encode, read_fleet, scan_file
 from rpdstore.importers.csimpledb.mapping import (
@@ -63,10 +64,6 @@ def gc_paused() -> Iterator[None]:
     finally:
         if was:
             gc.enable()
-
-
-class ExportError(RpdstoreError):
-    """The store's content cannot be written as asked."""
 
 
 OnConflict = Literal["error", "skip", "replace"]
@@ -153,6 +150,7 @@ def import_file(
             if conflicts and on_conflict == "skip":
                 skipped = tuple(conflicts.robots)
                 fleet = without(fleet, conflicts)
+                conflicts = Conflicts({}, {})  # what clashed is no longer in the fleet
                 if not fleet.robots and not fleet.opaque:
                     return ImportSummary(
                         os.fspath(path),
@@ -167,7 +165,9 @@ def import_file(
                     )
             replace = on_conflict == "replace"
             _refuse_duplicate_names(conn, fleet, replace=replace, path=os.fspath(path))
-            result: SaveResult = save_fleet(conn, fleet, source=source, replace=replace)
+            result: SaveResult = save_fleet(
+                conn, fleet, source=source, replace=replace, conflicts=conflicts
+            )
     return ImportSummary(
         path=os.fspath(path),
         format=source.format,
@@ -306,6 +306,7 @@ def export_file(
 ) -> Format:
     """Write the legacy file atomically (a failed export leaves no half file)."""
     chosen = format_for(out, fmt)
+    _refuse_store_path(engine, Path(out))
     try:
         with gc_paused():
             data = export_bytes(engine, chosen, robots=robots, select=select)
@@ -361,6 +362,7 @@ def export_per_robot(
         out = []
         for r in fleet.robots:
             path = inside(target, names[r.name])
+            _refuse_store_path(engine, path)
             one = Fleet((r,), r.name, tuple(bound.get(r.name, ())))
             try:
                 data = encode(fleet_to_document(one), chosen)
@@ -372,6 +374,17 @@ def export_per_robot(
             atomic_write(path, data)
             out.append(DeployedFile(r.name, path, True))
     return out
+
+
+def _refuse_store_path(engine: Engine, out: Path) -> None:
+    """An export must never overwrite the store it reads (or its WAL files)."""
+    store = sqlite_path(engine.url.render_as_string(hide_password=False))
+    if store is None:
+        return
+    target = out.resolve()
+    for part in ("", "-wal", "-shm", "-journal"):
+        if target == Path(f"{store.resolve()}{part}"):
+            raise ExportError(f"{out}: is the store itself; export to another file")
 
 
 def _same_bytes(path: Path, data: bytes) -> bool:

@@ -18,6 +18,7 @@ from sqlalchemy import Dialect, Select, Table, bindparam, func, select
 from sqlalchemy.engine import Engine
 
 from rpdstore.db import schema
+from rpdstore.db.engine import ascii_lower, text_codec
 from rpdstore.errors import NotFoundError, ShapeError
 from rpdstore.model import Shape2D
 
@@ -31,9 +32,14 @@ ROBOT_NAME = "robot_name"
 NUM_ALIAS = ":num_alias"
 SHAPE_PARAM = "shape_2D"
 
-_selected = select(robot_t.c.name).join(selection_t, selection_t.c.robot_id == robot_t.c.id)
 _robot_id = select(robot_t.c.id).where(robot_t.c.name == bindparam("robot"))
 _selected_id = select(selection_t.c.robot_id)
+# The selected robot as a one-row subquery rather than a join: whatever the
+# planner knows of the tables (PostgreSQL right after a bulk import has no
+# statistics and hash-joined all 20,000 robots: 2.4 ms instead of 0.2 ms), it
+# is one primary-key or index lookup.
+_selected_robot = _selected_id.scalar_subquery()
+_selected = select(robot_t.c.name).where(robot_t.c.id == _selected_robot)
 
 
 def _for_robot(stmt: Select[Any], robot_col: Any, named: bool) -> Select[Any]:
@@ -41,7 +47,7 @@ def _for_robot(stmt: Select[Any], robot_col: Any, named: bool) -> Select[Any]:
         return stmt.join(robot_t, robot_t.c.id == robot_col).where(
             robot_t.c.name == bindparam("robot")
         )
-    return stmt.join(selection_t, selection_t.c.robot_id == robot_col)
+    return stmt.where(robot_col == _selected_robot)
 
 
 def _settings(named: bool) -> Select[Any]:
@@ -53,11 +59,11 @@ def _settings(named: bool) -> Select[Any]:
 
 def _param(named: bool) -> Select[Any]:
     # MRPT's query() returns the first record whose name matches ASCII
-    # case-insensitively (SQLite's lower() is ASCII-only, like strcasecmp); the
+    # case-insensitively (strcasecmp; ascii_lower on every backend); the
     # (robot_id, name) index narrows the scan to the robot's few parameters.
     stmt = (
         select(param_t.c.value)
-        .where(func.lower(param_t.c.name) == func.lower(bindparam("name")))
+        .where(ascii_lower(param_t.c.name) == ascii_lower(bindparam("name")))
         .order_by(param_t.c.position)
         .limit(1)
     )
@@ -74,9 +80,14 @@ def _alias_count(named: bool) -> Select[Any]:
 
 
 class _Prepared:
-    """A statement compiled once for a dialect, run on a DBAPI connection."""
+    """A statement compiled once for a dialect, run on a DBAPI connection.
+
+    The driver sees no SQLAlchemy types, so text goes through the dialect's
+    text codec here (the NUL escape on PostgreSQL) in both directions.
+    """
 
     def __init__(self, dialect: Dialect, stmt: Select[Any]) -> None:
+        self.codec = text_codec(dialect)
         compiled = stmt.compile(dialect=dialect, compile_kwargs={"render_postcompile": True})
         self.sql = str(compiled)
         self.order: Sequence[str] | None = compiled.positiontup if dialect.positional else None
@@ -85,6 +96,9 @@ class _Prepared:
 
     def first(self, raw: Any, **params: Any) -> Any:
         values = {**self.fixed, **params}
+        if self.codec is not None:
+            to_db = self.codec[0]
+            values = {k: to_db(v) if isinstance(v, str) else v for k, v in values.items()}
         args: Any = tuple(values[k] for k in self.order) if self.order is not None else values
         cur = raw.cursor()
         try:
@@ -92,7 +106,12 @@ class _Prepared:
             row = cur.fetchone()
         finally:
             cur.close()
-        return row[0] if row is not None else None
+        if row is None:
+            return None
+        value = row[0]
+        if self.codec is not None and isinstance(value, str):
+            return self.codec[1](value)
+        return value
 
 
 class Queries:
@@ -120,9 +139,11 @@ class Queries:
                     .compile(dialect=self.engine.dialect)
                 )
             )
-            return [r[0] for r in cur.fetchall()]
+            names = [r[0] for r in cur.fetchall()]
         finally:
             cur.close()
+        codec = text_codec(self.engine.dialect)
+        return names if codec is None else [codec[1](n) for n in names]
 
     def robot_name(self) -> str:
         """The selected robot (RPD_Server's getRobotName)."""
@@ -147,7 +168,7 @@ class Queries:
         """The ``config`` text of ``<robot>:<module>:<alias>``; a blank alias means ``"0"``."""
         alias = alias if alias.strip() else "0"
         value = self._settings[robot is not None].first(
-            self.raw, module=module, alias=alias, **({"robot": robot} if robot else {})
+            self.raw, module=module, alias=alias, **({"robot": robot} if robot is not None else {})
         )
         if value is not None:
             return str(value)
@@ -167,7 +188,7 @@ class Queries:
     def alias_count(self, module: str, robot: str | None = None) -> int:
         """How many settings tables ``module`` has (``<module>:num_alias``)."""
         n = self._alias_count[robot is not None].first(
-            self.raw, module=module, **({"robot": robot} if robot else {})
+            self.raw, module=module, **({"robot": robot} if robot is not None else {})
         )
         if n:
             return int(n)
@@ -195,7 +216,7 @@ class Queries:
         if name.endswith(NUM_ALIAS) and len(name) > len(NUM_ALIAS):
             return str(self.alias_count(name[: -len(NUM_ALIAS)], robot))
         value = self._param[robot is not None].first(
-            self.raw, name=name, **({"robot": robot} if robot else {})
+            self.raw, name=name, **({"robot": robot} if robot is not None else {})
         )
         if value is not None:
             return str(value)
@@ -224,9 +245,10 @@ class Queries:
             .join(robot_t, robot_t.c.id == settings_t.c.robot_id)
             .where(robot_t.c.name == robot)
             .distinct()
-            .order_by(settings_t.c.module)
         )
-        return [r[0] for r in self._rows(stmt)]
+        # Sorted here, not by ORDER BY: PostgreSQL would sort by its collation,
+        # SQLite by bytes.
+        return sorted(r[0] for r in self._rows(stmt))
 
     def _aliases(self, robot: str, module: str) -> list[str]:
         stmt = (
@@ -247,7 +269,8 @@ class Queries:
 
 
 def _alias_key(alias: str) -> tuple[int, int, str]:
-    return (0, int(alias), "") if alias.isdigit() else (1, 0, alias)
+    # isdigit() alone accepts "²", which int() refuses.
+    return (0, int(alias), "") if alias.isascii() and alias.isdigit() else (1, 0, alias)
 
 
 def _listing(names: Sequence[str], limit: int = 10) -> str:

@@ -4,9 +4,8 @@ from __future__ import annotations
 
 import contextlib
 import os
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from types import TracebackType
-from typing import Any
 
 from sqlalchemy import Engine
 
@@ -115,12 +114,37 @@ class Store:
         force: bool = False,
     ) -> pipeline.ImportSummary:
         """Import one legacy file in one transaction (``replace=True``: on_conflict "replace")."""
-        return pipeline.import_file(
-            self.engine(write=True),
-            path,
-            on_conflict="replace" if replace else on_conflict,
-            force=force,
-        )
+        with self._removed_if_new_and_failing():
+            return pipeline.import_file(
+                self.engine(write=True),
+                path,
+                on_conflict="replace" if replace else on_conflict,
+                force=force,
+            )
+
+    @contextlib.contextmanager
+    def _removed_if_new_and_failing(self) -> Iterator[None]:
+        """Remove a SQLite store that this call created, if the call fails.
+
+        A failed import must leave things as they were, and "as they were" for a
+        store that did not exist is no file at all.
+        """
+        path = db_engine.sqlite_path(self.url)
+        fresh = path is not None and not path.exists()
+        try:
+            yield
+        except BaseException:
+            if fresh:
+                self._remove_store()
+            raise
+
+    def _remove_store(self) -> None:
+        self.close()
+        path = db_engine.sqlite_path(self.url)
+        if path is not None:
+            for suffix in ("", "-wal", "-shm", "-journal"):
+                with contextlib.suppress(FileNotFoundError):
+                    os.unlink(f"{path}{suffix}")
 
     def preview_import(self, path: str | os.PathLike[str]) -> diff.FleetDiff:
         """What importing ``path`` (replacing its robots) would change; writes nothing.
@@ -140,19 +164,37 @@ class Store:
         force: bool = False,
         progress: bulk.Progress | None = None,
     ) -> bulk.BulkResult:
-        """Import files and folders (recursively), each file in its own transaction."""
-        return bulk.import_paths(
-            self.engine(write=True),
-            paths,
-            pattern=pattern,
-            on_conflict=on_conflict,
-            force=force,
-            progress=progress,
-        )
+        """Import files and folders (recursively), each file in its own transaction.
 
-    def export_file(self, out: str | os.PathLike[str], **kwargs: Any) -> str:
-        """Write the store (``robots=[...]``, ``select=``, ``fmt=``) as one legacy file."""
-        return pipeline.export_file(self.engine(), out, **kwargs)
+        A store that this call creates is removed again if no file was imported.
+        """
+        path = db_engine.sqlite_path(self.url)
+        fresh = path is not None and not path.exists()
+        with self._removed_if_new_and_failing():
+            result = bulk.import_paths(
+                self.engine(write=True),
+                paths,
+                pattern=pattern,
+                on_conflict=on_conflict,
+                force=force,
+                progress=progress,
+            )
+        if fresh and not any(
+            isinstance(r, pipeline.ImportSummary) and r.status == "imported" for r in result.results
+        ):
+            self._remove_store()
+        return result
+
+    def export_file(
+        self,
+        out: str | os.PathLike[str],
+        *,
+        fmt: str | None = None,
+        robots: list[str] | None = None,
+        select: str | None = None,
+    ) -> str:
+        """Write the store (or ``robots``) as one legacy file; see ``pipeline.export_file``."""
+        return pipeline.export_file(self.engine(), out, fmt=fmt, robots=robots, select=select)
 
     def diff(self, a: str, b: str) -> diff.FleetDiff:
         """Compare two sides: legacy files, ``store``, ``store:ROBOT`` (``@ID`` later).

@@ -10,19 +10,20 @@ from __future__ import annotations
 import json
 import os
 import shutil
-import sqlite3
 import subprocess
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
 import pytest
+import sqlalchemy as sa
 import typer
 import typer.main
 from typer.testing import CliRunner, Result
 
 from rpdstore.cli import app
 from rpdstore.db import migrate
+from rpdstore.db.engine import resolve_url
 from rpdstore.importers.csimpledb.document import LegacyDocument, LegacyTable
 from rpdstore.importers.csimpledb.files import read_legacy
 from rpdstore.importers.csimpledb.writer import write_xml
@@ -36,6 +37,8 @@ HEAD = migrate.head_revision()
 # Typer >= 0.26 vendors Click (typer._click; no click package here): its CliRunner
 # always keeps stderr apart from stdout (result.stdout / result.stderr, no mix_stderr).
 RUNNER = CliRunner()
+#: conftest's ``new_store`` fixture: a fresh store location from a short name.
+NewStore = Callable[[str], str]
 
 PICASSO_SHAPE = "[ -0.30 -0.30 0.30 0.30; -0.20 0.20 0.20 -0.20 ]"
 GPS = "// This is a configuration block for HAD_GPS\n[gps]\nCOM_port = COM1\nbaud_rate = 9600"
@@ -86,28 +89,27 @@ def rpd_file(path: Path, robots: list[str], selected: str | None = None) -> Path
 
 
 @pytest.fixture
-def db(tmp_path: Path) -> Path:
-    """A store with seed_example.db imported through the CLI."""
-    path = tmp_path / "store.sqlite"
-    out = ok(invoke("--db", path, "import", SEED))
+def db(store_url: str) -> str:
+    """A store with seed_example.db imported through the CLI, on each backend."""
+    out = ok(invoke("--db", store_url, "import", SEED))
     assert out == f"{SEED}: imported xml: 4 robots, 9 tables, 0 warnings\n"
-    return path
+    return store_url
 
 
-def stamped(path: Path, revision: str) -> Path:
-    conn = sqlite3.connect(path)
+def stamped(path: str, revision: str) -> str:
+    engine = sa.create_engine(resolve_url(path))
     try:
-        conn.execute("UPDATE alembic_version SET version_num = ?", (revision,))
-        conn.commit()
+        with engine.begin() as conn:
+            conn.execute(sa.text("UPDATE alembic_version SET version_num = :v"), {"v": revision})
     finally:
-        conn.close()
+        engine.dispose()
     return path
 
 
 # -- the services --------------------------------------------------------------------------
 
 
-def test_services_as_text(db: Path) -> None:
+def test_services_as_text(db: str) -> None:
     listing = ok(invoke("--db", db, "robots"))
     for name in ("SENA", "Sancho", "Picasso", "SimRobot"):
         assert name in listing
@@ -131,7 +133,7 @@ def test_services_as_text(db: Path) -> None:
     assert ok(invoke("--db", db, "settings", "HAD_SONAR", "1")) == SONAR_1 + "\n"
 
 
-def test_json_shapes(db: Path) -> None:
+def test_json_shapes(db: str) -> None:
     def js(*args: str) -> Any:
         return json.loads(ok(invoke("--db", db, *args, "--json")))
 
@@ -178,7 +180,7 @@ def test_json_shapes(db: Path) -> None:
     }
 
 
-def test_user_errors_are_one_line_exit_1(db: Path, tmp_path: Path) -> None:
+def test_user_errors_are_one_line_exit_1(db: str, tmp_path: Path) -> None:
     copy = tmp_path / "seed_copy.db"
     shutil.copy(SEED, copy)
     cases: list[tuple[list[str], list[str]]] = [
@@ -204,8 +206,8 @@ def test_user_errors_are_one_line_exit_1(db: Path, tmp_path: Path) -> None:
     assert ok(invoke("--db", db, "selected")) == "Picasso\n"
 
 
-def test_no_selection_is_a_user_error(tmp_path: Path) -> None:
-    db = tmp_path / "s.sqlite"
+def test_no_selection_is_a_user_error(tmp_path: Path, store_url: str) -> None:
+    db = store_url
     ok(invoke("--db", db, "import", rpd_file(tmp_path / "ab.db", ["A", "B"])))
     line = one_error(invoke("--db", db, "selected"))
     assert "no robot is selected" in line and "'A'" in line
@@ -215,7 +217,7 @@ def test_no_selection_is_a_user_error(tmp_path: Path) -> None:
     assert "A" in listing and "*" not in listing
 
 
-def test_usage_errors_exit_2(db: Path) -> None:
+def test_usage_errors_exit_2(db: str) -> None:
     for args in (
         ["bogus"],
         ["param"],  # missing argument
@@ -233,13 +235,15 @@ def test_usage_errors_exit_2(db: Path) -> None:
 # -- where the store is ------------------------------------------------------------------
 
 
-def test_db_option_env_and_default(tmp_path: Path) -> None:
-    by_option, by_env = tmp_path / "a.sqlite", tmp_path / "b.sqlite"
+def test_db_option_env_and_default(tmp_path: Path, backend: str, new_store: NewStore) -> None:
+    by_option, by_env = new_store("a"), new_store("b")
     ok(invoke("--db", by_option, "import", rpd_file(tmp_path / "a.db", ["A"], "A")))
     ok(invoke("import", rpd_file(tmp_path / "b.db", ["B"], "B"), env={"RPDSTORE_DB": str(by_env)}))
     ok(invoke("import", rpd_file(tmp_path / "c.db", ["C"], "C")))  # cwd is tmp_path
-    default = tmp_path / "rpdstore.sqlite"
-    assert by_option.is_file() and by_env.is_file() and default.is_file()
+    default = tmp_path / "rpdstore.sqlite"  # the default store is always SQLite
+    if backend == "sqlite":
+        assert Path(by_option).is_file() and Path(by_env).is_file()
+    assert default.is_file()
     assert ok(invoke("--db", by_option, "selected")) == "A\n"
     assert ok(invoke("selected", env={"RPDSTORE_DB": str(by_env)})) == "B\n"
     assert ok(invoke("selected")) == "C\n"
@@ -248,6 +252,8 @@ def test_db_option_env_and_default(tmp_path: Path) -> None:
 
 
 def test_reading_a_missing_store_creates_nothing(tmp_path: Path) -> None:
+    # SQLite only: a SQLite store is a file, which a read must not create.  A
+    # PostgreSQL store is a database (or schema) that is always "there".
     missing = tmp_path / "missing.sqlite"
     for args in (["robots"], ["selected"], ["param", "x"], ["db", "current"], ["db", "check"]):
         line = one_error(invoke("--db", missing, *args))
@@ -260,8 +266,8 @@ def test_reading_a_missing_store_creates_nothing(tmp_path: Path) -> None:
 # -- db upgrade | current | check ---------------------------------------------------------
 
 
-def test_db_commands_on_a_fresh_store(tmp_path: Path) -> None:
-    db = tmp_path / "fresh.sqlite"
+def test_db_commands_on_a_fresh_store(tmp_path: Path, store_url: str) -> None:
+    db = store_url
     assert ok(invoke("--db", db, "db", "upgrade")) == f"{db}: upgraded from empty to {HEAD}\n"
     assert ok(invoke("--db", db, "db", "upgrade")) == f"{db}: already at {HEAD} (head)\n"
     assert ok(invoke("--db", db, "db", "current")) == f"{db}: {HEAD} (head)\n"
@@ -271,7 +277,7 @@ def test_db_commands_on_a_fresh_store(tmp_path: Path) -> None:
     assert "does not exist" in line
 
 
-def test_db_commands_on_a_store_behind_head(db: Path) -> None:
+def test_db_commands_on_a_store_behind_head(db: str) -> None:
     stamped(db, "0000")
     assert ok(invoke("--db", db, "db", "current")) == f"{db}: 0000 (behind head {HEAD})\n"
     line = one_error(invoke("--db", db, "db", "check"), code=3)
@@ -280,10 +286,10 @@ def test_db_commands_on_a_store_behind_head(db: Path) -> None:
         assert "run 'rpdstore db upgrade'" in one_error(invoke("--db", db, *args))
 
 
-def test_db_upgrade_brings_an_empty_revision_store_to_head(tmp_path: Path) -> None:
-    db = tmp_path / "old.sqlite"
+def test_db_upgrade_brings_an_empty_revision_store_to_head(tmp_path: Path, store_url: str) -> None:
+    db = store_url
     ok(invoke("--db", db, "db", "upgrade"))
-    engine = migrate.open_engine(str(db))
+    engine = migrate.open_engine(db)
     try:
         migrate.downgrade(engine, "base")  # a store no migration has run on yet
     finally:
@@ -297,7 +303,7 @@ def test_db_upgrade_brings_an_empty_revision_store_to_head(tmp_path: Path) -> No
     assert ok(invoke("--db", db, "selected")) == "Picasso\n"
 
 
-def test_db_upgrade_of_an_unknown_revision_is_one_line_error(db: Path) -> None:
+def test_db_upgrade_of_an_unknown_revision_is_one_line_error(db: str) -> None:
     # A store stamped with a revision this code does not have (made by hand here;
     # in the field: a store written by a newer rpdstore) cannot be upgraded; the
     # user must get one line saying so, not Alembic's traceback.
@@ -310,8 +316,8 @@ def test_db_upgrade_of_an_unknown_revision_is_one_line_error(db: Path) -> None:
 # -- import and export --------------------------------------------------------------------
 
 
-def test_import_several_files_one_failing(tmp_path: Path) -> None:
-    db = tmp_path / "s.sqlite"
+def test_import_several_files_one_failing(tmp_path: Path, store_url: str) -> None:
+    db = store_url
     bad = LEGACY / "quirks" / "raw_ampersand.db"
     a = rpd_file(tmp_path / "a.db", ["A"], "A")
     b = rpd_file(tmp_path / "b.db", ["B"])
@@ -336,7 +342,7 @@ def _cells(line: str) -> list[str]:
     return [c.strip() for c in line.strip().strip("│┃").split("│") if "━" not in c and "─" not in c]
 
 
-def test_import_replace(db: Path, tmp_path: Path) -> None:
+def test_import_replace(db: str, tmp_path: Path) -> None:
     new = rpd_file(tmp_path / "picasso.db", ["Picasso"])
     line = one_error(invoke("--db", db, "import", new))
     assert "'Picasso'" in line and "--on-conflict replace" in line
@@ -353,8 +359,8 @@ def test_import_replace(db: Path, tmp_path: Path) -> None:
     one_error(invoke("--db", db, "settings", "HAD_GPS"))  # replaced whole
 
 
-def test_import_reports_warnings_on_stderr(tmp_path: Path) -> None:
-    db = tmp_path / "s.sqlite"
+def test_import_reports_warnings_on_stderr(tmp_path: Path, store_url: str) -> None:
+    db = store_url
     result = invoke("--db", db, "import", LEGACY / "extra_tables.db")
     ok(result)
     assert "kept verbatim" in result.stdout
@@ -362,7 +368,7 @@ def test_import_reports_warnings_on_stderr(tmp_path: Path) -> None:
     assert warnings and all(w.startswith("warning: ") for w in warnings)
 
 
-def test_export_formats_robots_and_select(db: Path, tmp_path: Path) -> None:
+def test_export_formats_robots_and_select(db: str, tmp_path: Path) -> None:
     for name, fmt in (("out.db", "xml"), ("out.bin", "binary"), ("out.bin.gz", "gzip")):
         out = tmp_path / name
         assert ok(invoke("--db", db, "export", out)) == f"{out}: wrote {fmt}\n"
@@ -397,13 +403,13 @@ def test_legacy_dump_of_a_missing_file_or_a_folder(tmp_path: Path) -> None:
     assert "is a directory" in one_error(invoke("legacy", "dump", tmp_path))
 
 
-def test_legacy_dump_and_sample(tmp_path: Path) -> None:
+def test_legacy_dump_and_sample(tmp_path: Path, store_url: str) -> None:
     assert ok(invoke("legacy", "dump", SEED)) == (LEGACY / "seed_example.json").read_text("utf-8")
     sample = Path(ok(invoke("legacy", "sample")).strip())
     assert sample.is_file()
-    ok(invoke("--db", tmp_path / "s.sqlite", "import", sample))
-    assert ok(invoke("--db", tmp_path / "s.sqlite", "selected")) == "Picasso\n"
-    assert len(json.loads(ok(invoke("--db", tmp_path / "s.sqlite", "robots", "--json")))) == 4
+    ok(invoke("--db", store_url, "import", sample))
+    assert ok(invoke("--db", store_url, "selected")) == "Picasso\n"
+    assert len(json.loads(ok(invoke("--db", store_url, "robots", "--json")))) == 4
 
 
 # -- help ------------------------------------------------------------------------------------
@@ -425,7 +431,7 @@ def test_every_command_has_help_with_an_example() -> None:
     names = {" ".join(p) for p, _ in found}
     assert names == {
         "import", "export", "diff", "robots", "selected", "select", "param", "settings", "aliases",
-        "shape", "db", "db upgrade", "db current", "db check", "legacy", "legacy dump",
+        "shape", "db", "db upgrade", "db current", "db check", "db copy", "legacy", "legacy dump",
         "legacy sample",
     }  # fmt: skip
     assert "Usage" in ok(invoke("--help"))
@@ -458,9 +464,9 @@ def run(
     )
 
 
-def test_real_process_exit_codes(tmp_path: Path) -> None:
-    db = tmp_path / "s.sqlite"
-    done = run("import", SEED, cwd=tmp_path, env={"RPDSTORE_DB": str(db)})
+def test_real_process_exit_codes(tmp_path: Path, store_url: str) -> None:
+    db = store_url
+    done = run("import", SEED, cwd=tmp_path, env={"RPDSTORE_DB": db})
     assert done.returncode == 0 and done.stderr == ""
     assert "imported xml: 4 robots" in done.stdout
 

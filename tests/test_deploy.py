@@ -7,6 +7,7 @@ import os
 import random
 import shutil
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -101,9 +102,11 @@ def test_plain_names_are_kept() -> None:
 # -- export --per-robot -----------------------------------------------------------------
 
 
-def test_each_file_holds_and_selects_its_own_robot(tmp_path: Path) -> None:
+def test_each_file_holds_and_selects_its_own_robot(
+    tmp_path: Path, store_url: str, new_store: Callable[[str], str]
+) -> None:
     out = tmp_path / "deploy"
-    with rpdstore.open_store(tmp_path / "s.sqlite") as store:
+    with rpdstore.open_store(store_url) as store:
         store.import_file(SEED)
         store.import_file(EXTRA, on_conflict="skip")
         files = store.export_per_robot(out)
@@ -118,13 +121,15 @@ def test_each_file_holds_and_selects_its_own_robot(tmp_path: Path) -> None:
         assert doc["selected_RPD"]["records"] == [[f.robot]]
         own = {t: v for t, v in everything.items() if t.startswith(f.robot + ":")}
         assert {t: v for t, v in doc.items() if t not in ("RPD_list", "selected_RPD")} == own
-        with rpdstore.open_store(tmp_path / f"{f.robot}.sqlite") as one:
+        with rpdstore.open_store(new_store(f.robot)) as one:
             one.import_file(f.path)
             assert one.robot_name() == f.robot
 
 
-def test_robot_bound_opaque_tables_travel_unbound_ones_do_not(tmp_path: Path) -> None:
-    with rpdstore.open_store(tmp_path / "s.sqlite") as store:
+def test_robot_bound_opaque_tables_travel_unbound_ones_do_not(
+    tmp_path: Path, store_url: str
+) -> None:
+    with rpdstore.open_store(store_url) as store:
         store.import_file(EXTRA)
         files = {f.robot: f.path for f in store.export_per_robot(tmp_path / "d")}
     tables = json.loads(read_legacy(files["Picasso"]).document.to_json())
@@ -132,10 +137,10 @@ def test_robot_bound_opaque_tables_travel_unbound_ones_do_not(tmp_path: Path) ->
     assert "calibration_offsets" not in tables  # bound to no robot: not deployed
 
 
-def test_unchanged_files_are_not_rewritten(tmp_path: Path) -> None:
+def test_unchanged_files_are_not_rewritten(tmp_path: Path, store_url: str) -> None:
     out = tmp_path / "d"
     src = rpd(tmp_path / "f.db", ["A", "B", "C"])
-    with rpdstore.open_store(tmp_path / "s.sqlite") as store:
+    with rpdstore.open_store(store_url) as store:
         store.import_file(src)
         assert all(f.written for f in store.export_per_robot(out, fmt="gzip"))
         stamps = {p.name: p.stat().st_mtime_ns for p in out.iterdir()}
@@ -149,25 +154,25 @@ def test_unchanged_files_are_not_rewritten(tmp_path: Path) -> None:
     assert not list(out.glob(".*"))  # no temporary files left
 
 
-def test_hostile_robot_names_cannot_escape(tmp_path: Path) -> None:
+def test_hostile_robot_names_cannot_escape(tmp_path: Path, store_url: str) -> None:
     out = tmp_path / "d"
     out.mkdir()
     evil = ["../escape", "a/b", "CON", ".hidden"]
-    with rpdstore.open_store(tmp_path / "s.sqlite") as store:
+    with rpdstore.open_store(store_url) as store:
         store.import_file(rpd(tmp_path / "f.db", evil))
         files = store.export_per_robot(out)
     assert {f.robot for f in files} == set(evil)
     assert all(f.path.parent == out.resolve() for f in files)
-    outside = [n for n in os.listdir(tmp_path) if not n.startswith("s.sqlite")]
+    outside = [n for n in os.listdir(tmp_path) if not n.startswith("store.sqlite")]
     assert sorted(outside) == ["d", "f.db"]
     for f in files:
         doc = read_legacy(f.path).document
         assert [r[0] for r in (doc.table("RPD_list") or doc.tables[0]).records] == [f.robot]
 
 
-def test_cli_per_robot(tmp_path: Path) -> None:
+def test_cli_per_robot(tmp_path: Path, store_url: str) -> None:
     runner = CliRunner()
-    db = str(tmp_path / "s.sqlite")
+    db = store_url
     assert runner.invoke(app, ["--db", db, "import", str(SEED)]).exit_code == 0
     out = tmp_path / "deploy"
     first = runner.invoke(app, ["--db", db, "export", "--per-robot", str(out), "-f", "binary"])

@@ -1,4 +1,9 @@
-"""Engine behaviour on real SQLite files: URLs, real transactions, locking."""
+"""Engine behaviour: URLs, real transactions, locking.
+
+Tests taking ``store_url`` run on every backend of ``tests/conftest.py``; the rest
+are about SQLite itself (file paths, pragmas, WAL, SQLite's own locks and
+foreign-key switch) and run on SQLite files only.
+"""
 
 from __future__ import annotations
 
@@ -9,10 +14,11 @@ import time
 from pathlib import Path
 
 import pytest
-from sqlalchemy import inspect, text
+from sqlalchemy import create_engine, inspect, text
 from sqlalchemy.exc import IntegrityError
 
 from rpdstore.db.engine import (
+    display_name,
     make_engine,
     migration_transaction,
     read_connection,
@@ -72,8 +78,8 @@ def test_sqlite_path_and_store_exists(tmp_path: Path) -> None:
 # -- transactions -------------------------------------------------------------------------------
 
 
-def test_ddl_rolls_back(tmp_path: Path) -> None:
-    engine = make_engine(sqlite_url(tmp_path / "s.db"), create=True)
+def test_ddl_rolls_back(store_url: str) -> None:
+    engine = make_engine(resolve_url(store_url), create=True)
     with pytest.raises(RuntimeError, match="boom"), write_transaction(engine) as conn:
         conn.exec_driver_sql("CREATE TABLE t (x INTEGER)")
         conn.exec_driver_sql("INSERT INTO t VALUES (1)")
@@ -83,14 +89,16 @@ def test_ddl_rolls_back(tmp_path: Path) -> None:
     engine.dispose()
 
 
-def test_write_transaction_commits(tmp_path: Path) -> None:
-    engine = make_engine(sqlite_url(tmp_path / "s.db"), create=True)
+def test_write_transaction_commits(store_url: str) -> None:
+    engine = make_engine(resolve_url(store_url), create=True)
     with write_transaction(engine) as conn:
         conn.exec_driver_sql("CREATE TABLE t (x INTEGER)")
         conn.exec_driver_sql("INSERT INTO t VALUES (1)")
     engine.dispose()
-    with sqlite3.connect(tmp_path / "s.db") as raw:
-        assert raw.execute("SELECT x FROM t").fetchall() == [(1,)]
+    plain = create_engine(resolve_url(store_url))  # not ours: no hooks
+    with plain.connect() as raw:
+        assert raw.exec_driver_sql("SELECT x FROM t").all() == [(1,)]
+    plain.dispose()
 
 
 def test_connection_pragmas(tmp_path: Path) -> None:
@@ -133,8 +141,8 @@ for _ in range(200):
 """
 
 
-def test_two_processes_lose_no_update(tmp_path: Path) -> None:
-    url = sqlite_url(tmp_path / "s.db")
+def test_two_processes_lose_no_update(tmp_path: Path, store_url: str) -> None:
+    url = resolve_url(store_url)
     engine = make_engine(url, create=True)
     with write_transaction(engine) as conn:
         conn.exec_driver_sql("CREATE TABLE counter (id INTEGER PRIMARY KEY, n INTEGER NOT NULL)")
@@ -172,6 +180,35 @@ def test_busy_store_says_so(tmp_path: Path) -> None:
         holder.execute("ROLLBACK")
         holder.close()
         engine.dispose()
+
+
+def test_a_writer_waits_for_another_writer_then_says_busy(store_url: str) -> None:
+    # On SQLite the write lock is BEGIN IMMEDIATE's; on PostgreSQL the store's
+    # advisory lock: either way one writer at a time, and a clear message.
+    url = resolve_url(store_url)
+    holder_engine = make_engine(url, create=True)
+    with write_transaction(holder_engine) as conn:
+        conn.exec_driver_sql("CREATE TABLE t (x INTEGER)")
+    engine = make_engine(url, wait=0.05)
+    try:
+        with write_transaction(holder_engine) as holder:
+            holder.exec_driver_sql("INSERT INTO t VALUES (1)")  # another writer, still open
+            started = time.monotonic()
+            with pytest.raises(StoreError) as caught, write_transaction(engine) as conn:
+                conn.exec_driver_sql("INSERT INTO t VALUES (2)")
+            assert time.monotonic() - started < 2
+            assert str(caught.value) == (
+                f"store {display_name(url)} is busy: another process is writing it; "
+                "retry or pass --wait SECONDS"
+            )
+            # Readers are not blocked by the writer, and see only committed rows.
+            with read_connection(engine) as conn:
+                assert conn.exec_driver_sql("SELECT count(*) FROM t").scalar() == 0
+        with read_connection(engine) as conn:
+            assert conn.exec_driver_sql("SELECT x FROM t").scalars().all() == [1]
+    finally:
+        engine.dispose()
+        holder_engine.dispose()
 
 
 # -- migration transactions ---------------------------------------------------------------------

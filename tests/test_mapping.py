@@ -410,9 +410,7 @@ def test_latin1_params_decode_with_the_robot() -> None:
     assert all(not _surrogates([p.name, p.value]) for p in jose.params)
 
 
-def test_one_latin1_byte_makes_the_whole_file_cp1252() -> None:
-    # One codec per file (mapping module doc): each codec is injective, so two
-    # different byte strings of one file never become the same text.
+def test_one_latin1_value_makes_the_whole_robot_cp1252() -> None:
     utf8_name = "Ñandú"
     d = doc(
         rpd_list(utf8_name, "B"),
@@ -420,13 +418,13 @@ def test_one_latin1_byte_makes_the_whole_file_cp1252() -> None:
         module("B", "m", "0", "plain"),
     )
     fleet = round_trip(d)
-    assert [r.encoding for r in fleet.robots] == ["cp1252", "cp1252"]
-    cp = fleet.robots[0]
+    robots = {r.encoding: r for r in fleet.robots}
     # The UTF-8 bytes of the name are read as cp1252 too: the bytes, not the
     # text, are what must survive.
+    cp = robots["cp1252"]
     assert cp.name.encode("cp1252") == utf8_name.encode("utf-8")
     assert cp.params == (GlobalParam("note", "café"),)
-    assert fleet.robots[1].name == "B"
+    assert robots["utf-8"].name == "B"
 
 
 def test_bytes_cp1252_lacks_fall_back_to_latin1() -> None:
@@ -437,8 +435,7 @@ def test_bytes_cp1252_lacks_fall_back_to_latin1() -> None:
     assert robot.name == "r\x81"
 
 
-def test_opaque_tables_share_the_file_encoding() -> None:
-    # 0x81 is undefined in cp1252, so the whole file is latin-1.
+def test_opaque_tables_get_their_own_encoding() -> None:
     d = doc(
         rpd_list("A"),
         LegacyTable("notes", ("t\udce9xt",), (("caf\udce9",), ("ok",))),
@@ -446,17 +443,12 @@ def test_opaque_tables_share_the_file_encoding() -> None:
         LegacyTable("plain", ("n",), (("日本",),)),
     )
     fleet = round_trip(d)
-    assert {o.encoding for o in fleet.opaque} == {"latin-1"}
-    assert fleet.robots[0].encoding == "latin-1"
+    assert opaque_named(fleet, "notes").encoding == "cp1252"
     assert opaque_named(fleet, "notes").records == (("café",), ("ok",))
     bound = [o for o in fleet.opaque if o.robot == "A"]
-    assert len(bound) == 1 and bound[0].records == (("\x81",),)
-    plain = opaque_named(fleet, "plain")
-    assert plain.records[0][0].encode("latin-1") == "日本".encode()
-    # The same tables without the Latin-1 bytes are all UTF-8.
-    utf = round_trip(doc(rpd_list("A"), LegacyTable("plain", ("n",), (("日本",),))))
-    assert opaque_named(utf, "plain").encoding == "utf-8"
-    assert opaque_named(utf, "plain").records == (("日本",),)
+    assert len(bound) == 1 and bound[0].encoding == "latin-1"
+    assert opaque_named(fleet, "plain").encoding == "utf-8"
+    assert opaque_named(fleet, "plain").records == (("日本",),)
 
 
 def test_robots_whose_bytes_decode_to_the_same_text() -> None:
@@ -470,7 +462,9 @@ def test_robots_whose_bytes_decode_to_the_same_text() -> None:
             params("Jos\udce9", ("k", "latin")),
             params("José", ("k", "utf")),
         )
-        round_trip(d)
+        fleet = round_trip(d)
+        # Decoded per robot they would both be "José": the file falls back to one codec.
+        assert len({r.name for r in fleet.robots}) == 2
 
 
 def test_hand_built_fleet_exports_with_its_encodings() -> None:
@@ -497,10 +491,9 @@ def test_hand_built_fleet_exports_with_its_encodings() -> None:
     assert ana is not None and to_bytes(ana.records[0][0]) == "€".encode()
     log = d.table("log")
     assert log is not None and to_bytes(log.records[0][0]) == b"d\xeda"
-    # Read back, the file has one codec (cp1252 here); its bytes are unchanged.
-    again = document_to_fleet(d)
-    assert {r.encoding for r in again.robots} == {"cp1252"}
-    assert fleet_to_document(again) == d
+    # Read back, every robot and table gets its codec again: a store merged
+    # from files of different encodings re-imports its own export unchanged.
+    assert document_to_fleet(d) == fleet
 
 
 # -- property ------------------------------------------------------------------------

@@ -1,4 +1,9 @@
-"""Migrations on real SQLite files: head, drift, atomic failure, revision checks."""
+"""Migrations: head, drift, atomic failure, revision checks.
+
+Tests taking ``store_url`` run on every backend of ``tests/conftest.py``; those
+about SQLite files (file bytes, WAL, paths, batch rebuilds by copy with the
+foreign-key pragma) run on SQLite only.
+"""
 
 from __future__ import annotations
 
@@ -11,10 +16,10 @@ from pathlib import Path
 
 import pytest
 from alembic import command
-from sqlalchemy import Engine, insert, inspect, select
+from sqlalchemy import Engine, create_engine, insert, inspect, select, text
 
 from rpdstore.db import migrate
-from rpdstore.db.engine import make_engine, read_connection, write_transaction
+from rpdstore.db.engine import make_engine, read_connection, resolve_url, write_transaction
 from rpdstore.db.schema import GlobalParam, Robot, SourceFile, metadata
 from rpdstore.errors import StoreError, StoreVersionError
 
@@ -30,11 +35,33 @@ def table_names(engine: Engine) -> set[str]:
         return set(inspect(conn).get_table_names())
 
 
-def schema_sql(path: Path) -> list[tuple[str, str]]:
-    with sqlite3.connect(path) as raw:
-        rows = raw.execute("SELECT name, sql FROM sqlite_master ORDER BY name").fetchall()
-    raw.close()
-    return rows
+def schema_sql(path: Path | str) -> list[tuple[str, str]]:
+    """Every schema object as (name, definition): SQLite's sqlite_master, or on
+    PostgreSQL the current schema's tables (their columns) and indexes."""
+    url = resolve_url(path)
+    if url.startswith("sqlite"):
+        with sqlite3.connect(path) as raw:
+            rows = raw.execute("SELECT name, sql FROM sqlite_master ORDER BY name").fetchall()
+        raw.close()
+        return rows
+    engine = create_engine(url)
+    try:
+        with engine.connect() as conn:
+            tables = conn.execute(
+                text(
+                    "SELECT table_name, string_agg(column_name || ' ' || data_type, ', ' "
+                    "ORDER BY ordinal_position) FROM information_schema.columns "
+                    "WHERE table_schema = current_schema() GROUP BY table_name"
+                )
+            ).all()
+            indexes = conn.execute(
+                text(
+                    "SELECT indexname, indexdef FROM pg_indexes WHERE schemaname = current_schema()"
+                )
+            ).all()
+    finally:
+        engine.dispose()
+    return sorted((str(n), str(d)) for n, d in [*tables, *indexes])
 
 
 def migrations_copy(tmp_path: Path, extra_revision: str) -> Path:
@@ -59,7 +86,7 @@ def migrations_copy(tmp_path: Path, extra_revision: str) -> Path:
     return target
 
 
-def populated_store(path: Path) -> None:
+def populated_store(path: Path | str) -> None:
     """A store at head holding one robot with one parameter, fully checkpointed."""
     engine = migrate.open_for_write(path)
     with write_transaction(engine) as conn:
@@ -68,8 +95,8 @@ def populated_store(path: Path) -> None:
     engine.dispose()  # the last connection closing folds the WAL into the file
 
 
-def test_upgrade_empty_file_reaches_head(tmp_path: Path) -> None:
-    engine = make_engine(sqlite_url(tmp_path / "s.db"), create=True)
+def test_upgrade_empty_file_reaches_head(store_url: str) -> None:
+    engine = make_engine(resolve_url(store_url), create=True)
     assert migrate.current_revision(engine) is None
     assert not migrate.is_current(engine)
     migrate.upgrade(engine)
@@ -80,16 +107,16 @@ def test_upgrade_empty_file_reaches_head(tmp_path: Path) -> None:
     engine.dispose()
 
 
-def test_no_drift_on_fresh_store(tmp_path: Path) -> None:
-    engine = migrate.open_for_write(tmp_path / "s.db")
+def test_no_drift_on_fresh_store(store_url: str) -> None:
+    engine = migrate.open_for_write(store_url)
     assert migrate.check_drift(engine) == []
     with read_connection(engine) as conn:
         command.check(migrate.alembic_config(conn))  # raises on drift
     engine.dispose()
 
 
-def test_downgrade_and_upgrade_again(tmp_path: Path) -> None:
-    engine = migrate.open_for_write(tmp_path / "s.db")
+def test_downgrade_and_upgrade_again(store_url: str) -> None:
+    engine = migrate.open_for_write(store_url)
     migrate.downgrade(engine, "base")
     assert migrate.current_revision(engine) is None
     assert table_names(engine) == {"alembic_version"}
@@ -98,8 +125,10 @@ def test_downgrade_and_upgrade_again(tmp_path: Path) -> None:
     engine.dispose()
 
 
-def test_failing_migration_leaves_file_untouched(tmp_path: Path) -> None:
-    path = tmp_path / "s.db"
+def test_failing_migration_leaves_file_untouched(
+    tmp_path: Path, store_url: str, backend: str
+) -> None:
+    path = store_url
     populated_store(path)
     location = migrations_copy(
         tmp_path,
@@ -112,19 +141,23 @@ def test_failing_migration_leaves_file_untouched(tmp_path: Path) -> None:
             raise RuntimeError("migration 0002 failed")
         """,
     )
-    before, schema_before = path.read_bytes(), schema_sql(path)
-    engine = make_engine(sqlite_url(path))
+    sqlite = backend == "sqlite"
+    before, schema_before = Path(path).read_bytes() if sqlite else b"", schema_sql(path)
+    engine = make_engine(resolve_url(path))
     with pytest.raises(RuntimeError, match="migration 0002 failed"):
         migrate.upgrade(engine, script_location=location)
     assert migrate.current_revision(engine) == "0001"
     assert "scratch" not in table_names(engine)
     engine.dispose()
     assert schema_sql(path) == schema_before
-    assert path.read_bytes() == before
-    assert not Path(f"{path}-wal").exists()
+    if sqlite:  # the file itself, byte for byte, and no WAL left behind
+        assert Path(path).read_bytes() == before
+        assert not Path(f"{path}-wal").exists()
 
 
 def test_batch_migration_keeps_child_rows(tmp_path: Path) -> None:
+    # SQLite only: batch mode rebuilds a table by copy only on SQLite (plain
+    # ALTERs on PostgreSQL), and the foreign-key pragma is SQLite's.
     path = tmp_path / "s.db"
     populated_store(path)
     location = migrations_copy(
@@ -149,6 +182,7 @@ def test_batch_migration_keeps_child_rows(tmp_path: Path) -> None:
 def test_migrations_found_from_any_directory(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
+    # SQLite only: a relative store path is a file in the working directory.
     monkeypatch.chdir(tmp_path)
     engine = migrate.open_for_write("here.sqlite")
     assert (tmp_path / "here.sqlite").is_file()
@@ -157,8 +191,8 @@ def test_migrations_found_from_any_directory(
     engine.dispose()
 
 
-def test_open_for_write_creates_and_reopens(tmp_path: Path) -> None:
-    path = tmp_path / "s.db"
+def test_open_for_write_creates_and_reopens(store_url: str) -> None:
+    path = store_url
     migrate.open_for_write(path).dispose()
     engine = migrate.open_for_write(path)  # already at head: nothing to do
     assert migrate.is_current(engine)
@@ -169,6 +203,7 @@ def test_open_for_write_creates_and_reopens(tmp_path: Path) -> None:
 
 
 def test_open_for_write_needs_the_folder(tmp_path: Path) -> None:
+    # SQLite only (as the next test): a SQLite store is a file in a folder.
     path = tmp_path / "no" / "such" / "s.db"
     with pytest.raises(StoreError, match=r"folder .* does not exist"):
         migrate.open_for_write(path)
@@ -185,16 +220,17 @@ def test_open_for_read_missing_store(tmp_path: Path) -> None:
     assert list(tmp_path.iterdir()) == []
 
 
-def old_store(path: Path) -> None:
+def old_store(path: str) -> None:
     """A store claiming an older revision than this code's head."""
-    with sqlite3.connect(path) as raw:
-        raw.execute("CREATE TABLE alembic_version (version_num VARCHAR(32) PRIMARY KEY)")
-        raw.execute("INSERT INTO alembic_version VALUES ('0000')")
-    raw.close()
+    engine = create_engine(resolve_url(path))
+    with engine.begin() as raw:
+        raw.execute(text("CREATE TABLE alembic_version (version_num VARCHAR(32) PRIMARY KEY)"))
+        raw.execute(text("INSERT INTO alembic_version VALUES ('0000')"))
+    engine.dispose()
 
 
-def test_open_for_write_refuses_old_store(tmp_path: Path) -> None:
-    path = tmp_path / "s.db"
+def test_open_for_write_refuses_old_store(store_url: str) -> None:
+    path = store_url
     old_store(path)
     schema_before = schema_sql(path)
     with pytest.raises(StoreVersionError) as caught:
@@ -206,25 +242,26 @@ def test_open_for_write_refuses_old_store(tmp_path: Path) -> None:
     assert schema_sql(path) == schema_before
 
 
-def test_open_for_read_refuses_old_store(tmp_path: Path) -> None:
-    path = tmp_path / "s.db"
+def test_open_for_read_refuses_old_store(store_url: str) -> None:
+    path = store_url
     old_store(path)
     with pytest.raises(StoreVersionError, match="is at 0000, code expects 0001"):
         migrate.open_for_read(path)
 
 
-def test_open_for_write_refuses_foreign_database(tmp_path: Path) -> None:
-    path = tmp_path / "s.db"
-    with sqlite3.connect(path) as raw:
-        raw.execute("CREATE TABLE mine (x INTEGER)")
-    raw.close()
+def test_open_for_write_refuses_foreign_database(store_url: str) -> None:
+    path = store_url
+    engine = create_engine(resolve_url(path))
+    with engine.begin() as raw:
+        raw.execute(text("CREATE TABLE mine (x INTEGER)"))
+    engine.dispose()
     with pytest.raises(StoreError, match="not an rpdstore store"):
         migrate.open_for_write(path)
     assert [name for name, _ in schema_sql(path)] == ["mine"]
 
 
-def test_imported_at_comes_back_aware_utc(tmp_path: Path) -> None:
-    engine = migrate.open_for_write(tmp_path / "s.db")
+def test_imported_at_comes_back_aware_utc(store_url: str) -> None:
+    engine = migrate.open_for_write(store_url)
     local = datetime(2024, 5, 1, 12, 30, tzinfo=timezone(timedelta(hours=2)))
     with write_transaction(engine) as conn:
         conn.execute(

@@ -15,14 +15,16 @@ from rpdstore.cli import app
 
 README = Path(__file__).parent.parent / "README.md"
 SAMPLE = Path(__file__).parent / "fixtures" / "legacy" / "seed_example.db"
+#: The store the README's session names.
+STORE = "fleet.sqlite"
 
 
-def _session() -> list[tuple[str, list[str]]]:
-    """(command, expected output lines) from the README's ```console block."""
-    block = re.search(r"```console\n(.*?)```", README.read_text(), re.S)
-    assert block, "README has a console session"
+def _session(index: int = 0) -> list[tuple[str, list[str]]]:
+    """(command, expected output lines) from the README's ``index``-th ```console block."""
+    blocks = re.findall(r"```console\n(.*?)```", README.read_text(), re.S)
+    assert len(blocks) > index, "README has that console session"
     steps: list[tuple[str, list[str]]] = []
-    for line in block.group(1).splitlines():
+    for line in blocks[index].splitlines():
         if line.startswith("$ "):
             steps.append((line[2:].split("  #")[0].strip(), []))
         elif steps:
@@ -38,19 +40,21 @@ def test_readme_first_lines_are_the_two_commands() -> None:
     assert blocks[1] in ci, ".ci/run runs the README's test command"
 
 
-def test_readme_session(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+def test_readme_session(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, store_url: str) -> None:
+    """The session as shown, its store ``fleet.sqlite`` replaced by each backend's store."""
     shutil.copy(SAMPLE, tmp_path / "roboticPlatformDescriptors.db")
     monkeypatch.chdir(tmp_path)
     monkeypatch.delenv("RPDSTORE_DB", raising=False)
     runner = CliRunner()
     steps = _session()
     assert len(steps) >= 10
+    assert any(STORE in command for command, _ in steps)
     for command, expected in steps:
         if command.startswith("export "):
             name, value = command.removeprefix("export ").split("#")[0].strip().split("=", 1)
-            monkeypatch.setenv(name, value)
+            monkeypatch.setenv(name, store_url if value == STORE else value)
             continue
-        argv = shlex.split(command.split("  #")[0])
+        argv = [store_url if a == STORE else a for a in shlex.split(command.split("  #")[0])]
         assert argv[0] == "rpdstore"
         result = runner.invoke(app, argv[1:], env=dict(os.environ))
         assert result.exit_code == 0, (command, result.output)
@@ -60,8 +64,38 @@ def test_readme_session(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None
     assert (tmp_path / "fleet.bin").is_file()
 
 
+#: The PostgreSQL store the README's PostgreSQL section names.
+PG_STORE = "postgresql+psycopg://rpd@dbhost/fleet"
+
+
+def test_readme_postgresql_section(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, store_url: str
+) -> None:
+    """The PostgreSQL section's session, its PostgreSQL URL replaced by each backend's store."""
+    shutil.copy(SAMPLE, tmp_path / "roboticPlatformDescriptors.db")
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.delenv("RPDSTORE_DB", raising=False)
+    runner = CliRunner()
+    steps = _session(1)
+    assert any("db copy" in command and PG_STORE in command for command, _ in steps)
+    for command, expected in steps:
+        if command.startswith("export "):
+            name, value = command.removeprefix("export ").split("#")[0].strip().split("=", 1)
+            monkeypatch.setenv(name, store_url if value == PG_STORE else value)
+            continue
+        argv = [store_url if a == PG_STORE else a for a in shlex.split(command.split("  #")[0])]
+        assert argv[0] == "rpdstore"
+        result = runner.invoke(app, argv[1:], env=dict(os.environ))
+        assert result.exit_code == 0, (command, result.output)
+        if expected:
+            assert result.stdout.splitlines() == expected, command
+
+
 def test_readme_main_command_runs(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    """The first line's rpdstore part (the install is CI's job)."""
+    """The first line's rpdstore part (the install is CI's job).
+
+    SQLite only: the first line shows the embedded default, a file ``demo.sqlite``.
+    """
     monkeypatch.chdir(tmp_path)
     runner = CliRunner()
     sample = runner.invoke(app, ["legacy", "sample"])

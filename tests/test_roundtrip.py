@@ -8,6 +8,7 @@ from exactly that content must come back byte for byte.
 
 from __future__ import annotations
 
+import itertools
 import json
 import tempfile
 from collections.abc import Callable
@@ -37,6 +38,8 @@ VECTORS: list[dict[str, Any]] = json.loads((LEGACY / "MANIFEST.json").read_text(
 LOADING = [v for v in VECTORS if v["loads"]]
 LATIN1 = "quirks/written_latin1_trailing.db"
 RUNNER = CliRunner()
+#: Numbers the stores of property-test examples (each example needs a fresh one).
+_EXAMPLE = itertools.count()
 
 
 def _ids(vs: list[dict[str, Any]]) -> list[str]:
@@ -68,8 +71,8 @@ def written_by_mrpt_as_read(v: dict[str, Any]) -> bool:
 GOLDEN = [v for v in LOADING if written_by_mrpt_as_read(v)]
 
 
-def imported(tmp: Path, source: Path) -> rpdstore.Store:
-    store = rpdstore.open_store(tmp / "store.sqlite")
+def imported(location: str, source: Path) -> rpdstore.Store:
+    store = rpdstore.open_store(location)
     store.import_file(source)
     return store
 
@@ -94,11 +97,13 @@ def test_vector_selection() -> None:
 
 
 @pytest.mark.parametrize("v", LOADING, ids=_ids(LOADING))
-def test_export_in_same_container_dumps_as_mrpt_read_it(v: dict[str, Any], tmp_path: Path) -> None:
+def test_export_in_same_container_dumps_as_mrpt_read_it(
+    v: dict[str, Any], tmp_path: Path, store_url: str
+) -> None:
     source = LEGACY / v["file"]
     fmt = container(v["file"])
     out = tmp_path / ("out" + {"xml": ".db", "binary": ".bin", "gzip": ".bin.gz"}[fmt])
-    with imported(tmp_path, source) as store:
+    with imported(store_url, source) as store:
         assert store.export_file(out, fmt=fmt) == fmt
     assert read_legacy(out).format == fmt
     assert dump(out) == read_back(v)
@@ -109,11 +114,13 @@ def test_export_in_same_container_dumps_as_mrpt_read_it(v: dict[str, Any], tmp_p
 
 
 @pytest.mark.parametrize("v", GOLDEN, ids=_ids(GOLDEN))
-def test_mrpt_written_file_comes_back_byte_for_byte(v: dict[str, Any], tmp_path: Path) -> None:
+def test_mrpt_written_file_comes_back_byte_for_byte(
+    v: dict[str, Any], tmp_path: Path, store_url: str
+) -> None:
     source = LEGACY / v["file"]
     fmt = container(v["file"])
     out = tmp_path / "out"
-    with imported(tmp_path, source) as store:
+    with imported(store_url, source) as store:
         store.export_file(out, fmt=fmt)
     if v["file"] == LATIN1:
         # MRPT's writer copied a NUL and leaked heap bytes after each value ending in
@@ -136,10 +143,10 @@ XML_REFUSES = {"special_chars.bin": " spaced table name "}
 @pytest.mark.parametrize("fmt", ["binary", "xml"])
 @pytest.mark.parametrize("v", LOADING, ids=_ids(LOADING))
 def test_cross_format_export_reads_back_the_same(
-    v: dict[str, Any], fmt: str, tmp_path: Path
+    v: dict[str, Any], fmt: str, tmp_path: Path, store_url: str
 ) -> None:
     out = tmp_path / "out.any"
-    with imported(tmp_path, LEGACY / v["file"]) as store:
+    with imported(store_url, LEGACY / v["file"]) as store:
         if fmt == "xml" and v["file"] in XML_REFUSES:
             with pytest.raises(InputError) as err:
                 store.export_file(out, fmt=fmt)
@@ -155,8 +162,8 @@ def test_cross_format_export_reads_back_the_same(
     assert dump(out) == read_back(v)
 
 
-def test_cli_xml_refusal_is_one_line(tmp_path: Path) -> None:
-    db = tmp_path / "store.sqlite"
+def test_cli_xml_refusal_is_one_line(tmp_path: Path, store_url: str) -> None:
+    db = store_url
     with rpdstore.open_store(db) as store:
         store.import_file(LEGACY / "special_chars.bin")
     result = RUNNER.invoke(app, ["--db", str(db), "export", str(tmp_path / "x.db")])
@@ -249,33 +256,48 @@ def fleet_documents(draw: Callable[..., Any], *, nul: bool) -> LegacyDocument:
     return LegacyDocument.from_tables(canon)
 
 
-def _through_store(tmp: Path, data: bytes, suffix: str, fmt: str) -> LegacyDocument:
-    """Import ``data`` into a fresh store and export it as ``fmt``; what MRPT reads back."""
+def _through_store(tmp: Path, location: str, data: bytes, suffix: str, fmt: str) -> LegacyDocument:
+    """Import ``data`` into the fresh store ``location`` and export it as ``fmt``.
+
+    Returns what MRPT reads back from the export.
+    """
     source = tmp / f"in{suffix}"
     source.write_bytes(data)
     out = tmp / f"out{suffix}"
-    with rpdstore.open_store(tmp / "store.sqlite") as store:
+    with rpdstore.open_store(location) as store:
         store.import_file(source)
         store.export_file(out, fmt=fmt)
     return read_legacy(out).document
 
 
-# Function-scoped fixtures do not mix with @given: each example gets its own folder.
-PROPERTY = settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+# Function-scoped fixtures are shared by all examples of a @given test, so each
+# example gets its own folder and asks the ``new_store`` factory for its own
+# fresh store (the health check against such fixtures does not apply).
+PROPERTY = settings(
+    max_examples=40,
+    deadline=None,
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture],
+)
 
 
 @PROPERTY
 @given(fleet_documents(nul=True))
-def test_any_document_survives_binary_store_binary(doc: LegacyDocument) -> None:
+def test_any_document_survives_binary_store_binary(
+    new_store: Callable[[str], str], doc: LegacyDocument
+) -> None:
     data = write_binary(doc)
     with tempfile.TemporaryDirectory(prefix="rpdstore-prop-") as tmp:
-        assert _through_store(Path(tmp), data, ".bin", "binary") == doc
+        store = new_store(f"p{next(_EXAMPLE)}")
+        assert _through_store(Path(tmp), store, data, ".bin", "binary") == doc
         assert (Path(tmp) / "out.bin").read_bytes() == data
 
 
 @PROPERTY
 @given(fleet_documents(nul=False))
-def test_any_document_survives_xml_store_xml(doc: LegacyDocument) -> None:
+def test_any_document_survives_xml_store_xml(
+    new_store: Callable[[str], str], doc: LegacyDocument
+) -> None:
     data = write_xml(doc)
     with tempfile.TemporaryDirectory(prefix="rpdstore-prop-") as tmp:
-        assert _through_store(Path(tmp), data, ".db", "xml") == doc
+        store = new_store(f"p{next(_EXAMPLE)}")
+        assert _through_store(Path(tmp), store, data, ".db", "xml") == doc

@@ -1,8 +1,9 @@
 """The Python API (``rpdstore.open_store``): RPD_Server services, errors, imports that fail.
 
-Every test works on real SQLite files under ``tmp_path``.  "Unchanged" is judged
-by content (a full export plus row counts), not by the store file's bytes, which
-WAL may rewrite.
+Every test works on real stores from ``tests/conftest.py``: SQLite files under
+``tmp_path``, and PostgreSQL schemas when ``$RPDSTORE_TEST_PG_URL`` is set.
+"Unchanged" is judged by content (a full export plus row counts), not by the
+store file's bytes, which WAL may rewrite.
 """
 
 from __future__ import annotations
@@ -12,12 +13,13 @@ import os
 import resource
 import shutil
 import signal
-import sqlite3
 import subprocess
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import pytest
+import sqlalchemy as sa
+from sqlalchemy import create_engine, inspect
 
 import rpdstore
 from rpdstore import (
@@ -29,12 +31,12 @@ from rpdstore import (
     StoreError,
     StoreVersionError,
 )
-from rpdstore.atomic import OutputError
+from rpdstore.db.engine import resolve_url
+from rpdstore.errors import ExportError, OutputError
 from rpdstore.importers.csimpledb.binary import write_binary
 from rpdstore.importers.csimpledb.document import LegacyDocument, LegacyTable
 from rpdstore.importers.csimpledb.files import read_legacy
 from rpdstore.importers.csimpledb.writer import write_xml
-from rpdstore.pipeline import ExportError
 
 LEGACY = Path(__file__).parent / "fixtures" / "legacy"
 SEED = LEGACY / "seed_example.db"
@@ -76,34 +78,46 @@ def rpd_file(
     return path
 
 
-def snapshot(store_path: Path, scratch: Path) -> tuple[str, dict[str, int]]:
+def row_counts(store: str) -> dict[str, int]:
+    """Every table's row count, read with plain SQLAlchemy (not rpdstore's engine)."""
+    engine = create_engine(resolve_url(store))
+    try:
+        with engine.connect() as conn:
+            names = inspect(conn).get_table_names()
+            return {
+                n: conn.execute(sa.text(f'SELECT count(*) FROM "{n}"')).scalar_one() for n in names
+            }
+    finally:
+        engine.dispose()
+
+
+def snapshot(store_path: str, scratch: Path) -> tuple[str, dict[str, int]]:
     """The store's content: what a full export reads back as, and every table's row count."""
     out = scratch / "snapshot.bin"
     with rpdstore.open_store(store_path) as store:
         store.export_file(out, fmt="binary")
     exported = read_legacy(out).document.to_json()
     out.unlink()
-    conn = sqlite3.connect(store_path)
-    try:
-        names = [
-            r[0]
-            for r in conn.execute(
-                "SELECT name FROM sqlite_master WHERE type = 'table' AND name NOT LIKE 'sqlite_%'"
-            )
-        ]
-        counts = {n: conn.execute(f'SELECT count(*) FROM "{n}"').fetchone()[0] for n in names}
-    finally:
-        conn.close()
-    return exported, counts
+    return exported, row_counts(store_path)
 
 
-def set_revision(store_path: Path, revision: str) -> None:
-    conn = sqlite3.connect(store_path)
+def set_revision(store_path: str, revision: str) -> None:
+    engine = create_engine(resolve_url(store_path))
     try:
-        conn.execute("UPDATE alembic_version SET version_num = ?", (revision,))
-        conn.commit()
+        with engine.begin() as conn:
+            conn.execute(sa.text("UPDATE alembic_version SET version_num = :v"), {"v": revision})
     finally:
-        conn.close()
+        engine.dispose()
+
+
+def revisions(store_path: str) -> list[tuple[str]]:
+    engine = create_engine(resolve_url(store_path))
+    try:
+        with engine.connect() as conn:
+            rows = conn.execute(sa.text("SELECT version_num FROM alembic_version")).all()
+            return [(r[0],) for r in rows]
+    finally:
+        engine.dispose()
 
 
 def leftovers(folder: Path) -> list[str]:
@@ -112,16 +126,15 @@ def leftovers(folder: Path) -> list[str]:
 
 
 @pytest.fixture
-def db(tmp_path: Path) -> Path:
-    """A store holding seed_example.db (Picasso selected)."""
-    path = tmp_path / "store.sqlite"
-    with rpdstore.open_store(path) as store:
+def db(store_url: str) -> str:
+    """A store holding seed_example.db (Picasso selected), on each backend."""
+    with rpdstore.open_store(store_url) as store:
         store.import_file(SEED)
-    return path
+    return store_url
 
 
 @pytest.fixture
-def seed(db: Path) -> Iterator[rpdstore.Store]:
+def seed(db: str) -> Iterator[rpdstore.Store]:
     with rpdstore.open_store(db) as store:
         yield store
 
@@ -179,7 +192,7 @@ def test_shape_2d(seed: rpdstore.Store) -> None:
     )
 
 
-def test_select(db: Path) -> None:
+def test_select(db: str) -> None:
     with rpdstore.open_store(db) as store:
         store.select("Sancho")
         assert store.robot_name() == "Sancho"
@@ -189,14 +202,16 @@ def test_select(db: Path) -> None:
         assert store.robot_name() == "Sancho"
 
 
-def test_computed_robot_name_wins_over_a_stored_one(tmp_path: Path) -> None:
+def test_computed_robot_name_wins_over_a_stored_one(tmp_path: Path, store_url: str) -> None:
     f = rpd_file(tmp_path / "f.db", ["R"], selected="R", params={"R": [("robot_name", "Other")]})
-    with rpdstore.open_store(tmp_path / "s.sqlite") as store:
+    with rpdstore.open_store(store_url) as store:
         store.import_file(f)
         assert store.get_param("robot_name") == "R"
 
 
-def test_duplicate_params_answer_the_first_record_like_mrpt_query(tmp_path: Path) -> None:
+def test_duplicate_params_answer_the_first_record_like_mrpt_query(
+    tmp_path: Path, store_url: str
+) -> None:
     # MRPT's query() walks the records in order and compares names ASCII
     # case-insensitively: the first record that matches answers, whatever the case
     # the caller used.
@@ -206,7 +221,7 @@ def test_duplicate_params_answer_the_first_record_like_mrpt_query(tmp_path: Path
         selected="R",
         params={"R": [("Speed", "1"), ("speed", "2"), ("SPEED", "3"), ("speed", "4")]},
     )
-    with rpdstore.open_store(tmp_path / "s.sqlite") as store:
+    with rpdstore.open_store(store_url) as store:
         store.import_file(f)
         assert store.get_param("SpEeD") == "1"
         assert store.get_param("Speed") == "1"
@@ -272,14 +287,14 @@ def test_unknown_parameter(seed: rpdstore.Store) -> None:
         seed.shape_2d("SENA")
 
 
-def test_no_selection(tmp_path: Path) -> None:
+def test_no_selection(tmp_path: Path, store_url: str) -> None:
     f = rpd_file(
         tmp_path / "f.db",
         ["A", "B"],
         params={"A": [("shape_2D", "[0 1; 0 1]")]},
         settings={"A": {("HAD_GPS", "0"): "[gps]"}},
     )
-    with rpdstore.open_store(tmp_path / "s.sqlite") as store:
+    with rpdstore.open_store(store_url) as store:
         store.import_file(f)
         for call in (
             store.robot_name,
@@ -335,11 +350,11 @@ def _shapes_xml(shapes: dict[str, str]) -> bytes:
     return "\n".join(out).encode("utf-8")
 
 
-def test_shape_2d_parsing(tmp_path: Path) -> None:
+def test_shape_2d_parsing(tmp_path: Path, store_url: str) -> None:
     shapes = {n: s for n, (s, _) in (BAD_SHAPES | GOOD_SHAPES).items()}
     f = tmp_path / "shapes.db"
     f.write_bytes(_shapes_xml(shapes))
-    with rpdstore.open_store(tmp_path / "s.sqlite") as store:
+    with rpdstore.open_store(store_url) as store:
         store.import_file(f)
         assert store.robots() == list(shapes)
         for robot, (text, problem) in BAD_SHAPES.items():
@@ -356,7 +371,7 @@ def test_shape_2d_parsing(tmp_path: Path) -> None:
 # -- imports that conflict or fail change nothing --------------------------------------
 
 
-def test_conflict_without_replace_changes_nothing(db: Path, tmp_path: Path) -> None:
+def test_conflict_without_replace_changes_nothing(db: str, tmp_path: Path) -> None:
     copy = tmp_path / "seed_copy.db"
     shutil.copy(SEED, copy)
     before = snapshot(db, tmp_path)
@@ -369,7 +384,7 @@ def test_conflict_without_replace_changes_nothing(db: Path, tmp_path: Path) -> N
     assert snapshot(db, tmp_path) == before
 
 
-def test_reimporting_an_unchanged_file_writes_nothing(db: Path, tmp_path: Path) -> None:
+def test_reimporting_an_unchanged_file_writes_nothing(db: str, tmp_path: Path) -> None:
     before = snapshot(db, tmp_path)
     with rpdstore.open_store(db) as store:
         summary = store.import_file(SEED)
@@ -380,7 +395,7 @@ def test_reimporting_an_unchanged_file_writes_nothing(db: Path, tmp_path: Path) 
         store.import_file(SEED, force=True)  # forced: read again, and it conflicts
 
 
-def test_partial_conflict_adds_no_robot(db: Path, tmp_path: Path) -> None:
+def test_partial_conflict_adds_no_robot(db: str, tmp_path: Path) -> None:
     f = rpd_file(
         tmp_path / "f.db", ["Newbie", "Picasso"], params={"Newbie": [("shape_2D", "[0 1; 0 1]")]}
     )
@@ -401,7 +416,7 @@ def test_partial_conflict_adds_no_robot(db: Path, tmp_path: Path) -> None:
         "missing.db",
     ],
 )
-def test_failing_import_changes_nothing(db: Path, tmp_path: Path, bad: str) -> None:
+def test_failing_import_changes_nothing(db: str, tmp_path: Path, bad: str) -> None:
     before = snapshot(db, tmp_path)
     path = LEGACY / bad
     with rpdstore.open_store(db) as store, pytest.raises(InputError) as err:
@@ -410,7 +425,7 @@ def test_failing_import_changes_nothing(db: Path, tmp_path: Path, bad: str) -> N
     assert snapshot(db, tmp_path) == before
 
 
-def test_replace_replaces_that_robot_whole(db: Path, tmp_path: Path) -> None:
+def test_replace_replaces_that_robot_whole(db: str, tmp_path: Path) -> None:
     others = tmp_path / "others.bin"
     with rpdstore.open_store(db) as store:
         store.export_file(others, robots=["SENA", "Sancho", "SimRobot"], select="Sancho")
@@ -439,7 +454,7 @@ def test_replace_replaces_that_robot_whole(db: Path, tmp_path: Path) -> None:
     assert read_legacy(others).document == others_before
 
 
-def test_replace_keeps_a_file_selection_note(db: Path, tmp_path: Path) -> None:
+def test_replace_keeps_a_file_selection_note(db: str, tmp_path: Path) -> None:
     new = rpd_file(tmp_path / "sancho.db", ["Sancho"], selected="Sancho")
     with rpdstore.open_store(db) as store:
         summary = store.import_file(new, replace=True)
@@ -447,7 +462,7 @@ def test_replace_keeps_a_file_selection_note(db: Path, tmp_path: Path) -> None:
         assert any("'Picasso'" in w and "'Sancho'" in w for w in summary.warnings)
 
 
-def test_imports_cannot_leave_a_store_that_does_not_export(tmp_path: Path) -> None:
+def test_imports_cannot_leave_a_store_that_does_not_export(tmp_path: Path, store_url: str) -> None:
     # a.db keeps 'B:global_params' verbatim (no robot B in its RPD_list); b.db then
     # brings robot B, whose parameters are that same table name.  Either the second
     # import is a conflict that changes nothing, or the store exports whole: a store
@@ -465,7 +480,7 @@ def test_imports_cannot_leave_a_store_that_does_not_export(tmp_path: Path) -> No
         )
     )
     b = rpd_file(tmp_path / "b.db", ["B"], params={"B": [("x", "2")]})
-    db = tmp_path / "s.sqlite"
+    db = store_url
     with rpdstore.open_store(db) as store:
         store.import_file(a)
     before = snapshot(db, tmp_path)
@@ -483,6 +498,8 @@ def test_imports_cannot_leave_a_store_that_does_not_export(tmp_path: Path) -> No
 
 
 def test_missing_store_is_not_created_by_reads(tmp_path: Path) -> None:
+    # SQLite only: a SQLite store is a file, which a read must not create.  A
+    # PostgreSQL store is a database (or schema) that is always "there".
     path = tmp_path / "missing.sqlite"
     calls: list[Callable[[rpdstore.Store], object]] = [
         lambda s: s.robots(),
@@ -497,11 +514,9 @@ def test_missing_store_is_not_created_by_reads(tmp_path: Path) -> None:
     assert sorted(p.name for p in tmp_path.iterdir()) == []
 
 
-def test_store_behind_head_refuses(db: Path, tmp_path: Path) -> None:
+def test_store_behind_head_refuses(db: str, tmp_path: Path) -> None:
     set_revision(db, "0000")
-    conn = sqlite3.connect(db)
-    rows_before = conn.execute("SELECT count(*) FROM robot").fetchone()[0]
-    conn.close()
+    rows_before = row_counts(db)["robot"]
     calls: list[Callable[[rpdstore.Store], object]] = [
         lambda s: s.robots(),
         lambda s: s.get_param("shape_2D"),
@@ -514,10 +529,8 @@ def test_store_behind_head_refuses(db: Path, tmp_path: Path) -> None:
             call(store)
         msg = str(err.value)
         assert "0000" in msg and "run 'rpdstore db upgrade'" in msg
-    conn = sqlite3.connect(db)
-    assert conn.execute("SELECT count(*) FROM robot").fetchone()[0] == rows_before
-    assert conn.execute("SELECT version_num FROM alembic_version").fetchall() == [("0000",)]
-    conn.close()
+    assert row_counts(db)["robot"] == rows_before
+    assert revisions(db) == [("0000",)]
     assert not (tmp_path / "out.db").exists()
 
 
@@ -560,10 +573,10 @@ def test_export_to_a_missing_folder_leaves_nothing(seed: rpdstore.Store, tmp_pat
     assert leftovers(tmp_path) == []
 
 
-def test_refused_export_keeps_the_old_file(tmp_path: Path) -> None:
+def test_refused_export_keeps_the_old_file(tmp_path: Path, store_url: str) -> None:
     out = tmp_path / "out.db"
     out.write_bytes(b"old content")
-    with rpdstore.open_store(tmp_path / "s.sqlite") as store:
+    with rpdstore.open_store(store_url) as store:
         store.import_file(LEGACY / "special_chars.bin")
         with pytest.raises(InputError, match="--format binary"):
             store.export_file(out, fmt="xml")
@@ -588,11 +601,11 @@ def test_export_into_a_read_only_folder_leaves_nothing(
         folder.chmod(0o755)
 
 
-def test_export_that_fails_mid_write_leaves_the_old_file(tmp_path: Path) -> None:
+def test_export_that_fails_mid_write_leaves_the_old_file(tmp_path: Path, store_url: str) -> None:
     # A file-size limit makes the write itself fail (EFBIG) half-way, as a full
     # disk would; this works even as root, unlike a read-only folder.  CPython
     # ignores SIGXFSZ, so the write returns an error instead of killing it.
-    db = tmp_path / "s.sqlite"
+    db = store_url
     big = rpd_file(
         tmp_path / "big.bin",
         ["R"],
@@ -628,9 +641,9 @@ def test_export_that_fails_mid_write_leaves_the_old_file(tmp_path: Path) -> None
 # -- bytes that are not UTF-8 ----------------------------------------------------------------
 
 
-def test_cp1252_robot_names_and_values(tmp_path: Path) -> None:
+def test_cp1252_robot_names_and_values(tmp_path: Path, store_url: str) -> None:
     out = tmp_path / "out.db"
-    with rpdstore.open_store(tmp_path / "s.sqlite") as store:
+    with rpdstore.open_store(store_url) as store:
         store.import_file(LATIN1)
         # The file holds Latin-1/cp1252 bytes (0xE9 = é, 0xF1 = ñ), decoded as such.
         assert store.robots() == ["José", "Señor Bot"]

@@ -14,18 +14,20 @@ above whose shape does not fit, is kept as an :class:`OpaqueTable`, verbatim, an
 named in a warning.  Opaque tables whose name starts with ``<robot>:`` travel with
 that robot.
 
-Encodings: a legacy file holds bytes.  The whole file is decoded with the first
-codec of ``rpdstore.model.ENCODINGS`` that accepts all of its bytes (``utf-8``,
-then ``cp1252``, then ``latin-1``, which accepts anything), and every robot and
-opaque table remembers it; export encodes with the same codec, so the bytes come
-back unchanged.  One codec per file rather than per robot: each is injective, so
-two different names in a file never decode to the same text (``Jos\xe9`` in
-cp1252 and ``Jos\xc3\xa9`` in UTF-8 are both "José"); the price is that the UTF-8
-part of a file that mixes encodings shows as mojibake, losslessly.
+Encodings: a legacy file holds bytes.  Each robot (its ``RPD_list`` entry and
+domain tables) and each opaque table is decoded with the first codec of
+``rpdstore.model.ENCODINGS`` that accepts all of its bytes (``utf-8``, then
+``cp1252``, then ``latin-1``, which accepts anything) and remembers it; export
+encodes with the same codec, so the bytes come back unchanged, and a store that
+merges files of different encodings exports and re-imports to the same names.
+Should two different byte strings decode to the same text (``Jos\xe9`` in cp1252
+and ``Jos\xc3\xa9`` in UTF-8 are both "José"), the whole file falls back to one
+codec, which is injective.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable, Iterable, Iterator
 
 from rpdstore.model import Fleet, GlobalParam, ModuleSettings, OpaqueTable, Robot
@@ -231,7 +233,6 @@ class FleetBuilder:
                 yield config
 
     def finish(self) -> Fleet:
-        codec = "utf-8" if self.utf8 else _codec_for(list(self._strings()))
         opaque_raw: list[_Opaque] = []
         names = self._robot_list(opaque_raw)
         robot_set = set(names)
@@ -253,14 +254,57 @@ class FleetBuilder:
                         opaque_raw.append((t, None, "not an RPD table"))
             for t in self._other.values():
                 opaque_raw.append(_why_opaque(t, robot_set))
-        robots = [self._robot(n, params.get(n), settings.get(n, {}), codec) for n in names]
         opaque_raw.sort(key=lambda o: map_order_key(o[0].name))
-        opaque = [_opaque(t, owner, codec) for t, owner, _why in opaque_raw]
         warnings = tuple(
             f"table {t.name!r} kept verbatim as an opaque table: {why}" for t, _o, why in opaque_raw
         )
-        sel_name = _decoder(codec)(selected) if selected is not None else None
-        return Fleet(tuple(robots), sel_name, tuple(opaque), warnings)
+        if self.utf8:
+            codec_of: dict[str, str] = {}
+            table_codec: list[str] = ["utf-8"] * len(opaque_raw)
+        else:
+            codec_of = {n: self._robot_codec(n, params.get(n), settings.get(n, {})) for n in names}
+            table_codec = [_codec_for(list(_strings(t))) for t, _o, _w in opaque_raw]
+        fleet = self._decoded(names, params, settings, selected, opaque_raw, codec_of, table_codec)
+        if not self.utf8 and _names_collide(fleet):
+            # Two different byte strings decoded to the same text (b"Jos\xe9" in
+            # cp1252 and b"Jos\xc3\xa9" in UTF-8 are both "José"): one codec for
+            # the whole file is injective, so fall back to it.
+            codec = _codec_for(list(self._strings()))
+            codec_of = dict.fromkeys(names, codec)
+            table_codec = [codec] * len(opaque_raw)
+            fleet = self._decoded(
+                names, params, settings, selected, opaque_raw, codec_of, table_codec
+            )
+        return dataclasses.replace(fleet, warnings=warnings)
+
+    def _robot_codec(
+        self, name: str, p: LegacyTable | None, own: dict[tuple[str, str], str]
+    ) -> str:
+        strings = [name, *(s for key in own for s in key), *own.values()]
+        if p is not None:
+            strings += _strings(p)
+        return _codec_for(strings)
+
+    def _decoded(
+        self,
+        names: list[str],
+        params: dict[str, LegacyTable],
+        settings: dict[str, dict[tuple[str, str], str]],
+        selected: str | None,
+        opaque_raw: list[_Opaque],
+        codec_of: dict[str, str],
+        table_codec: list[str],
+    ) -> Fleet:
+        robots = [
+            self._robot(n, params.get(n), settings.get(n, {}), codec_of.get(n, "utf-8"))
+            for n in names
+        ]
+        opaque = [
+            _opaque(t, owner, codec, codec_of.get(owner, "utf-8") if owner else "utf-8")
+            for (t, owner, _why), codec in zip(opaque_raw, table_codec, strict=True)
+        ]
+        sel = _decoder(codec_of.get(selected, "utf-8"))(selected) if selected is not None else None
+        return Fleet(tuple(robots), sel, tuple(opaque))
 
     def _robot(
         self, name: str, p: LegacyTable | None, own: dict[tuple[str, str], str], codec: str
@@ -326,14 +370,26 @@ def _classify(
     return params, settings
 
 
-def _opaque(t: LegacyTable, owner: str | None, codec: str) -> OpaqueTable:
+def _names_collide(fleet: Fleet) -> bool:
+    """Whether decoding made two robots, or two tables of an export, share a name."""
+    robots = [r.name for r in fleet.robots]
+    if len(set(robots)) != len(robots):
+        return True
+    try:
+        fleet_to_document(fleet)
+    except CollisionError:
+        return True
+    return False
+
+
+def _opaque(t: LegacyTable, owner: str | None, codec: str, owner_codec: str) -> OpaqueTable:
     dec = _decoder(codec)
     return OpaqueTable(
         name=dec(t.name),
         fields=tuple(dec(f) for f in t.fields),
         records=tuple(tuple(dec(v) for v in r) for r in t.records),
         encoding=codec,
-        robot=dec(owner) if owner is not None else None,
+        robot=_decoder(owner_codec)(owner) if owner is not None else None,
     )
 
 

@@ -12,7 +12,6 @@ from rich.console import Console
 from rich.progress import (
     BarColumn,
     DownloadColumn,
-    MofNCompleteColumn,
     Progress,
     TaskID,
     TextColumn,
@@ -42,15 +41,17 @@ class ImportReporter:
             self._bar = Progress(
                 TextColumn("[bold]{task.fields[robots]:,} robots"),
                 BarColumn(),
-                MofNCompleteColumn(),
-                TextColumn("files"),
+                TextColumn("{task.fields[done]}/{task.fields[files]} files"),
                 DownloadColumn(),
                 TransferSpeedColumn(),
                 TimeRemainingColumn(),
-                console=Console(stderr=True),
+                console=Console(stderr=True, soft_wrap=True),
                 transient=True,
             )
-            self._task = self._bar.add_task("import", total=size or 1, robots=0, files=files)
+            self._task = self._bar.add_task(
+                "import", total=size or 1, robots=0, files=files, done=0
+            )
+        self._done = 0
 
     def __enter__(self) -> ImportReporter:
         if self._bar is not None:
@@ -73,12 +74,14 @@ class ImportReporter:
             for w in outcome.warnings:
                 if not self.quiet:
                     self._echo(f"warning: {outcome.path}: {w}", err=True)
+        self._done += 1
         if self._bar is not None and self._task is not None:
-            self._bar.update(self._task, advance=outcome.size, robots=self.robots)
+            self._bar.update(self._task, advance=outcome.size, robots=self.robots, done=self._done)
 
     def _echo(self, line: str, *, err: bool) -> None:
         if self._bar is not None:
-            self._bar.console.print(line, markup=False, highlight=False)
+            # soft_wrap: an error stays one line, however wide the terminal.
+            self._bar.console.print(line, markup=False, highlight=False, soft_wrap=True)
         else:
             typer.echo(line, err=err)
 

@@ -1,19 +1,30 @@
-"""``rpdstore db``: the store's schema revision."""
+"""``rpdstore db``: the store's schema revision, and copying a store to another database."""
 
 from __future__ import annotations
 
+from typing import Annotated
+
 import typer
 
-from rpdstore.cli._context import store_of
+from rpdstore.cli._context import Options, store_of
 from rpdstore.cli._errors import cli_errors, fail
 from rpdstore.db import migrate
+from rpdstore.db.copy import copy_store
 from rpdstore.db.engine import display_name, resolve_url
 
-app = typer.Typer(no_args_is_help=True, help="Manage the store's schema (Alembic migrations).")
+app = typer.Typer(
+    no_args_is_help=True,
+    help="Manage the store's schema (Alembic migrations) and copy it to another database.",
+)
 
 
 def _url(ctx: typer.Context) -> str:
     return store_of(ctx).url
+
+
+def _wait(ctx: typer.Context) -> float:
+    root = ctx.find_root()
+    return root.obj.wait if isinstance(root.obj, Options) else Options().wait
 
 
 @app.command()
@@ -75,3 +86,21 @@ def check(ctx: typer.Context) -> None:
                 3,
             )
         typer.echo(f"{display_name(url)}: at head ({head})")
+
+
+@app.command()
+def copy(
+    ctx: typer.Context,
+    source: Annotated[str, typer.Argument(help="The store to copy: a SQLite path or a URL.")],
+    target: Annotated[str, typer.Argument(help="A new or empty store: a SQLite path or a URL.")],
+) -> None:
+    """Copy a whole store (every table, history included) into a new or empty store.
+
+    The target is created and migrated to the newest schema, and filled in one
+    transaction: a copy that fails leaves it as it was.  A target holding any
+    rows is refused.  Both stores are named here; --db is not used.
+
+    Example: rpdstore db copy fleet.sqlite postgresql+psycopg://rpd@dbhost/fleet
+    """
+    with cli_errors():
+        typer.echo(str(copy_store(source, target, wait=_wait(ctx))))

@@ -65,7 +65,13 @@ def param(
     with cli_errors(), store_of(ctx) as store:
         value = store.get_param(name, robot)
         if json:
-            emit_json({"robot": robot or store.robot_name(), "name": name, "value": value})
+            emit_json(
+                {
+                    "robot": robot if robot is not None else store.robot_name(),
+                    "name": name,
+                    "value": value,
+                }
+            )
         else:
             emit_text(value)
 
@@ -86,7 +92,7 @@ def settings(
         if json:
             emit_json(
                 {
-                    "robot": robot or store.robot_name(),
+                    "robot": robot if robot is not None else store.robot_name(),
                     "module": module,
                     "alias": alias if alias.strip() else "0",
                     "config": config,
@@ -111,7 +117,7 @@ def aliases(
         if json:
             emit_json(
                 {
-                    "robot": robot or store.robot_name(),
+                    "robot": robot if robot is not None else store.robot_name(),
                     "module": module,
                     "num_alias": len(names),
                     "aliases": names,
@@ -128,7 +134,7 @@ def shape(ctx: typer.Context, robot: RobotOption = None, json: JsonFlag = False)
     """
     with cli_errors(), store_of(ctx) as store:
         s = store.shape_2d(robot)
-        who = robot or store.robot_name()
+        who = robot if robot is not None else store.robot_name()
         if json:
             emit_json({"robot": who, "x": list(s.x), "y": list(s.y)})
         else:

@@ -1,26 +1,38 @@
 """Engines and transactions: the one place that knows SQLite from PostgreSQL.
 
-Python 3.11's ``sqlite3`` autocommits DDL and only BEGINs before DML, so through
+SQLite.  Python 3.11's ``sqlite3`` autocommits DDL and only BEGINs before DML, so through
 plain SQLAlchemy a failing migration leaves half a schema behind and two
 processes doing read-modify-write lose updates (DESIGN.md §6).  We take over
 BEGIN ourselves, SQLAlchemy's documented recipe for Pythons without
 ``sqlite3.Connection.autocommit`` ("Using SQLAlchemy to emit BEGIN in lieu of
 SQLite's transaction control").
+
+PostgreSQL (psycopg 3).  Writers serialise on a per-store advisory lock, the
+counterpart of SQLite's ``BEGIN IMMEDIATE``; readers get one snapshot per
+transaction (REPEATABLE READ); ``text`` cannot hold NUL, so text columns escape
+it (:func:`escape_nul`); ``lower()`` is made ASCII-only like SQLite's
+(:class:`ascii_lower`).
 """
 
 from __future__ import annotations
 
 import os
+import re
 import sqlite3
-from collections.abc import Iterator
+from collections.abc import Callable, Iterable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 from urllib.parse import unquote, urlsplit
 
-from sqlalchemy import Connection, Engine, create_engine, event, make_url
+from sqlalchemy import Connection, Dialect, Engine, Table, create_engine, event, make_url
 from sqlalchemy.engine import URL, ExceptionContext
+from sqlalchemy.exc import OperationalError
+from sqlalchemy.ext.compiler import compiles
 from sqlalchemy.pool import ConnectionPoolEntry
+from sqlalchemy.sql.compiler import SQLCompiler
+from sqlalchemy.sql.functions import GenericFunction
+from sqlalchemy.types import Text
 
 from rpdstore.errors import StoreError
 
@@ -52,6 +64,10 @@ def resolve_url(path_or_url: str | os.PathLike[str] | None) -> str:
 
 def _is_sqlite(url: URL) -> bool:
     return url.get_backend_name() == "sqlite"
+
+
+def _is_postgresql(url: URL) -> bool:
+    return url.get_backend_name() == "postgresql"
 
 
 def _uri_mode(url: URL) -> bool:
@@ -96,6 +112,10 @@ def make_engine(url: str, *, wait: float = DEFAULT_WAIT, create: bool = False) -
     error instead of being created by the first connection.
     """
     sa_url = make_url(url)
+    if _is_postgresql(sa_url):
+        engine = create_engine(sa_url)
+        _install_postgresql_hooks(engine, wait)
+        return engine
     if not _is_sqlite(sa_url):
         return create_engine(sa_url)
     # pysqlite's ``timeout`` is SQLite's busy timeout: how long to retry a lock.
@@ -164,6 +184,164 @@ def _install_sqlite_hooks(engine: Engine, path: Path | None, *, create: bool) ->
             raise StoreError(
                 f"no store at {shown}: import a file first or run 'rpdstore db upgrade'"
             ) from error
+
+
+#: First key of the PostgreSQL writers' advisory lock (any constant: "rpds" in
+#: ASCII); the second is the store's schema, so stores in different schemas of
+#: one database do not wait for each other.
+_LOCK_CLASS = 0x72706473
+
+
+def _install_postgresql_hooks(engine: Engine, wait: float) -> None:
+    timeout_ms = max(1, round(wait * 1000))
+
+    @event.listens_for(engine, "begin")
+    def _on_begin(conn: Connection) -> None:
+        if conn.get_execution_options().get(_WRITE):
+            # Under READ COMMITTED two imports racing would both find a robot
+            # missing and both insert it (a unique-violation traceback), and two
+            # read-modify-writes would lose an update.  One writer at a time per
+            # store, as SQLite's BEGIN IMMEDIATE gives: an advisory lock held to
+            # COMMIT/ROLLBACK, waited for at most --wait seconds (lock_timeout).
+            # Each later statement still sees everything committed before it.
+            conn.exec_driver_sql(f"SET LOCAL lock_timeout = {timeout_ms}")
+            conn.exec_driver_sql(
+                f"SELECT pg_advisory_xact_lock({_LOCK_CLASS}, "
+                "hashtext(coalesce(current_schema(), '')))"
+            )
+        else:
+            # READ COMMITTED takes a new snapshot per statement; a read (an
+            # export) must see one state of the store, as it does on SQLite.
+            conn.exec_driver_sql("SET TRANSACTION ISOLATION LEVEL REPEATABLE READ")
+
+    shown = display_name(engine.url.render_as_string(hide_password=False))
+
+    @event.listens_for(engine, "handle_error")
+    def _translate(context: ExceptionContext) -> None:
+        error = context.original_exception
+        # psycopg errors carry the SQLSTATE; psycopg itself is not imported
+        # here, so SQLite-only installs need not have it.
+        state = getattr(error, "sqlstate", None)
+        if state == "55P03":  # lock_not_available: lock_timeout expired
+            raise StoreError(
+                f"store {shown} is busy: another process is writing it; "
+                "retry or pass --wait SECONDS"
+            ) from error
+        if state in ("40001", "40P01"):  # serialization_failure, deadlock_detected
+            raise StoreError(
+                f"store {shown} was changed by another process during this write; "
+                "nothing was written: retry"
+            ) from error
+        if state == "23505":  # unique_violation
+            # Our writers serialise on the advisory lock, so this is a writer
+            # that does not take it (an older rpdstore, a hand-made INSERT)
+            # racing ours: the transaction rolled back whole.
+            constraint = getattr(getattr(error, "diag", None), "constraint_name", None)
+            raise StoreError(
+                f"store {shown}: another process wrote the same rows at the same time "
+                f"(unique constraint {constraint or '?'}); nothing was written: retry"
+            ) from error
+        if state == "3F000":  # invalid_schema_name: nothing on the search_path exists
+            raise StoreError(
+                f"store {shown}: no schema of its search_path exists; create it first "
+                "(CREATE SCHEMA ...)"
+            ) from error
+        if context.connection is None and isinstance(
+            context.sqlalchemy_exception, OperationalError
+        ):
+            # Connecting failed (server down, unknown database or role): one
+            # line, the first of the driver's message.
+            first = str(error).strip().splitlines()[0] if str(error).strip() else repr(error)
+            raise StoreError(f"cannot connect to store {shown}: {first}") from error
+
+
+#: PostgreSQL's ``text`` cannot hold NUL (U+0000), which the binary legacy
+#: format carries and SQLite stores as is.  On PostgreSQL every text column of
+#: the schema (``schema.FileText``), the bulk inserts and the raw queries store
+#: NUL as ``NUL_ESCAPE`` + "0" and a literal ``NUL_ESCAPE`` as two of it; any
+#: other text is stored unchanged.  U+2400 SYMBOL FOR NULL shows a SQL reader
+#: where the NUL was, and it does not occur in the legacy files in practice.
+NUL_ESCAPE = "\u2400"
+_ESCAPED = re.compile(NUL_ESCAPE + "(.)", re.S)
+
+
+def escape_nul(value: str) -> str:
+    """``value`` as PostgreSQL stores it: NUL -> ``␀0``, ``␀`` -> ``␀␀``."""
+    if "\0" not in value and NUL_ESCAPE not in value:
+        return value
+    return value.replace(NUL_ESCAPE, NUL_ESCAPE * 2).replace("\0", NUL_ESCAPE + "0")
+
+
+def _unescape_one(match: re.Match[str]) -> str:
+    follower = match.group(1)
+    if follower == "0":
+        return "\0"
+    if follower == NUL_ESCAPE:
+        return NUL_ESCAPE
+    return match.group(0)  # not written by escape_nul (an SQL user's own text): kept
+
+
+def unescape_nul(value: str) -> str:
+    """The inverse of :func:`escape_nul`."""
+    if NUL_ESCAPE not in value:
+        return value
+    return _ESCAPED.sub(_unescape_one, value)
+
+
+#: (to the database, from the database) for the text of a dialect; None: as is.
+TextCodec = tuple[Callable[[str], str], Callable[[str], str]]
+_NUL_CODEC: TextCodec = (escape_nul, unescape_nul)
+
+
+def text_codec(dialect: Dialect) -> TextCodec | None:
+    """How text travels to and from ``dialect``: the NUL escape on PostgreSQL, else None.
+
+    For code that bypasses SQLAlchemy's type processing (raw driver calls).
+    """
+    return _NUL_CODEC if dialect.name == "postgresql" else None
+
+
+class ascii_lower(GenericFunction[str]):
+    """``lower()`` folding only ASCII letters, as MRPT's strcasecmp-based query() does.
+
+    SQLite's ``lower()`` is ASCII-only already.  PostgreSQL's follows the
+    collation (``É`` -> ``é`` under most locales), except under ``"C"``.
+    """
+
+    type = Text()
+    identifier = "ascii_lower"
+    name = "lower"
+    inherit_cache = True
+
+
+@compiles(ascii_lower, "postgresql")
+def _pg_ascii_lower(element: ascii_lower, compiler: SQLCompiler, **kw: Any) -> str:
+    return f'lower(({compiler.process(element.clauses, **kw)}) COLLATE "C")'
+
+
+def reset_id_sequences(conn: Connection, tables: Iterable[Table]) -> None:
+    """Move PostgreSQL's id sequences past ids that were inserted explicitly.
+
+    SQLite's INTEGER PRIMARY KEY takes max(id) + 1 by itself; a PostgreSQL
+    SERIAL column keeps counting from its sequence, which inserts with explicit
+    ids (``rpdstore db copy``) do not advance.
+    """
+    if conn.dialect.name != "postgresql":
+        return
+    quote = conn.dialect.identifier_preparer
+    for table in tables:
+        for column in table.primary_key.columns:
+            sequence = conn.exec_driver_sql(
+                "SELECT pg_get_serial_sequence(%(t)s, %(c)s)",
+                {"t": quote.format_table(table), "c": column.name},
+            ).scalar()
+            if sequence is None:
+                continue
+            conn.exec_driver_sql(
+                f"SELECT setval(%(s)s, coalesce((SELECT max({quote.quote(column.name)}) "
+                f"FROM {quote.format_table(table)}), 0) + 1, false)",
+                {"s": sequence},
+            )
 
 
 @contextmanager
@@ -237,12 +415,17 @@ def autocommit_dbapi(engine: Engine) -> Iterator[Any]:
     """
     proxy = engine.raw_connection()
     driver = proxy.driver_connection
+    assert driver is not None  # a checked-out connection has one
     sqlite = _is_sqlite(engine.url)
     try:
         if not sqlite:
-            driver.autocommit = True  # type: ignore[union-attr]
+            # psycopg refuses to switch inside a transaction (SQLAlchemy's
+            # first-connect checks may have left one open on a new connection).
+            if driver.info.transaction_status != 0:  # not IDLE
+                driver.rollback()
+            driver.autocommit = True
         yield driver
     finally:
         if not sqlite:
-            driver.autocommit = False  # type: ignore[union-attr]
+            driver.autocommit = False
         proxy.close()

@@ -12,8 +12,9 @@ from dataclasses import dataclass
 from datetime import UTC, datetime
 from typing import Any, cast
 
-from sqlalchemy import Connection, Table, bindparam, delete, func, insert, select
+from sqlalchemy import Connection, Dialect, Table, bindparam, delete, func, insert, select
 
+from rpdstore.db.engine import text_codec
 from rpdstore.errors import ConflictError, NotFoundError
 from rpdstore.model import Fleet, GlobalParam, ModuleSettings, OpaqueTable, Robot
 
@@ -57,6 +58,21 @@ class SaveResult:
 BATCH = 20_000
 
 
+_INSERTS: dict[tuple[str, str, str, tuple[str, ...]], str] = {}
+
+
+def _insert_sql(dialect: Dialect, table: Table, columns: tuple[str, ...]) -> str:
+    """The INSERT for ``columns``, compiled once per dialect (a bulk run has many files)."""
+    key = (dialect.name, dialect.paramstyle, table.name, columns)
+    sql = _INSERTS.get(key)
+    if sql is None:
+        compiled = insert(table).values({c: bindparam(c) for c in columns}).compile(dialect=dialect)
+        if dialect.positional:
+            assert tuple(compiled.positiontup or ()) == columns
+        sql = _INSERTS[key] = str(compiled)
+    return sql
+
+
 def _bulk_insert(
     conn: Connection, table: Table, columns: tuple[str, ...], rows: Iterable[tuple[Any, ...]]
 ) -> None:
@@ -65,15 +81,15 @@ def _bulk_insert(
     Core's ``execute(insert(t), [dict, ...])`` spends more time building each
     row's parameters than SQLite spends writing it (profiled: 0.8 s of 2 s for
     326k rows); the SQL is still compiled by SQLAlchemy for this dialect.  Only
-    for columns needing no type processing (ints and text).
+    for ints and text; text gets the dialect's text codec here (the NUL escape on
+    PostgreSQL), which type processing would otherwise have applied.
     """
-    compiled = (
-        insert(table).values({c: bindparam(c) for c in columns}).compile(dialect=conn.dialect)
-    )
-    sql = str(compiled)
+    sql = _insert_sql(conn.dialect, table, columns)
     positional = conn.dialect.positional
-    if positional:
-        assert tuple(compiled.positiontup or ()) == columns
+    codec = text_codec(conn.dialect)
+    if codec is not None:
+        to_db = codec[0]
+        rows = (tuple(to_db(v) if isinstance(v, str) else v for v in row) for row in rows)
     batch: list[Any] = []
     for row in rows:
         batch.append(row if positional else dict(zip(columns, row, strict=True)))
@@ -161,15 +177,31 @@ def without(fleet: Fleet, conflicts: Conflicts) -> Fleet:
     return Fleet(robots, fleet.selected, opaque, fleet.warnings)
 
 
-def save_fleet(conn: Connection, fleet: Fleet, *, source: Source, replace: bool) -> SaveResult:
+def _next(conn: Connection, column: Any, *, start: int = 0) -> int:
+    """One past the column's largest value (``start`` in an empty table)."""
+    top = conn.execute(select(func.max(column))).scalar()
+    return start if top is None else int(top) + 1
+
+
+def save_fleet(
+    conn: Connection,
+    fleet: Fleet,
+    *,
+    source: Source,
+    replace: bool,
+    conflicts: Conflicts | None = None,
+) -> SaveResult:
     """Add ``fleet`` to the store inside the caller's transaction.
 
     A robot already in the store is a :class:`ConflictError` unless ``replace``,
     which replaces that robot whole (its parameters, settings and opaque tables);
     other robots are untouched.  Opaque tables not bound to a robot conflict by
     name the same way.  ``fleet.selected`` may name a robot already in the store.
+    ``conflicts`` is :func:`find_conflicts`'s answer when the caller already has it
+    (in the same transaction).
     """
-    conflicts = find_conflicts(conn, fleet)
+    if conflicts is None:
+        conflicts = find_conflicts(conn, fleet)
     if conflicts and not replace:
         raise ConflictError(conflicts.message(source.path))
     existing: dict[str, tuple[int, int]] = {}
@@ -182,6 +214,14 @@ def save_fleet(conn: Connection, fleet: Fleet, *, source: Source, replace: bool)
     opaque_clash = conflicts.tables
     notes: list[str] = []
     previously_selected = _selected_name(conn)
+    # Before the deletes: a replaced robot may hold the highest id or position,
+    # and a new robot must not be given it again.
+    top_id, top_pos = conn.execute(
+        select(func.max(robot_t.c.id), func.max(robot_t.c.position))
+    ).one()
+    next_id = 1 if top_id is None else int(top_id) + 1
+    next_pos = 0 if top_pos is None else int(top_pos) + 1
+    next_opos = _next(conn, opaque_t.c.position) if fleet.opaque else 0
     for chunk in _chunks(sorted(replaced_ids)):
         conn.execute(delete(robot_t).where(robot_t.c.id.in_(chunk)))
     for names in _chunks(list(opaque_clash)):
@@ -198,8 +238,6 @@ def save_fleet(conn: Connection, fleet: Fleet, *, source: Source, replace: bool)
         .returning(source_t.c.id)
     ).scalar_one()
 
-    next_id = (conn.execute(select(func.max(robot_t.c.id))).scalar() or 0) + 1
-    next_pos = (conn.execute(select(func.max(robot_t.c.position))).scalar() or -1) + 1
     robot_rows: list[tuple[Any, ...]] = []
     ids: dict[str, int] = {}
     for r in fleet.robots:
@@ -226,7 +264,6 @@ def save_fleet(conn: Connection, fleet: Fleet, *, source: Source, replace: bool)
         ("robot_id", "module", "alias", "config"),
         ((ids[r.name], s.module, s.alias, s.config) for r in fleet.robots for s in r.settings),
     )
-    next_opos = (conn.execute(select(func.max(opaque_t.c.position))).scalar() or -1) + 1
     opaque_rows = [
         {
             "name": o.name,

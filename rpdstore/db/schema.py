@@ -23,6 +23,8 @@ from sqlalchemy import (
 )
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
 
+from rpdstore.db.engine import text_codec
+
 #: Every constraint gets a predictable name, so a later batch migration can
 #: drop or alter it by name on SQLite and PostgreSQL alike.
 NAMING_CONVENTION = {
@@ -67,6 +69,27 @@ class UTCDateTime(TypeDecorator[datetime]):
         return value.astimezone(UTC)
 
 
+class FileText(TypeDecorator[str]):
+    """Text read from a legacy file: any string, NUL included, stored as ``Text``.
+
+    PostgreSQL's ``text`` cannot hold NUL, so there the value goes through the
+    NUL escape of ``engine.escape_nul`` (which leaves text without NUL or
+    U+2400 as it is); SQLite stores it as is.  Migrations render this as plain
+    ``sa.Text()`` (see ``migrations/env.py``).
+    """
+
+    impl = Text
+    cache_ok = True
+
+    def process_bind_param(self, value: str | None, dialect: Dialect) -> str | None:
+        codec = text_codec(dialect)
+        return value if value is None or codec is None else codec[0](value)
+
+    def process_result_value(self, value: str | None, dialect: Dialect) -> str | None:
+        codec = text_codec(dialect)
+        return value if value is None or codec is None else codec[1](value)
+
+
 class Base(DeclarativeBase):
     metadata = metadata
 
@@ -77,7 +100,7 @@ class SourceFile(Base):
     __tablename__ = "source_file"
 
     id: Mapped[int] = mapped_column(primary_key=True)
-    path: Mapped[str] = mapped_column(Text)
+    path: Mapped[str] = mapped_column(FileText())
     sha256: Mapped[str] = mapped_column(String(64))
     format: Mapped[str] = mapped_column(String(SHORT))  # 'xml' | 'binary' | 'gzip'
     imported_at: Mapped[datetime] = mapped_column(UTCDateTime())
@@ -92,7 +115,7 @@ class Robot(Base):
     # The loader assigns ids itself so bulk inserts need no RETURNING; no
     # sequence/SERIAL on PostgreSQL that would fall out of step with them.
     id: Mapped[int] = mapped_column(primary_key=True, autoincrement=False)
-    name: Mapped[str] = mapped_column(Text)
+    name: Mapped[str] = mapped_column(FileText())
     position: Mapped[int]
     # The codec the robot's bytes were decoded with (model.ENCODINGS).
     encoding: Mapped[str] = mapped_column(String(SHORT), default="utf-8", server_default="utf-8")
@@ -122,8 +145,8 @@ class GlobalParam(Base):
         ForeignKey("robot.id", ondelete="CASCADE"), primary_key=True
     )
     position: Mapped[int] = mapped_column(primary_key=True, autoincrement=False)
-    name: Mapped[str] = mapped_column(Text)
-    value: Mapped[str] = mapped_column(Text)
+    name: Mapped[str] = mapped_column(FileText())
+    value: Mapped[str] = mapped_column(FileText())
 
 
 class ModuleSettings(Base):
@@ -135,9 +158,9 @@ class ModuleSettings(Base):
 
     id: Mapped[int] = mapped_column(primary_key=True)
     robot_id: Mapped[int] = mapped_column(ForeignKey("robot.id", ondelete="CASCADE"))
-    module: Mapped[str] = mapped_column(Text)
-    alias: Mapped[str] = mapped_column(Text)
-    config: Mapped[str] = mapped_column(Text)
+    module: Mapped[str] = mapped_column(FileText())
+    alias: Mapped[str] = mapped_column(FileText())
+    config: Mapped[str] = mapped_column(FileText())
 
 
 class OpaqueTable(Base):
@@ -147,7 +170,7 @@ class OpaqueTable(Base):
     __table_args__ = (UniqueConstraint("name"),)
 
     id: Mapped[int] = mapped_column(primary_key=True)
-    name: Mapped[str] = mapped_column(Text)
+    name: Mapped[str] = mapped_column(FileText())
     position: Mapped[int]
     fields: Mapped[list[str]] = mapped_column(JSON)
     records: Mapped[list[list[str]]] = mapped_column(JSON)

@@ -1,0 +1,93 @@
+"""Bulk import: N robots as FILES files (e.g. 500 x 40) against one file of the same robots.
+
+usage: bench_bulk.py [N] [FILES]      (default 20000 robots in 500 files)
+
+Targets (issue 3): the bulk import <= 1.3x the single-file import of the same
+robots; re-running it when nothing changed <= 2 s.  Both runs use fresh SQLite
+stores in a temporary folder; the data is generated here (benchmarks/fleet.py).
+"""
+
+from __future__ import annotations
+
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from fleet import fleet_tables, robot_names
+
+from rpdstore.importers.csimpledb.document import LegacyDocument, LegacyTable
+from rpdstore.importers.csimpledb.writer import write_xml
+from rpdstore.store import open_store
+
+
+def split(n: int, files: int, folder: Path) -> tuple[Path, list[Path]]:
+    """One file of all robots, and ``files`` files of n/files robots each."""
+    tables = fleet_tables(n)
+    whole = folder / "whole.db"
+    whole.write_bytes(write_xml(LegacyDocument.from_tables(tables)))
+    names = robot_names(n)
+    per = -(-n // files)
+    by_robot: dict[str, list[LegacyTable]] = {}
+    for t in tables:
+        if t.name not in ("RPD_list", "selected_RPD"):
+            by_robot.setdefault(t.name.split(":", 1)[0], []).append(t)
+    out = folder / "fleet"
+    out.mkdir()
+    paths = []
+    for i in range(0, n, per):
+        chunk = names[i : i + per]
+        part = [LegacyTable("RPD_list", ("robot_name",), tuple((r,) for r in chunk))]
+        if i == 0:
+            part.append(LegacyTable("selected_RPD", ("selected_robot",), ((chunk[0],),)))
+        for r in chunk:
+            part += by_robot.get(r, [])
+        path = out / f"part{i // per:04d}.db"
+        path.write_bytes(write_xml(LegacyDocument.from_tables(part)))
+        paths.append(path)
+    return whole, paths
+
+
+def main() -> None:
+    n = int(sys.argv[1]) if len(sys.argv) > 1 else 20000
+    files = int(sys.argv[2]) if len(sys.argv) > 2 else 500
+    with tempfile.TemporaryDirectory(prefix="rpdbulk-") as tmp:
+        folder = Path(tmp)
+        t = time.perf_counter()
+        whole, parts = split(n, files, folder)
+        print(
+            f"bulk benchmark: {n:,} robots; 1 file of {whole.stat().st_size / 1e6:.1f} MB "
+            f"and {len(parts)} files (generated in {time.perf_counter() - t:.1f} s)"
+        )
+        with open_store(folder / "single.sqlite") as store:
+            t = time.perf_counter()
+            store.import_file(whole)
+            single = time.perf_counter() - t
+        with open_store(folder / "bulk.sqlite") as store:
+            t = time.perf_counter()
+            result = store.import_paths([folder / "fleet"])
+            bulk = time.perf_counter() - t
+            assert not result.failed, result.failed[:1]
+            robots = len(store.robots())
+            t = time.perf_counter()
+            again = store.import_paths([folder / "fleet"])
+            rerun = time.perf_counter() - t
+            unchanged = sum(1 for r in again.results if getattr(r, "status", "") == "unchanged")
+        ratio = bulk / single
+        print(f"single file import  {single:6.2f} s")
+        print(
+            f"bulk import         {bulk:6.2f} s  ({len(parts)} files, {robots:,} robots)  "
+            f"ratio {ratio:.2f}x (target <= 1.3x) {'OK' if ratio <= 1.3 else 'OVER'}"
+        )
+        print(
+            f"re-run, unchanged   {rerun:6.2f} s  ({unchanged} unchanged) "
+            f"(target <= 2 s) {'OK' if rerun <= 2 else 'OVER'}"
+        )
+        print(
+            f"RESULT n={n} files={len(parts)} single_s={single:.3f} bulk_s={bulk:.3f} "
+            f"ratio={ratio:.3f} rerun_s={rerun:.3f}"
+        )
+
+
+if __name__ == "__main__":
+    main()

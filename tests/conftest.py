@@ -1,0 +1,115 @@
+"""Stores for the tests: a SQLite file under ``tmp_path``, and PostgreSQL when asked.
+
+A test that takes ``store_url`` (or ``new_store``) runs once per backend:
+
+* ``sqlite``: a store path under ``tmp_path`` (a plain path, which is how users
+  name SQLite stores);
+* ``postgresql``, when ``$RPDSTORE_TEST_PG_URL`` names a server
+  (``postgresql+psycopg://postgres@127.0.0.1:5432/test``): a URL whose
+  ``search_path`` is a schema made for this one store and dropped after the
+  test, so every store (Alembic's ``alembic_version`` included) is isolated and
+  starts empty, at the cost of a CREATE SCHEMA rather than a new database.
+  Without the variable these cases are skipped, saying so.
+
+The value a test gets is exactly what rpdstore prints for the store
+(``display_name``), so tests can compare messages with it.
+"""
+
+from __future__ import annotations
+
+import os
+import uuid
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+import pytest
+from sqlalchemy import Engine, create_engine, make_url, text
+
+PG_ENV = "RPDSTORE_TEST_PG_URL"
+BACKENDS = ("sqlite", "postgresql")
+
+#: Makes a fresh, empty store location from a short name (unique within a test).
+NewStore = Callable[[str], str]
+
+
+def pytest_sessionstart(session: pytest.Session) -> None:
+    """With ``$RPDSTORE_TEST_PG_URL`` set, a server that cannot be reached stops the run.
+
+    CI sets it so that both backends always run: an unreachable server must fail
+    the run with one clear message, not skip or error test by test.
+    """
+    url = os.environ.get(PG_ENV)
+    if not url:
+        return
+    engine = create_engine(url, connect_args={"connect_timeout": 5})
+    try:
+        with engine.connect() as conn:
+            conn.exec_driver_sql("SELECT 1")
+    except Exception as e:  # any failure to connect, reported as one line
+        first = (str(e).strip().splitlines() or [repr(e)])[0]
+        pytest.exit(f"${PG_ENV}={url}: cannot reach the PostgreSQL server: {first}", returncode=1)
+    finally:
+        engine.dispose()
+
+
+@pytest.fixture(scope="session")
+def _pg_admin() -> Iterator[Engine | None]:
+    """An autocommit engine on the test server, or None when none is configured."""
+    url = os.environ.get(PG_ENV)
+    if not url:
+        yield None
+        return
+    engine = create_engine(url, isolation_level="AUTOCOMMIT", pool_size=1)
+    yield engine
+    engine.dispose()
+
+
+@pytest.fixture(params=BACKENDS)
+def backend(request: pytest.FixtureRequest, _pg_admin: Engine | None) -> str:
+    """The backend a store test runs on ("sqlite" or "postgresql")."""
+    name: str = request.param
+    if name == "postgresql" and _pg_admin is None:
+        pytest.skip(f"PostgreSQL tests need ${PG_ENV} (e.g. postgresql+psycopg://…/test)")
+    return name
+
+
+@pytest.fixture
+def new_store(backend: str, tmp_path: Path, _pg_admin: Engine | None) -> Iterator[NewStore]:
+    """A factory of fresh stores on ``backend``; PostgreSQL schemas are dropped afterwards."""
+    schemas: list[str] = []
+
+    def make(name: str) -> str:
+        if backend == "sqlite":
+            return str(tmp_path / f"{name}.sqlite")
+        assert _pg_admin is not None
+        tag = "".join(c for c in name.lower() if c.isascii() and c.isalnum())[:20]
+        schema = f"t_{tag}_{uuid.uuid4().hex[:12]}"
+        with _pg_admin.connect() as conn:
+            conn.exec_driver_sql(f'CREATE SCHEMA "{schema}"')
+        schemas.append(schema)
+        # application_name marks the store's connections, so teardown can end
+        # any a failing test left open (they would block DROP SCHEMA).
+        url = make_url(_pg_admin.url).update_query_dict(
+            {"options": f"-csearch_path={schema}", "application_name": schema}
+        )
+        return url.render_as_string(hide_password=False)
+
+    yield make
+    if _pg_admin is None:
+        return
+    with _pg_admin.connect() as conn:
+        for schema in schemas:
+            conn.execute(
+                text(
+                    "SELECT pg_terminate_backend(pid) FROM pg_stat_activity "
+                    "WHERE application_name = :name AND pid <> pg_backend_pid()"
+                ),
+                {"name": schema},
+            )
+            conn.exec_driver_sql(f'DROP SCHEMA "{schema}" CASCADE')
+
+
+@pytest.fixture
+def store_url(new_store: NewStore) -> str:
+    """One fresh, empty store location (no tables yet) on the test's backend."""
+    return new_store("store")

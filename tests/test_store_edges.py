@@ -1,0 +1,143 @@
+"""Edge cases found in review: each once a traceback, a silent loss or a wrong answer."""
+
+from __future__ import annotations
+
+import os
+import stat
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner, Result
+
+import rpdstore
+from rpdstore.cli import app
+from rpdstore.importers.csimpledb.document import LegacyDocument, LegacyTable
+from rpdstore.importers.csimpledb.files import read_legacy
+from rpdstore.importers.csimpledb.writer import write_xml
+
+LEGACY = Path(__file__).parent / "fixtures" / "legacy"
+SEED = LEGACY / "seed_example.db"
+
+
+def run(*args: object) -> Result:
+    return CliRunner().invoke(app, [str(a) for a in args])
+
+
+def one_line_error(r: Result) -> str:
+    assert r.exit_code == 1, r.output
+    assert r.stderr.startswith("error: ") and r.stderr.count("\n") == 1, r.stderr
+    return r.stderr
+
+
+def fleet_file(path: Path, robots: dict[str, str], aliases: tuple[str, ...] = ("0",)) -> Path:
+    """An XML file: robot name -> its one parameter's value; module M with ``aliases``."""
+    tables = [LegacyTable("RPD_list", ("robot_name",), tuple((r,) for r in robots))]
+    for r, v in robots.items():
+        tables.append(LegacyTable(f"{r}:global_params", ("param", "value"), (("k", v),)))
+        for a in aliases:
+            tables.append(LegacyTable(f"{r}:M:{a}", ("config",), ((f"alias {a}",),)))
+    path.write_bytes(write_xml(LegacyDocument.from_tables(tables)))
+    return path
+
+
+def test_an_empty_robot_name_is_a_robot_like_any_other(tmp_path: Path) -> None:
+    db = tmp_path / "s.sqlite"
+    assert (
+        run("--db", db, "import", fleet_file(tmp_path / "f.db", {"": "empty", "A": "a"})).exit_code
+        == 0
+    )
+    r = run("--db", db, "param", "k", "--robot", "", "--json")
+    assert r.exit_code == 0, r.output
+    assert '"robot": ""' in r.stdout and '"value": "empty"' in r.stdout
+    with rpdstore.open_store(db) as store:
+        assert store.get_param("k", robot="") == "empty"
+        assert store.settings_for_module("M", robot="") == "alias 0"
+
+
+def test_unknown_empty_robot_is_a_one_line_error(tmp_path: Path) -> None:
+    db = tmp_path / "s.sqlite"
+    assert run("--db", db, "import", SEED).exit_code == 0
+    for cmd in (["param", "shape_2D"], ["settings", "HAD_GPS"], ["aliases", "HAD_GPS"]):
+        assert "unknown robot ''" in one_line_error(run("--db", db, *cmd, "--robot", ""))
+
+
+def test_non_ascii_digit_aliases_sort_without_crashing(tmp_path: Path) -> None:
+    db = tmp_path / "s.sqlite"
+    f = fleet_file(tmp_path / "f.db", {"A": "a"}, aliases=("10", "2", "²", "x"))
+    assert run("--db", db, "import", f).exit_code == 0
+    with rpdstore.open_store(db) as store:
+        # Numeric aliases in numeric order, then the others as text.
+        assert store.aliases("M", robot="A") == ["2", "10", "x", "²"]
+    assert run("--db", db, "aliases", "M", "--robot", "A").stdout == "4\n"
+
+
+def test_export_never_overwrites_the_store(tmp_path: Path) -> None:
+    db = tmp_path / "s.sqlite"
+    assert run("--db", db, "import", SEED).exit_code == 0
+    before = db.read_bytes()
+    assert "the store itself" in one_line_error(run("--db", db, "export", db))
+    assert db.read_bytes() == before
+    assert run("--db", db, "robots").exit_code == 0
+
+
+def test_a_failed_import_creates_no_store(tmp_path: Path) -> None:
+    db = tmp_path / "new.sqlite"
+    one_line_error(run("--db", db, "import", tmp_path / "missing.db"))
+    one_line_error(run("--db", db, "import", LEGACY / "quirks" / "raw_ampersand.db"))
+    assert not any(p.name.startswith("new.sqlite") for p in tmp_path.iterdir())
+    with rpdstore.open_store(db) as store, pytest.raises(rpdstore.InputError):
+        store.import_file(LEGACY / "quirks" / "unclosed_record.db")
+    assert not db.exists()
+    # A store that already existed stays, of course.
+    assert run("--db", db, "import", SEED).exit_code == 0
+    one_line_error(run("--db", db, "import", tmp_path / "missing.db"))
+    assert db.exists()
+
+
+def test_exports_keep_file_modes_and_follow_symlinks(tmp_path: Path) -> None:
+    db = tmp_path / "s.sqlite"
+    assert run("--db", db, "import", SEED).exit_code == 0
+    old = os.umask(0o022)
+    try:
+        out = tmp_path / "out.db"
+        assert run("--db", db, "export", out).exit_code == 0
+        assert stat.S_IMODE(out.stat().st_mode) == 0o644  # not mkstemp's 0600
+        out.chmod(0o640)
+        assert run("--db", db, "export", out).exit_code == 0
+        assert stat.S_IMODE(out.stat().st_mode) == 0o640
+        link = tmp_path / "link.db"
+        link.symlink_to(out)
+        assert run("--db", db, "export", link, "--format", "binary").exit_code == 0
+        assert link.is_symlink() and read_legacy(out).format == "binary"
+    finally:
+        os.umask(old)
+
+
+def test_a_merged_store_re_imports_its_own_export_with_the_same_names(tmp_path: Path) -> None:
+    """Robots from a UTF-8 file and a cp1252 file: the export mixes encodings, and
+    reading it back must not turn "José" into mojibake."""
+    utf = fleet_file(tmp_path / "utf.db", {"José": "utf"})
+    latin = tmp_path / "latin.db"
+    latin.write_bytes(
+        write_xml(
+            LegacyDocument.from_tables(
+                [
+                    LegacyTable("RPD_list", ("robot_name",), (("Se\udcf1or",),)),
+                    LegacyTable(
+                        "Se\udcf1or:global_params", ("param", "value"), (("k", "caf\udce9"),)
+                    ),
+                ]
+            )
+        )
+    )
+    with rpdstore.open_store(tmp_path / "a.sqlite") as a:
+        a.import_file(utf)
+        a.import_file(latin)
+        assert a.robots() == ["José", "Señor"]
+        a.export_file(tmp_path / "merged.db")
+    with rpdstore.open_store(tmp_path / "b.sqlite") as b:
+        b.import_file(tmp_path / "merged.db")
+        assert b.robots() == ["José", "Señor"]
+        assert b.get_param("k", robot="Señor") == "café"
+        b.export_file(tmp_path / "again.db")
+    assert (tmp_path / "again.db").read_bytes() == (tmp_path / "merged.db").read_bytes()
