@@ -34,13 +34,13 @@ def edited(tmp_path: Path, name: str, *pairs: tuple[str, str]) -> Path:
 
 
 @pytest.fixture
-def db(tmp_path: Path) -> Path:
-    path = tmp_path / "s.sqlite"
-    assert run("--db", path, "import", SEED).exit_code == 0
-    return path
+def db(store_url: str) -> str:
+    """A store (on each backend) with seed_example.db imported."""
+    assert run("--db", store_url, "import", SEED).exit_code == 0
+    return store_url
 
 
-def test_equal_sides_exit_0(db: Path) -> None:
+def test_equal_sides_exit_0(db: str) -> None:
     for a, b in (("store", SEED), (SEED, "store"), ("store", "store"), ("store:Sancho", SEED)):
         r = run("--db", db, "diff", a, b)
         assert r.exit_code == 0, r.output
@@ -49,7 +49,7 @@ def test_equal_sides_exit_0(db: Path) -> None:
     assert json.loads(j.stdout)["equal"] is True
 
 
-def test_changes_are_listed_per_robot(db: Path, tmp_path: Path) -> None:
+def test_changes_are_listed_per_robot(db: str, tmp_path: Path) -> None:
     b = edited(
         tmp_path,
         "b.db",
@@ -73,8 +73,8 @@ def test_changes_are_listed_per_robot(db: Path, tmp_path: Path) -> None:
     assert items["param robot_description"]["after"] == "Pioneer 3-AT based service robot"
 
 
-def test_added_removed_robots_tables_and_selection(tmp_path: Path) -> None:
-    with rpdstore.open_store(tmp_path / "s.sqlite") as store:
+def test_added_removed_robots_tables_and_selection(store_url: str) -> None:
+    with rpdstore.open_store(store_url) as store:
         store.import_file(EXTRA)
         d = store.diff(str(SEED), "store")
         in_store = set(store.robots())
@@ -130,7 +130,7 @@ def test_model_level_diff() -> None:
     assert diff_fleets(a, a).equal
 
 
-def test_bad_sides_are_one_line_errors(db: Path, tmp_path: Path) -> None:
+def test_bad_sides_are_one_line_errors(db: str, tmp_path: Path) -> None:
     for side, needle in (
         ("@12", "changesets"),
         (str(tmp_path / "missing.db"), "no such file"),
@@ -143,7 +143,7 @@ def test_bad_sides_are_one_line_errors(db: Path, tmp_path: Path) -> None:
         assert r.stderr.count("\n") == 1 and needle in r.stderr, (side, r.stderr)
 
 
-def test_import_dry_run_prints_the_diff_and_writes_nothing(db: Path, tmp_path: Path) -> None:
+def test_import_dry_run_prints_the_diff_and_writes_nothing(db: str, tmp_path: Path) -> None:
     b = edited(tmp_path, "b.db", ("baud_rate = 9600", "baud_rate = 4800"))
     before = run("--db", db, "export", tmp_path / "before.db")
     assert before.exit_code == 0
@@ -156,6 +156,7 @@ def test_import_dry_run_prints_the_diff_and_writes_nothing(db: Path, tmp_path: P
 
 
 def test_dry_run_on_a_missing_store_shows_everything_new(tmp_path: Path) -> None:
+    # SQLite only: a store that does not exist is a file that must not appear.
     db = tmp_path / "new.sqlite"
     r = run("--db", db, "import", "--dry-run", SEED)
     assert r.exit_code == 3

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import stat
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -14,6 +15,9 @@ from rpdstore.cli import app
 from rpdstore.importers.csimpledb.document import LegacyDocument, LegacyTable
 from rpdstore.importers.csimpledb.files import read_legacy
 from rpdstore.importers.csimpledb.writer import write_xml
+
+#: conftest's ``new_store`` fixture: a fresh store location from a short name.
+NewStore = Callable[[str], str]
 
 LEGACY = Path(__file__).parent / "fixtures" / "legacy"
 SEED = LEGACY / "seed_example.db"
@@ -40,8 +44,8 @@ def fleet_file(path: Path, robots: dict[str, str], aliases: tuple[str, ...] = ("
     return path
 
 
-def test_an_empty_robot_name_is_a_robot_like_any_other(tmp_path: Path) -> None:
-    db = tmp_path / "s.sqlite"
+def test_an_empty_robot_name_is_a_robot_like_any_other(tmp_path: Path, store_url: str) -> None:
+    db = store_url
     assert (
         run("--db", db, "import", fleet_file(tmp_path / "f.db", {"": "empty", "A": "a"})).exit_code
         == 0
@@ -54,15 +58,15 @@ def test_an_empty_robot_name_is_a_robot_like_any_other(tmp_path: Path) -> None:
         assert store.settings_for_module("M", robot="") == "alias 0"
 
 
-def test_unknown_empty_robot_is_a_one_line_error(tmp_path: Path) -> None:
-    db = tmp_path / "s.sqlite"
+def test_unknown_empty_robot_is_a_one_line_error(store_url: str) -> None:
+    db = store_url
     assert run("--db", db, "import", SEED).exit_code == 0
     for cmd in (["param", "shape_2D"], ["settings", "HAD_GPS"], ["aliases", "HAD_GPS"]):
         assert "unknown robot ''" in one_line_error(run("--db", db, *cmd, "--robot", ""))
 
 
-def test_non_ascii_digit_aliases_sort_without_crashing(tmp_path: Path) -> None:
-    db = tmp_path / "s.sqlite"
+def test_non_ascii_digit_aliases_sort_without_crashing(tmp_path: Path, store_url: str) -> None:
+    db = store_url
     f = fleet_file(tmp_path / "f.db", {"A": "a"}, aliases=("10", "2", "²", "x"))
     assert run("--db", db, "import", f).exit_code == 0
     with rpdstore.open_store(db) as store:
@@ -72,6 +76,7 @@ def test_non_ascii_digit_aliases_sort_without_crashing(tmp_path: Path) -> None:
 
 
 def test_export_never_overwrites_the_store(tmp_path: Path) -> None:
+    # SQLite only: a PostgreSQL store is no file an export could overwrite.
     db = tmp_path / "s.sqlite"
     assert run("--db", db, "import", SEED).exit_code == 0
     before = db.read_bytes()
@@ -81,6 +86,7 @@ def test_export_never_overwrites_the_store(tmp_path: Path) -> None:
 
 
 def test_a_failed_import_creates_no_store(tmp_path: Path) -> None:
+    # SQLite only: "no store" is a file that does not exist.
     db = tmp_path / "new.sqlite"
     one_line_error(run("--db", db, "import", tmp_path / "missing.db"))
     one_line_error(run("--db", db, "import", LEGACY / "quirks" / "raw_ampersand.db"))
@@ -94,8 +100,8 @@ def test_a_failed_import_creates_no_store(tmp_path: Path) -> None:
     assert db.exists()
 
 
-def test_exports_keep_file_modes_and_follow_symlinks(tmp_path: Path) -> None:
-    db = tmp_path / "s.sqlite"
+def test_exports_keep_file_modes_and_follow_symlinks(tmp_path: Path, store_url: str) -> None:
+    db = store_url
     assert run("--db", db, "import", SEED).exit_code == 0
     old = os.umask(0o022)
     try:
@@ -113,7 +119,9 @@ def test_exports_keep_file_modes_and_follow_symlinks(tmp_path: Path) -> None:
         os.umask(old)
 
 
-def test_a_merged_store_re_imports_its_own_export_with_the_same_names(tmp_path: Path) -> None:
+def test_a_merged_store_re_imports_its_own_export_with_the_same_names(
+    tmp_path: Path, new_store: NewStore
+) -> None:
     """Robots from a UTF-8 file and a cp1252 file: the export mixes encodings, and
     reading it back must not turn "José" into mojibake."""
     utf = fleet_file(tmp_path / "utf.db", {"José": "utf"})
@@ -130,12 +138,12 @@ def test_a_merged_store_re_imports_its_own_export_with_the_same_names(tmp_path: 
             )
         )
     )
-    with rpdstore.open_store(tmp_path / "a.sqlite") as a:
+    with rpdstore.open_store(new_store("a")) as a:
         a.import_file(utf)
         a.import_file(latin)
         assert a.robots() == ["José", "Señor"]
         a.export_file(tmp_path / "merged.db")
-    with rpdstore.open_store(tmp_path / "b.sqlite") as b:
+    with rpdstore.open_store(new_store("b")) as b:
         b.import_file(tmp_path / "merged.db")
         assert b.robots() == ["José", "Señor"]
         assert b.get_param("k", robot="Señor") == "café"
