@@ -149,3 +149,30 @@ def test_a_merged_store_re_imports_its_own_export_with_the_same_names(
         assert b.get_param("k", robot="Señor") == "café"
         b.export_file(tmp_path / "again.db")
     assert (tmp_path / "again.db").read_bytes() == (tmp_path / "merged.db").read_bytes()
+
+
+def test_a_bad_store_location_is_a_one_line_error(tmp_path: Path) -> None:
+    # SQLite paths and bad URLs: each used to end in a traceback.
+    not_a_store = tmp_path / "legacy.db"
+    not_a_store.write_bytes(SEED.read_bytes())  # a legacy file is no SQLite database
+    cases = [
+        (["--db", not_a_store, "robots"], "not an rpdstore store"),
+        (["--db", not_a_store, "import", SEED], "not an rpdstore store"),
+        (["--db", tmp_path, "import", SEED], "is a directory"),
+        (["--db", "foo://bar", "robots"], "cannot use store URL"),
+    ]
+    for args, needle in cases:
+        assert needle in one_line_error(run(*args)), args
+    assert not_a_store.read_bytes() == SEED.read_bytes()
+
+
+def test_db_upgrade_refuses_a_foreign_database(tmp_path: Path) -> None:
+    import sqlite3
+
+    other = tmp_path / "other.sqlite"
+    with sqlite3.connect(other) as conn:
+        conn.execute("CREATE TABLE t (x)")
+    assert "not an rpdstore store" in one_line_error(run("--db", other, "db", "upgrade"))
+    with sqlite3.connect(other) as conn:
+        tables = [r[0] for r in conn.execute("SELECT name FROM sqlite_master WHERE type='table'")]
+    assert tables == ["t"]

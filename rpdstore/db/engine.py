@@ -27,7 +27,7 @@ from urllib.parse import unquote, urlsplit
 
 from sqlalchemy import Connection, Dialect, Engine, Table, create_engine, event, make_url
 from sqlalchemy.engine import URL, ExceptionContext
-from sqlalchemy.exc import OperationalError
+from sqlalchemy.exc import ArgumentError, NoSuchModuleError, OperationalError
 from sqlalchemy.ext.compiler import compiles
 from sqlalchemy.pool import ConnectionPoolEntry
 from sqlalchemy.sql.compiler import SQLCompiler
@@ -111,13 +111,20 @@ def make_engine(url: str, *, wait: float = DEFAULT_WAIT, create: bool = False) -
     store counts as busy.  With ``create=False`` a missing SQLite file is an
     error instead of being created by the first connection.
     """
-    sa_url = make_url(url)
-    if _is_postgresql(sa_url):
-        engine = create_engine(sa_url)
-        _install_postgresql_hooks(engine, wait)
-        return engine
-    if not _is_sqlite(sa_url):
-        return create_engine(sa_url)
+    try:
+        sa_url = make_url(url)
+        if _is_postgresql(sa_url):
+            engine = create_engine(sa_url)
+            _install_postgresql_hooks(engine, wait)
+            return engine
+        if not _is_sqlite(sa_url):
+            return create_engine(sa_url)
+    except (ArgumentError, NoSuchModuleError) as e:
+        # A URL SQLAlchemy cannot use (unknown scheme, missing driver, bad syntax).
+        raise StoreError(
+            f"cannot use store URL {url!r}: {e}; give a file path (SQLite) or "
+            "postgresql+psycopg://..."
+        ) from None
     # pysqlite's ``timeout`` is SQLite's busy timeout: how long to retry a lock.
     engine = create_engine(sa_url, connect_args={"timeout": wait})
     _install_sqlite_hooks(engine, sqlite_path(url), create=create)
@@ -169,10 +176,18 @@ def _install_sqlite_hooks(engine: Engine, path: Path | None, *, create: bool) ->
     @event.listens_for(engine, "handle_error")
     def _translate(context: ExceptionContext) -> None:
         error = context.original_exception
-        if not isinstance(error, sqlite3.OperationalError):
+        if not isinstance(error, sqlite3.DatabaseError):
             return
         code = getattr(error, "sqlite_errorcode", 0)
         primary = code & 0xFF  # strip the extended part
+        if primary == sqlite3.SQLITE_NOTADB:
+            # E.g. --db pointed at a legacy .db file (XML), which is no store.
+            raise StoreError(
+                f"{shown} is not an rpdstore store (not a SQLite database); "
+                "to read a legacy file, use 'rpdstore import' or 'rpdstore legacy dump'"
+            ) from error
+        if not isinstance(error, sqlite3.OperationalError):
+            return
         # BUSY_SNAPSHOT is not contention a wait would cure: a read transaction
         # tried to write after another process committed (use write_transaction).
         if primary == sqlite3.SQLITE_BUSY and code != sqlite3.SQLITE_BUSY_SNAPSHOT:
@@ -184,6 +199,9 @@ def _install_sqlite_hooks(engine: Engine, path: Path | None, *, create: bool) ->
             raise StoreError(
                 f"no store at {shown}: import a file first or run 'rpdstore db upgrade'"
             ) from error
+        if primary == sqlite3.SQLITE_CANTOPEN:
+            what = "is a directory" if path is not None and path.is_dir() else "cannot be opened"
+            raise StoreError(f"store {shown} {what}; give the path of a store file") from error
 
 
 #: First key of the PostgreSQL writers' advisory lock (any constant: "rpds" in

@@ -99,9 +99,17 @@ def upgrade(
     *,
     script_location: str | os.PathLike[str] | None = None,
 ) -> None:
-    """Upgrade the store to ``revision`` in one transaction: all of it or none of it."""
+    """Upgrade the store to ``revision`` in one transaction: all of it or none of it.
+
+    A database with tables but no rpdstore revision is refused: adding rpdstore's
+    tables to somebody else's database would make it neither.
+    """
     location = _script_location(script_location)
     with migration_transaction(engine) as conn:
+        foreign = set(inspect(conn).get_table_names()) - {"alembic_version"}
+        if _current(conn) is None and foreign:
+            name = display_name(engine.url.render_as_string(hide_password=False))
+            raise StoreError(f"{name} has tables but no rpdstore revision: not an rpdstore store")
         _upgrade(conn, revision, location)
 
 
