@@ -155,7 +155,7 @@ def test_a_bad_store_location_is_a_one_line_error(tmp_path: Path) -> None:
     # SQLite paths and bad URLs: each used to end in a traceback.
     not_a_store = tmp_path / "legacy.db"
     not_a_store.write_bytes(SEED.read_bytes())  # a legacy file is no SQLite database
-    cases = [
+    cases: list[tuple[list[object], str]] = [
         (["--db", not_a_store, "robots"], "not an rpdstore store"),
         (["--db", not_a_store, "import", SEED], "not an rpdstore store"),
         (["--db", tmp_path, "import", SEED], "is a directory"),
