@@ -19,6 +19,7 @@ from sqlalchemy.engine import Engine
 
 from rpdstore.db import schema
 from rpdstore.db.engine import ascii_lower, text_codec
+from rpdstore.db.load import robot_listing
 from rpdstore.errors import NotFoundError, ShapeError
 from rpdstore.model import Shape2D
 
@@ -150,7 +151,7 @@ class Queries:
         name = self._selected.first(self.raw)
         if name is None:
             raise NotFoundError(
-                f"no robot is selected; run 'rpdstore select NAME' ({_listing(self.robots())})"
+                f"no robot is selected; run 'rpdstore select NAME' ({robot_listing(self.robots())})"
             )
         return str(name)
 
@@ -159,7 +160,7 @@ class Queries:
         if robot is None:
             return self.robot_name()
         if self._robot_id.first(self.raw, robot=robot) is None:
-            raise NotFoundError(f"unknown robot {robot!r}; {_listing(self.robots())}")
+            raise NotFoundError(f"unknown robot {robot!r}; {robot_listing(self.robots())}")
         return robot
 
     # -- services ----------------------------------------------------------------------
@@ -271,14 +272,6 @@ class Queries:
 def _alias_key(alias: str) -> tuple[int, int, str]:
     # isdigit() alone accepts "²", which int() refuses.
     return (0, int(alias), "") if alias.isascii() and alias.isdigit() else (1, 0, alias)
-
-
-def _listing(names: Sequence[str], limit: int = 10) -> str:
-    if not names:
-        return "the store has no robots"
-    shown = ", ".join(repr(n) for n in names[:limit])
-    more = f" and {len(names) - limit} more" if len(names) > limit else ""
-    return f"robots: {shown}{more}"
 
 
 _NUMBER = re.compile(r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?")

@@ -279,7 +279,9 @@ def test_db_commands_on_a_fresh_store(tmp_path: Path, store_url: str) -> None:
 
 def test_db_commands_on_a_store_behind_head(db: str) -> None:
     stamped(db, "0000")
-    assert ok(invoke("--db", db, "db", "current")) == f"{db}: 0000 (behind head {HEAD})\n"
+    assert ok(invoke("--db", db, "db", "current")) == (
+        f"{db}: 0000 (not a revision this rpdstore knows, head is {HEAD}: a newer rpdstore's?)\n"
+    )
     line = one_error(invoke("--db", db, "db", "check"), code=3)
     assert "0000" in line and HEAD in line and "run 'rpdstore db upgrade'" in line
     for args in (["robots"], ["import", str(LEGACY / "quirks" / "no_bom.db")], ["select", "SENA"]):
@@ -294,7 +296,9 @@ def test_db_upgrade_brings_an_empty_revision_store_to_head(tmp_path: Path, store
         migrate.downgrade(engine, "base")  # a store no migration has run on yet
     finally:
         engine.dispose()
-    assert ok(invoke("--db", db, "db", "current")) == f"{db}: empty (behind head {HEAD})\n"
+    assert ok(invoke("--db", db, "db", "current")) == (
+        f"{db}: empty (behind head {HEAD}: run 'rpdstore db upgrade')\n"
+    )
     line = one_error(invoke("--db", db, "db", "check"), code=3)
     assert "no revision" in line and "run 'rpdstore db upgrade'" in line
     assert ok(invoke("--db", db, "db", "upgrade")) == f"{db}: upgraded from empty to {HEAD}\n"
@@ -310,7 +314,9 @@ def test_db_upgrade_of_an_unknown_revision_is_one_line_error(db: str) -> None:
     stamped(db, "0000")
     line = one_error(invoke("--db", db, "db", "upgrade"))
     assert "0000" in line
-    assert ok(invoke("--db", db, "db", "current")) == f"{db}: 0000 (behind head {HEAD})\n"
+    assert ok(invoke("--db", db, "db", "current")) == (
+        f"{db}: 0000 (not a revision this rpdstore knows, head is {HEAD}: a newer rpdstore's?)\n"
+    )
 
 
 # -- import and export --------------------------------------------------------------------

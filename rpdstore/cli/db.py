@@ -67,7 +67,12 @@ def current(ctx: typer.Context) -> None:
     """
     with cli_errors():
         url, rev, head = _revisions(ctx)
-        state = "head" if rev == head else f"behind head {head}"
+        if rev == head:
+            state = "head"
+        elif rev is None or rev in migrate.known_revisions():
+            state = f"behind head {head}: run 'rpdstore db upgrade'"
+        else:
+            state = f"not a revision this rpdstore knows, head is {head}: a newer rpdstore's?"
         typer.echo(f"{display_name(url)}: {rev or 'empty'} ({state})")
 
 

@@ -362,7 +362,7 @@ def robot_id(conn: Connection, name: str) -> int:
     """The id of robot ``name``; NotFoundError naming the robots there are."""
     rid = conn.execute(select(robot_t.c.id).where(robot_t.c.name == name)).scalar()
     if rid is None:
-        raise NotFoundError(f"unknown robot {name!r}; the store has {_listing(robot_names(conn))}")
+        raise NotFoundError(f"unknown robot {name!r}; {robot_listing(robot_names(conn))}")
     return int(rid)
 
 
@@ -381,7 +381,7 @@ def load_fleet(conn: Connection, robots: Sequence[str] | None = None) -> Fleet:
         missing = [n for n in wanted if n not in known]
         if missing:
             raise NotFoundError(
-                f"unknown robot {missing[0]!r}; the store has {_listing(r[1] for r in rows)}"
+                f"unknown robot {missing[0]!r}; {robot_listing(r[1] for r in rows)}"
             )
         keep = set(wanted)
         rows = [r for r in rows if r[1] in keep]
@@ -449,9 +449,11 @@ def load_opaque(conn: Connection, names: Sequence[str]) -> tuple[OpaqueTable, ..
     return tuple(out)
 
 
-def _listing(names: Iterable[str], limit: int = 10) -> str:
+def robot_listing(names: Iterable[str], limit: int = 10) -> str:
+    """``robots: 'A', 'B' and 3 more`` for error messages that say what exists."""
     items = list(names)
     if not items:
-        return "no robots"
+        return "the store has no robots"
     shown = ", ".join(repr(n) for n in items[:limit])
-    return shown + (f" and {len(items) - limit} more" if len(items) > limit else "")
+    more = f" and {len(items) - limit} more" if len(items) > limit else ""
+    return f"robots: {shown}{more}"

@@ -69,6 +69,12 @@ def _head(location: str) -> str:
     return head
 
 
+def known_revisions(*, script_location: str | os.PathLike[str] | None = None) -> set[str]:
+    """Every revision this code's migrations know."""
+    script = ScriptDirectory.from_config(alembic_config(script_location=script_location))
+    return {rev.revision for rev in script.walk_revisions()}
+
+
 def head_revision(*, script_location: str | os.PathLike[str] | None = None) -> str:
     """The revision this code expects a store to be at."""
     return _head(_script_location(script_location))
