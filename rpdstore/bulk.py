@@ -10,6 +10,7 @@ from pathlib import Path
 
 from sqlalchemy import Engine
 
+from rpdstore.db.engine import flush_to_disk
 from rpdstore.errors import InputError, RpdstoreError
 from rpdstore.pipeline import ImportSummary, OnConflict, import_file
 
@@ -82,15 +83,22 @@ def import_paths(
     robot already in the store (the second file names the first as the source).
     """
     result = BulkResult()
-    for path in expand(paths, pattern):
-        outcome: ImportSummary | Failure
-        try:
-            outcome = import_file(engine, path, on_conflict=on_conflict, force=force)
-        except RpdstoreError as e:
-            outcome = Failure(os.fspath(path), str(e), _size(path))
-        result.results.append(outcome)
-        if progress is not None:
-            progress(outcome)
+    try:
+        for path in expand(paths, pattern):
+            outcome: ImportSummary | Failure
+            try:
+                # Each file commits atomically; the fsync waits for the end of
+                # the run (one flush instead of one per file).
+                outcome = import_file(
+                    engine, path, on_conflict=on_conflict, force=force, durable=False
+                )
+            except RpdstoreError as e:
+                outcome = Failure(os.fspath(path), str(e), _size(path))
+            result.results.append(outcome)
+            if progress is not None:
+                progress(outcome)
+    finally:
+        flush_to_disk(engine)
     if not result.results:
         raise InputError(
             ", ".join(os.fspath(p) for p in paths) or "<none>",

@@ -112,6 +112,7 @@ def import_file(
     *,
     on_conflict: OnConflict = "error",
     force: bool = False,
+    durable: bool = True,
 ) -> ImportSummary:
     """Read ``path`` like MRPT and add it to the store in one transaction.
 
@@ -120,6 +121,8 @@ def import_file(
     both files); the store is then unchanged.  "replace" replaces such robots
     whole, "skip" keeps the store's.  A file whose content is what was last
     imported from the same path is not read again, unless ``force``.
+    ``durable=False`` defers the fsync (see ``engine.write_transaction``); the
+    caller must then call ``engine.flush_to_disk`` before it reports success.
     """
     if on_conflict not in ON_CONFLICT:
         raise ValueError(f"on_conflict must be one of {ON_CONFLICT}, not {on_conflict!r}")
@@ -143,7 +146,7 @@ def import_file(
         warnings = fleet.warnings
         source = Source(resolved, source_info.sha256, source_info.format)
         skipped: tuple[str, ...] = ()
-        with write_transaction(engine) as conn:
+        with write_transaction(engine, durable=durable) as conn:
             conflicts = find_conflicts(conn, fleet)
             if conflicts and on_conflict == "error":
                 raise ConflictError(conflicts.message(os.fspath(path)))

@@ -176,3 +176,26 @@ def test_db_upgrade_refuses_a_foreign_database(tmp_path: Path) -> None:
     with sqlite3.connect(other) as conn:
         tables = [r[0] for r in conn.execute("SELECT name FROM sqlite_master WHERE type='table'")]
     assert tables == ["t"]
+
+
+def test_deferred_commits_are_atomic_and_later_writes_are_durable_again(tmp_path: Path) -> None:
+    """A bulk run commits each file without an fsync (synchronous=NORMAL) and flushes
+    at the end; a normal write afterwards is back to synchronous=FULL."""
+    from rpdstore.db import engine as db_engine
+    from rpdstore.db import migrate
+
+    eng = migrate.open_for_write(tmp_path / "s.sqlite")
+    try:
+        with db_engine.write_transaction(eng, durable=False) as conn:
+            assert conn.exec_driver_sql("PRAGMA synchronous").scalar() == 1  # NORMAL
+        db_engine.flush_to_disk(eng)
+        with db_engine.write_transaction(eng) as conn:
+            assert conn.exec_driver_sql("PRAGMA synchronous").scalar() == 2  # FULL
+        with pytest.raises(RuntimeError), db_engine.write_transaction(eng, durable=False) as conn:
+            conn.exec_driver_sql("CREATE TABLE scratch (x)")
+            raise RuntimeError("fail half-way")
+        with db_engine.read_connection(eng) as conn:
+            names = [r[0] for r in conn.exec_driver_sql("SELECT name FROM sqlite_master")]
+        assert "scratch" not in names  # rolled back whole, deferred or not
+    finally:
+        eng.dispose()

@@ -44,6 +44,8 @@ DEFAULT_WAIT = 5.0
 
 #: Execution option telling our SQLite "begin" hook to take the write lock up front.
 _WRITE = "rpdstore_write"
+#: Execution option: this write need not be on disk at COMMIT (see write_transaction).
+_DEFERRED = "rpdstore_deferred_sync"
 
 
 def resolve_url(path_or_url: str | os.PathLike[str] | None) -> str:
@@ -166,7 +168,17 @@ def _install_sqlite_hooks(engine: Engine, path: Path | None, *, create: bool) ->
         # A writer takes the write lock at BEGIN (waiting up to the busy
         # timeout): a deferred transaction that reads and then writes cannot
         # wait for the lock once another writer committed, and fails instead.
-        if conn.get_execution_options().get(_WRITE):
+        options = conn.get_execution_options()
+        if options.get(_WRITE):
+            # A bulk run defers the per-commit fsync (synchronous=NORMAL keeps
+            # every commit atomic, only not yet durable) and makes all of it
+            # durable at the end with flush_to_disk().  The pragma cannot change
+            # inside a transaction, so it is set here, before BEGIN.
+            want = "NORMAL" if options.get(_DEFERRED) else "FULL"
+            info = conn.connection.info
+            if info.get("synchronous") != want:
+                conn.exec_driver_sql(f"PRAGMA synchronous = {want}")
+                info["synchronous"] = want
             conn.exec_driver_sql("BEGIN IMMEDIATE")
         else:
             conn.exec_driver_sql("BEGIN")
@@ -363,16 +375,40 @@ def reset_id_sequences(conn: Connection, tables: Iterable[Table]) -> None:
 
 
 @contextmanager
-def write_transaction(engine: Engine) -> Iterator[Connection]:
+def write_transaction(engine: Engine, *, durable: bool = True) -> Iterator[Connection]:
     """A connection in a transaction that commits on success and rolls back on error.
 
     On SQLite it starts with ``BEGIN IMMEDIATE``, so concurrent read-modify-write
-    transactions serialise instead of losing updates.
+    transactions serialise instead of losing updates.  ``durable=False`` (SQLite)
+    commits without waiting for the disk: still atomic, and crash-safe, but the
+    last such commits may be lost on power failure until :func:`flush_to_disk`.
+    A bulk import of many files saves one fsync per file this way.
     """
     with engine.connect() as conn:
-        conn.execution_options(**{_WRITE: True})
+        conn.execution_options(**{_WRITE: True, _DEFERRED: not durable})
         with conn.begin():
             yield conn
+
+
+def flush_to_disk(engine: Engine) -> None:
+    """Make every commit so far durable (after ``write_transaction(durable=False)``).
+
+    In WAL mode a commit is durable once its log frames are on disk; fsyncing the
+    ``-wal`` file writes out all of them at once.  PostgreSQL commits are always
+    durable here (writes are never deferred there).
+    """
+    path = sqlite_path(engine.url.render_as_string(hide_password=False))
+    if path is None:
+        return
+    wal = Path(f"{path}-wal")
+    try:
+        fd = os.open(wal, os.O_RDONLY)
+    except FileNotFoundError:
+        return  # checkpointed and removed: already in the database file
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
 
 
 @contextmanager
