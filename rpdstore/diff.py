@@ -2,7 +2,8 @@
 removed and changed, opaque tables too, and the selection.
 
 A side is a legacy file, the store (``store``), one robot of it
-(``store:ROBOT``), or a past state (``@CHANGESET``, with the history).
+(``store:ROBOT``).  Past states (``@CHANGESET``) need the store's history, which
+is not recorded yet: such a side is a clear error until then.
 """
 
 from __future__ import annotations
@@ -243,4 +244,4 @@ def resolve_side(spec: str, load_store: Any) -> tuple[str, Fleet]:
         )
     if path.exists():
         raise InputError(path, "is a directory, not a legacy RPD file")
-    raise SideError(f"{spec}: no such file (a side is a legacy file, store, store:ROBOT or @ID)")
+    raise SideError(f"{spec}: no such file (a side is a legacy file, store or store:ROBOT)")

@@ -13,6 +13,8 @@ import unicodedata
 from collections.abc import Iterable
 from pathlib import Path
 
+from rpdstore.errors import ExportError
+
 # Windows device names, reserved with any extension and in any case.
 _RESERVED = {
     "con", "prn", "aux", "nul",
@@ -75,8 +77,15 @@ def deployment_names(names: Iterable[str], suffix: str) -> dict[str, str]:
 
 
 def inside(folder: Path, file_name: str) -> Path:
-    """``folder / file_name``, refusing anything that would land elsewhere."""
-    target = (folder / file_name).resolve()
-    if target.parent != folder.resolve() or file_name in ("", ".", ".."):
-        raise ValueError(f"file name {file_name!r} would leave {folder}")
+    """``folder / file_name``, refusing anything that would land elsewhere.
+
+    A plain name only (no separators, not ``.`` or ``..``), and not a symbolic
+    link: a deployment file is never written through a link out of ``folder``.
+    """
+    base = folder.resolve()
+    target = base / file_name
+    if target.parent != base or file_name in ("", ".", "..") or "/" in file_name:
+        raise ExportError(f"{folder}: file name {file_name!r} would leave the folder")
+    if target.is_symlink():
+        raise ExportError(f"{target}: is a symbolic link; a deployment file must be a plain file")
     return target

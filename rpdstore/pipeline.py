@@ -411,7 +411,8 @@ def preview_import(engine: Engine | None, path: str | os.PathLike[str]) -> Fleet
         return diff_fleets(Fleet(), fleet, "store", os.fspath(path))
     names = [r.name for r in fleet.robots]
     with read_connection(engine) as conn:
-        present = [n for n in names if n in robot_ids(conn, names)]
+        known = robot_ids(conn, names)
+        present = [n for n in names if n in known]
         current = load_fleet(conn, present)
         shared = load_opaque(conn, [o.name for o in fleet.opaque if o.robot is None])
         store_selection = selected_name(conn)

@@ -197,7 +197,7 @@ class Store:
         return pipeline.export_file(self.engine(), out, fmt=fmt, robots=robots, select=select)
 
     def diff(self, a: str, b: str) -> diff.FleetDiff:
-        """Compare two sides: legacy files, ``store``, ``store:ROBOT`` (``@ID`` later).
+        """Compare two sides: legacy files, ``store`` or ``store:ROBOT``.
 
         With a ``store:ROBOT`` side, both sides are narrowed to that robot.
         """

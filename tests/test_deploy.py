@@ -17,6 +17,7 @@ from typer.testing import CliRunner
 
 import rpdstore
 from rpdstore.cli import app
+from rpdstore.errors import ExportError
 from rpdstore.filenames import MAX_STEM_BYTES, deployment_names, inside, safe_stem
 from rpdstore.importers.csimpledb.files import read_legacy
 
@@ -87,7 +88,7 @@ def test_hostile_names_stay_inside(tmp_path: Path) -> None:
     assert out["CON"].startswith("CON_") and out["nul.txt"].startswith("nul_")
     for f in out.values():
         assert inside(tmp_path, f).parent == tmp_path.resolve()
-    with pytest.raises(ValueError):
+    with pytest.raises(ExportError, match="would leave the folder"):
         inside(tmp_path, "../x.db")
 
 
@@ -192,3 +193,18 @@ def test_cli_per_robot(tmp_path: Path, store_url: str) -> None:
     bad = runner.invoke(app, ["--db", db, "export", "--per-robot", str(file_in_the_way)])
     assert bad.exit_code == 1 and "not a folder" in bad.stderr
     shutil.rmtree(out)
+
+
+def test_a_deployment_file_that_is_a_symlink_is_refused(tmp_path: Path) -> None:
+    # Deployment files are written only inside DIR: never through a link out of it.
+    runner = CliRunner()
+    db = str(tmp_path / "s.sqlite")
+    assert runner.invoke(app, ["--db", db, "import", str(SEED)]).exit_code == 0
+    out = tmp_path / "deploy"
+    out.mkdir()
+    elsewhere = tmp_path / "elsewhere.db"
+    elsewhere.write_text("keep me")
+    (out / "Picasso.db").symlink_to(elsewhere)
+    r = runner.invoke(app, ["--db", db, "export", "--per-robot", str(out)])
+    assert r.exit_code == 1 and "symbolic link" in r.stderr and r.stderr.count("\n") == 1
+    assert elsewhere.read_text() == "keep me"

@@ -162,3 +162,12 @@ def test_dry_run_on_a_missing_store_shows_everything_new(tmp_path: Path) -> None
     assert r.exit_code == 3
     assert "+ robot 'Picasso' added" in r.stdout and "+ settings HAD_GPS:0" in r.stdout
     assert not db.exists()
+
+
+def test_dry_run_of_an_empty_folder_is_an_error(db: str, tmp_path: Path) -> None:
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    assert "no files to import" in run("--db", db, "import", "--dry-run", empty).stderr
+    assert run("--db", db, "import", "--dry-run", empty).exit_code == 1
+    bad = run("--db", db, "import", "--dry-run", LEGACY / "quirks" / "raw_ampersand.db")
+    assert bad.exit_code == 1 and bad.stderr.count("\n") == 1

@@ -13,7 +13,7 @@ from rpdstore.cli._output import JsonFlag, emit_json, emit_text
 
 def diff(
     ctx: typer.Context,
-    a: Annotated[str, typer.Argument(help="A legacy file, store, store:ROBOT or @CHANGESET.")],
+    a: Annotated[str, typer.Argument(help="A legacy file, store or store:ROBOT.")],
     b: Annotated[str, typer.Argument(help="The other side, the same kinds.")],
     json: JsonFlag = False,
 ) -> None:

@@ -10,7 +10,7 @@ from rpdstore.cli._context import Options, store_of
 from rpdstore.cli._errors import cli_errors, fail
 from rpdstore.db import migrate
 from rpdstore.db.copy import copy_store
-from rpdstore.db.engine import display_name, resolve_url
+from rpdstore.db.engine import display_name
 
 app = typer.Typer(
     no_args_is_help=True,
@@ -35,7 +35,7 @@ def upgrade(ctx: typer.Context) -> None:
     """
     with cli_errors():
         url = _url(ctx)
-        engine = migrate.open_engine(url, create=True)
+        engine = migrate.open_engine(url, create=True, wait=_wait(ctx))
         try:
             before = migrate.current_revision(engine)
             migrate.upgrade(engine)
@@ -51,8 +51,8 @@ def upgrade(ctx: typer.Context) -> None:
 
 def _revisions(ctx: typer.Context) -> tuple[str, str | None, str]:
     """(store URL, its revision or None when empty, the code's head revision)."""
-    url = resolve_url(store_of(ctx).url)
-    engine = migrate.open_engine(url)
+    url = store_of(ctx).url
+    engine = migrate.open_engine(url, wait=_wait(ctx))
     try:
         return url, migrate.current_revision(engine), migrate.head_revision()
     finally:
@@ -99,7 +99,7 @@ def copy(
     source: Annotated[str, typer.Argument(help="The store to copy: a SQLite path or a URL.")],
     target: Annotated[str, typer.Argument(help="A new or empty store: a SQLite path or a URL.")],
 ) -> None:
-    """Copy a whole store (every table, history included) into a new or empty store.
+    """Copy a whole store (every table, ids included) into a new or empty store.
 
     The target is created and migrated to the newest schema, and filled in one
     transaction: a copy that fails leaves it as it was.  A target holding any

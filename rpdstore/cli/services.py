@@ -9,6 +9,7 @@ import typer
 from rpdstore.cli._context import store_of
 from rpdstore.cli._errors import cli_errors
 from rpdstore.cli._output import JsonFlag, RobotOption, emit_json, emit_table, emit_text
+from rpdstore.errors import NotFoundError
 
 
 def robots(ctx: typer.Context, json: JsonFlag = False) -> None:
@@ -22,8 +23,8 @@ def robots(ctx: typer.Context, json: JsonFlag = False) -> None:
             emit_json(names)
             return
         try:
-            selected = store.robot_name()
-        except Exception:
+            selected: str | None = store.robot_name()
+        except NotFoundError:  # no selection is fine for a listing
             selected = None
         emit_table(["robot", "selected"], [(n, "*" if n == selected else "") for n in names])
 

@@ -76,8 +76,11 @@ def import_(
 def _dry_run(ctx: typer.Context, paths: list[Path], glob: str) -> None:
     """``import --dry-run``: the diff of each file against the store; exit 3 if any differs."""
     differs = failed = False
+    files = list(expand(paths, glob))
+    if not files:
+        raise fail(f"no files to import (pattern {glob!r})")
     with cli_errors(), store_of(ctx) as store:
-        for path in expand(paths, glob):
+        for path in files:
             try:
                 preview = store.preview_import(path)
             except RpdstoreError as e:
