@@ -14,7 +14,7 @@ from typing import Literal
 from sqlalchemy import Connection, Engine
 
 from rpdstore.atomic import atomic_write
-from rpdstore.db.engine import read_connection, sqlite_path, write_transaction
+from rpdstore.db.engine import read_connection, sqlite_files, sqlite_path, write_transaction
 from rpdstore.db.load import (
     Conflicts,
     SaveResult,
@@ -384,10 +384,8 @@ def _refuse_store_path(engine: Engine, out: Path) -> None:
     store = sqlite_path(engine.url.render_as_string(hide_password=False))
     if store is None:
         return
-    target = out.resolve()
-    for part in ("", "-wal", "-shm", "-journal"):
-        if target == Path(f"{store.resolve()}{part}"):
-            raise ExportError(f"{out}: is the store itself; export to another file")
+    if out.resolve() in sqlite_files(store.resolve()):
+        raise ExportError(f"{out}: is the store itself; export to another file")
 
 
 def _same_bytes(path: Path, data: bytes) -> bool:

@@ -142,9 +142,7 @@ class Store:
         self.close()
         path = db_engine.sqlite_path(self.url)
         if path is not None:
-            for suffix in ("", "-wal", "-shm", "-journal"):
-                with contextlib.suppress(FileNotFoundError):
-                    os.unlink(f"{path}{suffix}")
+            db_engine.remove_sqlite_store(path)
 
     def preview_import(self, path: str | os.PathLike[str]) -> diff.FleetDiff:
         """What importing ``path`` (replacing its robots) would change; writes nothing.

@@ -8,10 +8,8 @@ its own way (the NUL escape on PostgreSQL) and they read back the same.
 
 from __future__ import annotations
 
-import contextlib
 import os
 from dataclasses import dataclass
-from pathlib import Path
 
 from sqlalchemy import insert, select
 
@@ -21,6 +19,7 @@ from rpdstore.db.engine import (
     display_name,
     migration_transaction,
     read_connection,
+    remove_sqlite_store,
     reset_id_sequences,
     resolve_url,
     sqlite_path,
@@ -88,15 +87,9 @@ def copy_store(
         except BaseException:
             dst_engine.dispose()
             if created and dst_path is not None:
-                _remove_sqlite(dst_path)
+                remove_sqlite_store(dst_path)
             raise
         dst_engine.dispose()
     finally:
         src_engine.dispose()
     return CopyResult(src_name, dst_name, rows)
-
-
-def _remove_sqlite(path: Path) -> None:
-    for p in (path, Path(f"{path}-wal"), Path(f"{path}-shm"), Path(f"{path}-journal")):
-        with contextlib.suppress(FileNotFoundError):
-            p.unlink()

@@ -16,6 +16,7 @@ it (:func:`escape_nul`); ``lower()`` is made ASCII-only like SQLite's
 
 from __future__ import annotations
 
+import contextlib
 import os
 import re
 import sqlite3
@@ -388,6 +389,22 @@ def write_transaction(engine: Engine, *, durable: bool = True) -> Iterator[Conne
         conn.execution_options(**{_WRITE: True, _DEFERRED: not durable})
         with conn.begin():
             yield conn
+
+
+#: The files a SQLite store may consist of, besides the database file itself.
+SQLITE_SIDE_FILES = ("-wal", "-shm", "-journal")
+
+
+def sqlite_files(path: Path) -> list[Path]:
+    """The database file and the side files SQLite may keep next to it."""
+    return [path, *(Path(f"{path}{suffix}") for suffix in SQLITE_SIDE_FILES)]
+
+
+def remove_sqlite_store(path: Path) -> None:
+    """Delete a SQLite store (a new one a failed command created) with its side files."""
+    for p in sqlite_files(path):
+        with contextlib.suppress(FileNotFoundError):
+            p.unlink()
 
 
 def flush_to_disk(engine: Engine) -> None:
