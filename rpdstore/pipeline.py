@@ -29,6 +29,7 @@ from rpdstore.db.load import (
     robot_ids,
     save_fleet,
     selected_name,
+    store_has_robots,
     without,
 )
 from rpdstore.diff import FleetDiff, diff_fleets
@@ -167,7 +168,7 @@ def import_file(
                         size=source_info.size,
                     )
             replace = on_conflict == "replace"
-            _refuse_duplicate_names(conn, fleet, replace=replace, path=os.fspath(path))
+            gave_way = _refuse_duplicate_names(conn, fleet, replace=replace, path=os.fspath(path))
             result: SaveResult = save_fleet(
                 conn, fleet, source=source, replace=replace, conflicts=conflicts
             )
@@ -180,41 +181,48 @@ def import_file(
         opaque=result.opaque,
         replaced=result.replaced,
         skipped=skipped,
-        warnings=warnings + result.notes,
+        warnings=warnings + gave_way + result.notes,
         size=source_info.size,
     )
 
 
-def _refuse_duplicate_names(conn: Connection, fleet: Fleet, *, replace: bool, path: str) -> None:
+def _refuse_duplicate_names(
+    conn: Connection, fleet: Fleet, *, replace: bool, path: str
+) -> tuple[str, ...]:
     """Refuse an import after which an export would write one table name twice.
 
     A verbatim (opaque) table can carry the name of a robot's own table, e.g.
     ``B:global_params`` read from a file whose RPD_list lacks B, before a later
     file brings robot B.  Nothing read may be dropped, so the import that would
     make the store unexportable is refused (with ``replace``, the store's
-    verbatim table gives way to the new robot's table).  Clashes of robots and
-    of opaque names themselves are ``find_conflicts``'s to report.
+    verbatim table gives way to the new robot's table, and a note says so).
+    Clashes of robots and of opaque names themselves are ``find_conflicts``'s.
+    Only the file's own names are looked up, so the cost follows the file.
     """
-    store_opaque = opaque_owners(conn)
-    incoming_ids = robot_ids(conn, [r.name for r in fleet.robots]) if store_opaque else {}
-    replaced = set(incoming_ids.values()) if replace else set()
-    store_opaque = {n: rid for n, rid in store_opaque.items() if rid not in replaced}
-    if store_opaque and fleet.robots:
-        for name in _generated_names(fleet):
-            if name in store_opaque:
-                if not replace:
-                    raise ConflictError(
-                        f"{path}: its robots write table {name!r}, which the store keeps "
-                        "verbatim from an earlier file; pass --on-conflict replace to replace it"
-                    )
-                delete_opaque(conn, name)
+    notes: list[str] = []
+    incoming = [r.name for r in fleet.robots]
+    replaced = set(robot_ids(conn, incoming).values()) if replace else set()
+    generated = list(_generated_names(fleet))
+    for name, rid in opaque_owners(conn, generated).items():
+        if rid in replaced:
+            continue  # travels with a robot this import replaces
+        if not replace:
+            raise ConflictError(
+                f"{path}: its robots write table {name!r}, which the store keeps "
+                "verbatim from an earlier file; pass --on-conflict replace to replace it"
+            )
+        delete_opaque(conn, name)
+        notes.append(f"the verbatim table {name!r} from an earlier file gave way to this file's")
     if not fleet.opaque:
-        return
-    kept = {n: rid for n, rid in robot_ids(conn).items() if rid not in replaced}
+        return tuple(notes)
+    # Robots a verbatim table's name could belong to: every prefix before a ':'.
+    prefixes = {o.name[:i] for o in fleet.opaque for i, c in enumerate(o.name) if c == ":"}
+    kept = {n: rid for n, rid in robot_ids(conn, sorted(prefixes)).items() if rid not in replaced}
+    has_robots = bool(kept) or store_has_robots(conn)
     has_selection = selected_name(conn) is not None
     for o in fleet.opaque:
         owner = None
-        if o.name == RPD_LIST and (kept or fleet.robots):
+        if o.name == RPD_LIST and (has_robots or fleet.robots):
             owner = "the store's robots"
         elif o.name == SELECTED and (has_selection or fleet.selected):
             owner = "the store's selection"
@@ -232,6 +240,7 @@ def _refuse_duplicate_names(conn: Connection, fleet: Fleet, *, replace: bool, pa
                 f"{path}: table {o.name!r} would be kept verbatim, but {owner} already "
                 "writes a table of that name; rename or remove it in the file"
             )
+    return tuple(notes)
 
 
 def _generated_names(fleet: Fleet) -> Iterator[str]:

@@ -199,3 +199,49 @@ def test_deferred_commits_are_atomic_and_later_writes_are_durable_again(tmp_path
         assert "scratch" not in names  # rolled back whole, deferred or not
     finally:
         eng.dispose()
+
+
+def _doc_file(path: Path, tables: list[LegacyTable]) -> Path:
+    path.write_bytes(write_xml(LegacyDocument.from_tables(tables)))
+    return path
+
+
+def test_verbatim_tables_that_a_robot_would_write_are_refused_or_give_way(
+    tmp_path: Path, store_url: str
+) -> None:
+    params = ("param", "value")
+    # a.db: robot A, and B:global_params, kept verbatim (no robot B in a.db's RPD_list).
+    a = _doc_file(
+        tmp_path / "a.db",
+        [
+            LegacyTable("RPD_list", ("robot_name",), (("A",),)),
+            LegacyTable("A:global_params", params, (("k", "a"),)),
+            LegacyTable("B:global_params", params, (("k", "kept verbatim"),)),
+        ],
+    )
+    # b.db brings robot B, whose own table has that name.
+    b = _doc_file(
+        tmp_path / "b.db",
+        [
+            LegacyTable("RPD_list", ("robot_name",), (("B",),)),
+            LegacyTable("B:global_params", params, (("k", "b"),)),
+        ],
+    )
+    assert run("--db", store_url, "import", a).exit_code == 0
+    line = one_line_error(run("--db", store_url, "import", b))
+    assert "'B:global_params'" in line and "verbatim" in line and "--on-conflict replace" in line
+    r = run("--db", store_url, "import", b, "--on-conflict", "replace")
+    assert r.exit_code == 0, r.output
+    assert "gave way" in r.stderr  # reported, not dropped silently
+    assert run("--db", store_url, "param", "k", "--robot", "B").stdout == "b\n"
+    assert run("--db", store_url, "export", tmp_path / "all.db").exit_code == 0
+    # The other way round: a verbatim table named like a robot's table in the store.
+    c = _doc_file(
+        tmp_path / "c.db",
+        [
+            LegacyTable("RPD_list", ("robot_name",), (("C",),)),
+            LegacyTable("A:global_params", ("other",), (("x",),)),
+        ],
+    )
+    line = one_line_error(run("--db", store_url, "import", c))
+    assert "'A:global_params'" in line and "robot 'A'" in line

@@ -324,9 +324,19 @@ def last_import_sha256(conn: Connection, path: str) -> str | None:
     return conn.execute(q).scalar()
 
 
-def opaque_owners(conn: Connection) -> dict[str, int | None]:
-    """Every opaque table's name and the id of the robot it travels with (or None)."""
-    return {n: rid for n, rid in conn.execute(select(opaque_t.c.name, opaque_t.c.robot_id))}
+def opaque_owners(conn: Connection, names: Iterable[str]) -> dict[str, int | None]:
+    """Of ``names``, the opaque tables the store has, with the robot each travels with.
+
+    Costs what the names cost, not what the store holds: a store with no opaque
+    table (the usual case) answers with one cheap query.
+    """
+    if conn.execute(select(opaque_t.c.id).limit(1)).first() is None:
+        return {}
+    out: dict[str, int | None] = {}
+    q = select(opaque_t.c.name, opaque_t.c.robot_id)
+    for chunk in _chunks(list(names)):
+        out.update({n: rid for n, rid in conn.execute(q.where(opaque_t.c.name.in_(chunk)))})
+    return out
 
 
 def delete_opaque(conn: Connection, name: str) -> None:
@@ -348,6 +358,10 @@ def has_table(conn: Connection, robot_id: int, module: str | None, alias: str | 
             )
         )
     return bool(conn.execute(q).scalar())
+
+
+def store_has_robots(conn: Connection) -> bool:
+    return conn.execute(select(robot_t.c.id).limit(1)).first() is not None
 
 
 def selected_name(conn: Connection) -> str | None:
