@@ -10,7 +10,8 @@ from pathlib import Path
 
 from sqlalchemy import Engine
 
-from rpdstore.db.engine import flush_to_disk
+from rpdstore.db.engine import flush_to_disk, read_connection
+from rpdstore.db.load import last_imports
 from rpdstore.errors import InputError, RpdstoreError
 from rpdstore.pipeline import ImportSummary, OnConflict, import_file
 
@@ -83,6 +84,8 @@ def import_paths(
     robot already in the store (the second file names the first as the source).
     """
     result = BulkResult()
+    with read_connection(engine) as conn:
+        last = last_imports(conn)  # one query for the run instead of one per file
     try:
         for path in expand(paths, pattern):
             outcome: ImportSummary | Failure
@@ -90,8 +93,16 @@ def import_paths(
                 # Each file commits atomically; the fsync waits for the end of
                 # the run (one flush instead of one per file).
                 outcome = import_file(
-                    engine, path, on_conflict=on_conflict, force=force, durable=False
+                    engine,
+                    path,
+                    on_conflict=on_conflict,
+                    force=force,
+                    durable=False,
+                    last_imported=last,
                 )
+                if isinstance(outcome, ImportSummary) and outcome.status == "imported":
+                    # Named twice in one run, the file is unchanged the second time.
+                    last[str(path.resolve())] = outcome.sha256
             except RpdstoreError as e:
                 outcome = Failure(os.fspath(path), str(e), _size(path))
             result.results.append(outcome)

@@ -91,6 +91,7 @@ class ImportSummary:
     skipped: tuple[str, ...] = ()
     warnings: tuple[str, ...] = ()
     size: int = 0
+    sha256: str = ""
 
     def __str__(self) -> str:
         if self.status == "unchanged":
@@ -114,6 +115,7 @@ def import_file(
     on_conflict: OnConflict = "error",
     force: bool = False,
     durable: bool = True,
+    last_imported: dict[str, str] | None = None,
 ) -> ImportSummary:
     """Read ``path`` like MRPT and add it to the store in one transaction.
 
@@ -124,6 +126,8 @@ def import_file(
     imported from the same path is not read again, unless ``force``.
     ``durable=False`` defers the fsync (see ``engine.write_transaction``); the
     caller must then call ``engine.flush_to_disk`` before it reports success.
+    ``last_imported`` (resolved path -> checksum of its last import) saves a bulk
+    run one lookup per file.
     """
     if on_conflict not in ON_CONFLICT:
         raise ValueError(f"on_conflict must be one of {ON_CONFLICT}, not {on_conflict!r}")
@@ -132,17 +136,22 @@ def import_file(
         scanned = scan_file(path)
         source_info = scanned[0]
         if not force:
-            with read_connection(engine) as conn:
-                if last_import_sha256(conn, resolved) == source_info.sha256:
-                    return ImportSummary(
-                        os.fspath(path),
-                        source_info.format,
-                        "unchanged",
-                        0,
-                        0,
-                        0,
-                        size=source_info.size,
-                    )
+            if last_imported is None:
+                with read_connection(engine) as conn:
+                    previous = last_import_sha256(conn, resolved)
+            else:
+                previous = last_imported.get(resolved)
+            if previous == source_info.sha256:
+                return ImportSummary(
+                    os.fspath(path),
+                    source_info.format,
+                    "unchanged",
+                    0,
+                    0,
+                    0,
+                    size=source_info.size,
+                    sha256=source_info.sha256,
+                )
         _source, fleet = read_fleet(path, scanned=scanned)
         warnings = fleet.warnings
         source = Source(resolved, source_info.sha256, source_info.format)
@@ -183,6 +192,7 @@ def import_file(
         skipped=skipped,
         warnings=warnings + gave_way + result.notes,
         size=source_info.size,
+        sha256=source_info.sha256,
     )
 
 

@@ -279,7 +279,8 @@ def save_fleet(
     if opaque_rows:
         conn.execute(insert(opaque_t), opaque_rows)
 
-    current = _selected_name(conn)
+    # Only deleting a robot can have cleared the selection (ON DELETE CASCADE).
+    current = _selected_name(conn) if replaced_ids else previously_selected
     if current is None and previously_selected is not None and previously_selected in ids:
         # The selected robot was replaced: it stays selected.
         set_selection(conn, ids[previously_selected])
@@ -311,6 +312,12 @@ def robot_ids(conn: Connection, names: Sequence[str] | None = None) -> dict[str,
     for chunk in _chunks(list(names)):
         out.update({name: rid for rid, name in conn.execute(q.where(robot_t.c.name.in_(chunk)))})
     return out
+
+
+def last_imports(conn: Connection) -> dict[str, str]:
+    """Every imported path (resolved) -> the checksum of its last import."""
+    q = select(source_t.c.path, source_t.c.sha256).order_by(source_t.c.id)
+    return {path: sha for path, sha in conn.execute(q)}  # later rows win
 
 
 def last_import_sha256(conn: Connection, path: str) -> str | None:
