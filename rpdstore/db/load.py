@@ -213,7 +213,11 @@ def save_fleet(
     replaced_ids = {rid for rid, _pos in existing.values()}
     opaque_clash = conflicts.tables
     notes: list[str] = []
-    previously_selected = _selected_name(conn)
+    # The selection matters only if a replaced robot may hold it or the file
+    # selects one (most files of a bulk run do neither: no query then).
+    previously_selected = (
+        _selected_name(conn) if replaced_ids or fleet.selected is not None else None
+    )
     # Before the deletes: a replaced robot may hold the highest id or position,
     # and a new robot must not be given it again.
     top_id, top_pos = conn.execute(
