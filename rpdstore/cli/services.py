@@ -10,6 +10,12 @@ from rpdstore.cli._context import store_of
 from rpdstore.cli._errors import cli_errors
 from rpdstore.cli._output import JsonFlag, RobotOption, emit_json, emit_table, emit_text
 from rpdstore.errors import NotFoundError
+from rpdstore.store import Store
+
+
+def _answering(store: Store, robot: str | None) -> str:
+    """The robot a service answered for: the one asked, else the selected one."""
+    return robot if robot is not None else store.robot_name()
 
 
 def robots(ctx: typer.Context, json: JsonFlag = False) -> None:
@@ -68,7 +74,7 @@ def param(
         if json:
             emit_json(
                 {
-                    "robot": robot if robot is not None else store.robot_name(),
+                    "robot": _answering(store, robot),
                     "name": name,
                     "value": value,
                 }
@@ -93,7 +99,7 @@ def settings(
         if json:
             emit_json(
                 {
-                    "robot": robot if robot is not None else store.robot_name(),
+                    "robot": _answering(store, robot),
                     "module": module,
                     "alias": alias if alias.strip() else "0",
                     "config": config,
@@ -118,7 +124,7 @@ def aliases(
         if json:
             emit_json(
                 {
-                    "robot": robot if robot is not None else store.robot_name(),
+                    "robot": _answering(store, robot),
                     "module": module,
                     "num_alias": len(names),
                     "aliases": names,
@@ -135,7 +141,7 @@ def shape(ctx: typer.Context, robot: RobotOption = None, json: JsonFlag = False)
     """
     with cli_errors(), store_of(ctx) as store:
         s = store.shape_2d(robot)
-        who = robot if robot is not None else store.robot_name()
+        who = _answering(store, robot)
         if json:
             emit_json({"robot": who, "x": list(s.x), "y": list(s.y)})
         else:
