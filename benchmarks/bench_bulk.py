@@ -1,10 +1,13 @@
 """Bulk import: N robots as FILES files (e.g. 500 x 40) against one file of the same robots.
 
-usage: bench_bulk.py [N] [FILES]      (default 20000 robots in 500 files)
+usage: bench_bulk.py [N] [FILES] [--pg URL]      (default 20000 robots in 500 files)
 
 Targets (issue 3): the bulk import <= 1.3x the single-file import of the same
 robots; re-running it when nothing changed <= 2 s.  Both runs use fresh SQLite
 stores in a temporary folder; the data is generated here (benchmarks/fleet.py).
+With ``--pg URL`` (e.g. postgresql+psycopg://postgres@127.0.0.1:5432/test) the
+same bulk import also runs on PostgreSQL, in a fresh schema dropped afterwards,
+and its ratio to SQLite is printed.
 """
 
 from __future__ import annotations
@@ -12,6 +15,7 @@ from __future__ import annotations
 import sys
 import tempfile
 import time
+import uuid
 from pathlib import Path
 
 from fleet import fleet_tables, robot_names
@@ -48,9 +52,38 @@ def split(n: int, files: int, folder: Path) -> tuple[Path, list[Path]]:
     return whole, paths
 
 
+def _pg_bulk(url: str, fleet: Path) -> float:
+    """Seconds for the bulk import into a fresh PostgreSQL schema (dropped after)."""
+    from sqlalchemy import create_engine, make_url
+
+    schema = f"bench_{uuid.uuid4().hex[:12]}"
+    admin = create_engine(url, isolation_level="AUTOCOMMIT")
+    try:
+        with admin.connect() as conn:
+            conn.exec_driver_sql(f'CREATE SCHEMA "{schema}"')
+        store_url = make_url(url).update_query_dict({"options": f"-csearch_path={schema}"})
+        with open_store(store_url.render_as_string(hide_password=False)) as store:
+            store.engine(write=True)
+            t = time.perf_counter()
+            result = store.import_paths([fleet])
+            seconds = time.perf_counter() - t
+            assert not result.failed, result.failed[:1]
+        return seconds
+    finally:
+        with admin.connect() as conn:
+            conn.exec_driver_sql(f'DROP SCHEMA IF EXISTS "{schema}" CASCADE')
+        admin.dispose()
+
+
 def main() -> None:
-    n = int(sys.argv[1]) if len(sys.argv) > 1 else 20000
-    files = int(sys.argv[2]) if len(sys.argv) > 2 else 500
+    args = sys.argv[1:]
+    pg_url = None
+    if "--pg" in args:
+        i = args.index("--pg")
+        pg_url = args[i + 1]
+        del args[i : i + 2]
+    n = int(args[0]) if args else 20000
+    files = int(args[1]) if len(args) > 1 else 500
     with tempfile.TemporaryDirectory(prefix="rpdbulk-") as tmp:
         folder = Path(tmp)
         t = time.perf_counter()
@@ -83,9 +116,14 @@ def main() -> None:
             f"re-run, unchanged   {rerun:6.2f} s  ({unchanged} unchanged) "
             f"(target <= 2 s) {'OK' if rerun <= 2 else 'OVER'}"
         )
+        extra = ""
+        if pg_url:
+            pg = _pg_bulk(pg_url, folder / "fleet")
+            print(f"bulk import on PostgreSQL {pg:6.2f} s  ({pg / bulk:.2f}x SQLite)")
+            extra = f" pg_bulk_s={pg:.3f} pg_ratio={pg / bulk:.3f}"
         print(
             f"RESULT n={n} files={len(parts)} single_s={single:.3f} bulk_s={bulk:.3f} "
-            f"ratio={ratio:.3f} rerun_s={rerun:.3f}"
+            f"ratio={ratio:.3f} rerun_s={rerun:.3f}{extra}"
         )
 
 
