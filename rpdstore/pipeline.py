@@ -416,16 +416,25 @@ def _same_bytes(path: Path, data: bytes) -> bool:
         return False
 
 
-def preview_import(engine: Engine | None, path: str | os.PathLike[str]) -> FleetDiff:
-    """What importing ``path`` with ``on_conflict="replace"`` would change (nothing is written).
+def preview_import(
+    engine: Engine | None, path: str | os.PathLike[str], *, on_conflict: OnConflict = "replace"
+) -> FleetDiff:
+    """What importing ``path`` would change; nothing is written.
 
     Side a is the store's current version of the file's robots and of its
     verbatim tables; side b is the file.  The selection changes only where the
-    store has none.
+    store has none.  ``on_conflict`` as for :func:`import_file`: "error" raises
+    the ConflictError the import would, "skip" leaves out what the store keeps.
     """
     _source, fleet = read_fleet(path)
     if engine is None:  # no store yet: everything is new
         return diff_fleets(Fleet(), fleet, "store", os.fspath(path))
+    with read_connection(engine) as conn:
+        conflicts = find_conflicts(conn, fleet)
+    if conflicts and on_conflict == "error":
+        raise ConflictError(conflicts.message(os.fspath(path)))
+    if conflicts and on_conflict == "skip":
+        fleet = without(fleet, conflicts)
     names = [r.name for r in fleet.robots]
     with read_connection(engine) as conn:
         known = robot_ids(conn, names)

@@ -144,14 +144,16 @@ class Store:
         if path is not None:
             db_engine.remove_sqlite_store(path)
 
-    def preview_import(self, path: str | os.PathLike[str]) -> diff.FleetDiff:
+    def preview_import(
+        self, path: str | os.PathLike[str], *, on_conflict: pipeline.OnConflict = "replace"
+    ) -> diff.FleetDiff:
         """What importing ``path`` (replacing its robots) would change; writes nothing.
 
         A store that does not exist yet counts as empty (and is not created).
         """
         if not db_engine.store_exists(self.url):
-            return pipeline.preview_import(None, path)
-        return pipeline.preview_import(self.engine(), path)
+            return pipeline.preview_import(None, path, on_conflict=on_conflict)
+        return pipeline.preview_import(self.engine(), path, on_conflict=on_conflict)
 
     def import_paths(
         self,

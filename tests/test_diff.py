@@ -147,9 +147,14 @@ def test_import_dry_run_prints_the_diff_and_writes_nothing(db: str, tmp_path: Pa
     b = edited(tmp_path, "b.db", ("baud_rate = 9600", "baud_rate = 4800"))
     before = run("--db", db, "export", tmp_path / "before.db")
     assert before.exit_code == 0
-    r = run("--db", db, "import", "--dry-run", b)
+    # Under the default policy the dry run fails exactly as the import would.
+    conflict = run("--db", db, "import", "--dry-run", b)
+    assert conflict.exit_code == 1 and "--on-conflict" in conflict.stderr
+    r = run("--db", db, "import", "--dry-run", "--on-conflict", "replace", b)
     assert r.exit_code == 3 and "+baud_rate = 4800" in r.stdout
-    assert run("--db", db, "import", "--dry-run", SEED).exit_code == 0
+    skipped = run("--db", db, "import", "--dry-run", "--on-conflict", "skip", b)
+    assert skipped.exit_code == 0  # the store keeps all of its robots: nothing changes
+    assert run("--db", db, "import", "--dry-run", "--replace", SEED).exit_code == 0
     assert run("--db", db, "export", tmp_path / "after.db").exit_code == 0
     assert (tmp_path / "before.db").read_bytes() == (tmp_path / "after.db").read_bytes()
     assert run("--db", db, "settings", "HAD_GPS").stdout.endswith("baud_rate = 9600\n")

@@ -13,7 +13,7 @@ from rpdstore.cli._errors import cli_errors, fail
 from rpdstore.cli._output import emit_text
 from rpdstore.cli._progress import ImportReporter
 from rpdstore.errors import RpdstoreError
-from rpdstore.pipeline import ON_CONFLICT
+from rpdstore.pipeline import ON_CONFLICT, OnConflict
 
 
 def import_(
@@ -56,7 +56,7 @@ def import_(
     if policy not in ON_CONFLICT:
         raise fail(f"--on-conflict must be error, skip or replace, not {policy!r}", 2)
     if dry_run:
-        _dry_run(ctx, paths, glob)
+        _dry_run(ctx, paths, glob, policy)
         return
     with cli_errors(), store_of(ctx) as store:
         with ImportReporter(paths, glob, quiet=quiet) as reporter:
@@ -73,8 +73,12 @@ def import_(
         raise typer.Exit(1)
 
 
-def _dry_run(ctx: typer.Context, paths: list[Path], glob: str) -> None:
-    """``import --dry-run``: the diff of each file against the store; exit 3 if any differs."""
+def _dry_run(ctx: typer.Context, paths: list[Path], glob: str, policy: OnConflict) -> None:
+    """``import --dry-run``: the diff of each file against the store; exit 3 if any differs.
+
+    Under the same ``--on-conflict`` policy as the import: a conflict is the
+    same one-line error the import would give.
+    """
     differs = failed = False
     files = list(expand(paths, glob))
     if not files:
@@ -82,7 +86,7 @@ def _dry_run(ctx: typer.Context, paths: list[Path], glob: str) -> None:
     with cli_errors(), store_of(ctx) as store:
         for path in files:
             try:
-                preview = store.preview_import(path)
+                preview = store.preview_import(path, on_conflict=policy)
             except RpdstoreError as e:
                 typer.echo(f"error: {e}", err=True)
                 failed = True
