@@ -167,7 +167,7 @@ class Queries:
 
     def settings_for_module(self, module: str, alias: str = "", robot: str | None = None) -> str:
         """The ``config`` text of ``<robot>:<module>:<alias>``; a blank alias means ``"0"``."""
-        alias = alias if alias.strip() else "0"
+        alias = normal_alias(alias)
         value = self._settings[robot is not None].first(
             self.raw, module=module, alias=alias, **({"robot": robot} if robot is not None else {})
         )
@@ -267,6 +267,11 @@ class Queries:
             .order_by(param_t.c.position)
         )
         return [(r[0], r[1]) for r in self._rows(stmt)]
+
+
+def normal_alias(alias: str) -> str:
+    """RPD_Server's rule: a blank alias means ``"0"``."""
+    return alias if alias.strip() else "0"
 
 
 def _alias_key(alias: str) -> tuple[int, int, str]:

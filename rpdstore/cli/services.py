@@ -10,6 +10,7 @@ from rpdstore.cli._context import store_of
 from rpdstore.cli._errors import cli_errors
 from rpdstore.cli._output import JsonFlag, RobotOption, emit_json, emit_table, emit_text
 from rpdstore.errors import NotFoundError
+from rpdstore.query import normal_alias
 from rpdstore.store import Store
 
 
@@ -101,7 +102,7 @@ def settings(
                 {
                     "robot": _answering(store, robot),
                     "module": module,
-                    "alias": alias if alias.strip() else "0",
+                    "alias": normal_alias(alias),
                     "config": config,
                 }
             )
