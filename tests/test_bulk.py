@@ -21,13 +21,14 @@ import shutil
 import subprocess
 import tempfile
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import pytest
 import sqlalchemy as sa
+from helpers import no_bug, ok, one_error, rpd_file
 from typer.testing import CliRunner, Result
 
 import rpdstore
@@ -35,10 +36,8 @@ from rpdstore import InputError, NotFoundError
 from rpdstore.bulk import BulkResult, Failure, expand
 from rpdstore.cli import app
 from rpdstore.db.engine import resolve_url
-from rpdstore.importers.csimpledb.binary import write_binary
-from rpdstore.importers.csimpledb.document import LegacyDocument, LegacyTable
+from rpdstore.importers.csimpledb.document import LegacyTable
 from rpdstore.importers.csimpledb.files import read_legacy
-from rpdstore.importers.csimpledb.writer import write_xml
 from rpdstore.pipeline import ImportSummary
 
 LEGACY = Path(__file__).parent / "fixtures" / "legacy"
@@ -63,32 +62,6 @@ def _no_ambient_store(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
 
 
 # -- helpers ---------------------------------------------------------------------------
-
-
-def rpd_file(
-    path: Path,
-    robots: list[str],
-    *,
-    selected: str | None = None,
-    params: dict[str, list[tuple[str, str]]] | None = None,
-    settings: dict[str, dict[tuple[str, str], str]] | None = None,
-    extra: Sequence[LegacyTable] = (),
-    binary: bool = False,
-) -> Path:
-    """Write a small legacy RPD file (XML unless ``binary``) and return its path."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tables = [LegacyTable("RPD_list", ("robot_name",), tuple((r,) for r in robots))]
-    if selected is not None:
-        tables.append(LegacyTable("selected_RPD", ("selected_robot",), ((selected,),)))
-    for robot, recs in (params or {}).items():
-        tables.append(LegacyTable(f"{robot}:global_params", ("param", "value"), tuple(recs)))
-    for robot, blocks in (settings or {}).items():
-        for (module, alias), config in blocks.items():
-            tables.append(LegacyTable(f"{robot}:{module}:{alias}", ("config",), ((config,),)))
-    tables.extend(extra)
-    doc = LegacyDocument.from_tables(tables)
-    path.write_bytes(write_binary(doc) if binary else write_xml(doc))
-    return path
 
 
 def wheels_file(path: Path, robots: list[str], wheels: str = "4") -> Path:
@@ -147,28 +120,6 @@ def sources_of(store_path: str, file: Path) -> int:
 
 def invoke(*args: str | Path) -> Result:
     return RUNNER.invoke(app, [str(a) for a in args])
-
-
-def no_bug(result: Result) -> None:
-    """The command ended through an exit code, not an exception of ours or a bug."""
-    assert result.exception is None or isinstance(result.exception, SystemExit), result.exc_info
-    assert "Traceback" not in result.stdout + result.stderr
-
-
-def ok(result: Result) -> str:
-    no_bug(result)
-    assert result.exit_code == 0, (result.stdout, result.stderr)
-    return result.stdout
-
-
-def one_error(result: Result, code: int = 1) -> str:
-    """Exit ``code`` with exactly one line on stderr, starting ``error:``."""
-    no_bug(result)
-    assert result.exit_code == code, (result.stdout, result.stderr)
-    lines = result.stderr.splitlines()
-    assert len(lines) == 1, lines
-    assert lines[0].startswith("error: ")
-    return lines[0]
 
 
 def _cells(line: str) -> list[str]:

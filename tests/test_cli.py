@@ -19,6 +19,7 @@ import pytest
 import sqlalchemy as sa
 import typer
 import typer.main
+from helpers import no_bug, ok, one_error
 from typer.testing import CliRunner, Result
 
 from rpdstore.cli import app
@@ -54,28 +55,6 @@ def _no_ambient_store(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
 
 def invoke(*args: str | Path, env: dict[str, str] | None = None) -> Result:
     return RUNNER.invoke(app, [str(a) for a in args], env=env)
-
-
-def no_bug(result: Result) -> None:
-    """The command ended through an exit code, not an exception of ours or a bug."""
-    assert result.exception is None or isinstance(result.exception, SystemExit), result.exc_info
-    assert "Traceback" not in result.stdout + result.stderr
-
-
-def ok(result: Result) -> str:
-    no_bug(result)
-    assert result.exit_code == 0, result.stderr
-    return result.stdout
-
-
-def one_error(result: Result, code: int = 1) -> str:
-    """Exit ``code`` with exactly one line on stderr, starting ``error:``."""
-    no_bug(result)
-    assert result.exit_code == code, (result.stdout, result.stderr)
-    lines = result.stderr.splitlines()
-    assert len(lines) == 1, lines
-    assert lines[0].startswith("error: ")
-    return lines[0]
 
 
 def rpd_file(path: Path, robots: list[str], selected: str | None = None) -> Path:

@@ -19,6 +19,7 @@ from pathlib import Path
 
 import pytest
 import sqlalchemy as sa
+from helpers import rpd_file
 from sqlalchemy import create_engine, inspect
 
 import rpdstore
@@ -33,7 +34,6 @@ from rpdstore import (
 )
 from rpdstore.db.engine import resolve_url
 from rpdstore.errors import ExportError, OutputError
-from rpdstore.importers.csimpledb.binary import write_binary
 from rpdstore.importers.csimpledb.document import LegacyDocument, LegacyTable
 from rpdstore.importers.csimpledb.files import read_legacy
 from rpdstore.importers.csimpledb.writer import write_xml
@@ -53,29 +53,6 @@ SONAR = {
 
 
 # -- helpers ---------------------------------------------------------------------------
-
-
-def rpd_file(
-    path: Path,
-    robots: list[str],
-    *,
-    selected: str | None = None,
-    params: dict[str, list[tuple[str, str]]] | None = None,
-    settings: dict[str, dict[tuple[str, str], str]] | None = None,
-    binary: bool = False,
-) -> Path:
-    """Write a small legacy RPD file (XML unless ``binary``) and return its path."""
-    tables = [LegacyTable("RPD_list", ("robot_name",), tuple((r,) for r in robots))]
-    if selected is not None:
-        tables.append(LegacyTable("selected_RPD", ("selected_robot",), ((selected,),)))
-    for robot, recs in (params or {}).items():
-        tables.append(LegacyTable(f"{robot}:global_params", ("param", "value"), tuple(recs)))
-    for robot, blocks in (settings or {}).items():
-        for (module, alias), config in blocks.items():
-            tables.append(LegacyTable(f"{robot}:{module}:{alias}", ("config",), ((config,),)))
-    doc = LegacyDocument.from_tables(tables)
-    path.write_bytes(write_binary(doc) if binary else write_xml(doc))
-    return path
 
 
 def row_counts(store: str) -> dict[str, int]:

@@ -8,6 +8,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import pytest
+from helpers import one_error
 from typer.testing import CliRunner, Result
 
 import rpdstore
@@ -25,12 +26,6 @@ SEED = LEGACY / "seed_example.db"
 
 def run(*args: object) -> Result:
     return CliRunner().invoke(app, [str(a) for a in args])
-
-
-def one_line_error(r: Result) -> str:
-    assert r.exit_code == 1, r.output
-    assert r.stderr.startswith("error: ") and r.stderr.count("\n") == 1, r.stderr
-    return r.stderr
 
 
 def fleet_file(path: Path, robots: dict[str, str], aliases: tuple[str, ...] = ("0",)) -> Path:
@@ -58,11 +53,11 @@ def test_an_empty_robot_name_is_a_robot_like_any_other(tmp_path: Path, store_url
         assert store.settings_for_module("M", robot="") == "alias 0"
 
 
-def test_unknown_empty_robot_is_a_one_line_error(store_url: str) -> None:
+def test_unknown_empty_robot_is_a_one_error(store_url: str) -> None:
     db = store_url
     assert run("--db", db, "import", SEED).exit_code == 0
     for cmd in (["param", "shape_2D"], ["settings", "HAD_GPS"], ["aliases", "HAD_GPS"]):
-        assert "unknown robot ''" in one_line_error(run("--db", db, *cmd, "--robot", ""))
+        assert "unknown robot ''" in one_error(run("--db", db, *cmd, "--robot", ""))
 
 
 def test_non_ascii_digit_aliases_sort_without_crashing(tmp_path: Path, store_url: str) -> None:
@@ -80,7 +75,7 @@ def test_export_never_overwrites_the_store(tmp_path: Path) -> None:
     db = tmp_path / "s.sqlite"
     assert run("--db", db, "import", SEED).exit_code == 0
     before = db.read_bytes()
-    assert "the store itself" in one_line_error(run("--db", db, "export", db))
+    assert "the store itself" in one_error(run("--db", db, "export", db))
     assert db.read_bytes() == before
     assert run("--db", db, "robots").exit_code == 0
 
@@ -88,15 +83,15 @@ def test_export_never_overwrites_the_store(tmp_path: Path) -> None:
 def test_a_failed_import_creates_no_store(tmp_path: Path) -> None:
     # SQLite only: "no store" is a file that does not exist.
     db = tmp_path / "new.sqlite"
-    one_line_error(run("--db", db, "import", tmp_path / "missing.db"))
-    one_line_error(run("--db", db, "import", LEGACY / "quirks" / "raw_ampersand.db"))
+    one_error(run("--db", db, "import", tmp_path / "missing.db"))
+    one_error(run("--db", db, "import", LEGACY / "quirks" / "raw_ampersand.db"))
     assert not any(p.name.startswith("new.sqlite") for p in tmp_path.iterdir())
     with rpdstore.open_store(db) as store, pytest.raises(rpdstore.InputError):
         store.import_file(LEGACY / "quirks" / "unclosed_record.db")
     assert not db.exists()
     # A store that already existed stays, of course.
     assert run("--db", db, "import", SEED).exit_code == 0
-    one_line_error(run("--db", db, "import", tmp_path / "missing.db"))
+    one_error(run("--db", db, "import", tmp_path / "missing.db"))
     assert db.exists()
 
 
@@ -151,7 +146,7 @@ def test_a_merged_store_re_imports_its_own_export_with_the_same_names(
     assert (tmp_path / "again.db").read_bytes() == (tmp_path / "merged.db").read_bytes()
 
 
-def test_a_bad_store_location_is_a_one_line_error(tmp_path: Path) -> None:
+def test_a_bad_store_location_is_a_one_error(tmp_path: Path) -> None:
     # SQLite paths and bad URLs: each used to end in a traceback.
     not_a_store = tmp_path / "legacy.db"
     not_a_store.write_bytes(SEED.read_bytes())  # a legacy file is no SQLite database
@@ -162,7 +157,7 @@ def test_a_bad_store_location_is_a_one_line_error(tmp_path: Path) -> None:
         (["--db", "foo://bar", "robots"], "cannot use store URL"),
     ]
     for args, needle in cases:
-        assert needle in one_line_error(run(*args)), args
+        assert needle in one_error(run(*args)), args
     assert not_a_store.read_bytes() == SEED.read_bytes()
 
 
@@ -172,7 +167,7 @@ def test_db_upgrade_refuses_a_foreign_database(tmp_path: Path) -> None:
     other = tmp_path / "other.sqlite"
     with sqlite3.connect(other) as conn:
         conn.execute("CREATE TABLE t (x)")
-    assert "not an rpdstore store" in one_line_error(run("--db", other, "db", "upgrade"))
+    assert "not an rpdstore store" in one_error(run("--db", other, "db", "upgrade"))
     with sqlite3.connect(other) as conn:
         tables = [r[0] for r in conn.execute("SELECT name FROM sqlite_master WHERE type='table'")]
     assert tables == ["t"]
@@ -228,7 +223,7 @@ def test_verbatim_tables_that_a_robot_would_write_are_refused_or_give_way(
         ],
     )
     assert run("--db", store_url, "import", a).exit_code == 0
-    line = one_line_error(run("--db", store_url, "import", b))
+    line = one_error(run("--db", store_url, "import", b))
     assert "'B:global_params'" in line and "verbatim" in line and "--on-conflict replace" in line
     r = run("--db", store_url, "import", b, "--on-conflict", "replace")
     assert r.exit_code == 0, r.output
@@ -243,5 +238,5 @@ def test_verbatim_tables_that_a_robot_would_write_are_refused_or_give_way(
             LegacyTable("A:global_params", ("other",), (("x",),)),
         ],
     )
-    line = one_line_error(run("--db", store_url, "import", c))
+    line = one_error(run("--db", store_url, "import", c))
     assert "'A:global_params'" in line and "robot 'A'" in line

@@ -1,0 +1,61 @@
+"""Small helpers shared by the test modules (on sys.path through pytest's ``pythonpath``)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+from typer.testing import Result
+
+from rpdstore.importers.csimpledb.binary import write_binary
+from rpdstore.importers.csimpledb.document import LegacyDocument, LegacyTable
+from rpdstore.importers.csimpledb.writer import write_xml
+
+
+def no_bug(result: Result) -> None:
+    """The command ended through an exit code, not an exception of ours or a bug."""
+    assert result.exception is None or isinstance(result.exception, SystemExit), result.exc_info
+    assert "Traceback" not in result.stdout + result.stderr
+
+
+def ok(result: Result) -> str:
+    """Exit 0 with no traceback; returns stdout."""
+    no_bug(result)
+    assert result.exit_code == 0, (result.stdout, result.stderr)
+    return result.stdout
+
+
+def one_error(result: Result, code: int = 1) -> str:
+    """Exit ``code`` with exactly one line on stderr, starting ``error:``."""
+    no_bug(result)
+    assert result.exit_code == code, (result.stdout, result.stderr)
+    lines = result.stderr.splitlines()
+    assert len(lines) == 1, lines
+    assert lines[0].startswith("error: ")
+    return lines[0]
+
+
+def rpd_file(
+    path: Path,
+    robots: list[str],
+    *,
+    selected: str | None = None,
+    params: dict[str, list[tuple[str, str]]] | None = None,
+    settings: dict[str, dict[tuple[str, str], str]] | None = None,
+    extra: Sequence[LegacyTable] = (),
+    binary: bool = False,
+) -> Path:
+    """Write a small legacy RPD file (XML unless ``binary``) and return its path."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tables = [LegacyTable("RPD_list", ("robot_name",), tuple((r,) for r in robots))]
+    if selected is not None:
+        tables.append(LegacyTable("selected_RPD", ("selected_robot",), ((selected,),)))
+    for robot, recs in (params or {}).items():
+        tables.append(LegacyTable(f"{robot}:global_params", ("param", "value"), tuple(recs)))
+    for robot, blocks in (settings or {}).items():
+        for (module, alias), config in blocks.items():
+            tables.append(LegacyTable(f"{robot}:{module}:{alias}", ("config",), ((config,),)))
+    tables.extend(extra)
+    doc = LegacyDocument.from_tables(tables)
+    path.write_bytes(write_binary(doc) if binary else write_xml(doc))
+    return path
