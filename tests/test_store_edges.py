@@ -240,3 +240,22 @@ def test_verbatim_tables_that_a_robot_would_write_are_refused_or_give_way(
     )
     line = one_error(run("--db", store_url, "import", c))
     assert "'A:global_params'" in line and "robot 'A'" in line
+
+
+def test_db_commands_honour_wait(tmp_path: Path) -> None:
+    """`--wait` bounds how long `db upgrade` waits for another writer (default 5 s)."""
+    import sqlite3
+    import time
+
+    db = tmp_path / "s.sqlite"
+    assert run("--db", db, "import", SEED).exit_code == 0
+    other = sqlite3.connect(db, isolation_level=None)
+    try:
+        other.execute("BEGIN IMMEDIATE")  # another process holds the write lock
+        start = time.monotonic()
+        line = one_error(run("--db", db, "--wait", "0.2", "db", "upgrade"))
+        assert time.monotonic() - start < 3
+        assert "busy" in line and "--wait" in line
+    finally:
+        other.execute("ROLLBACK")
+        other.close()
