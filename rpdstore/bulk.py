@@ -75,6 +75,8 @@ def import_paths(
     pattern: str = "*",
     on_conflict: OnConflict = "error",
     force: bool = False,
+    actor: str | None = None,
+    message: str | None = None,
     progress: Progress | None = None,
 ) -> BulkResult:
     """Import every file of ``paths``; a file that fails is recorded and the rest go on.
@@ -97,6 +99,8 @@ def import_paths(
                     path,
                     on_conflict=on_conflict,
                     force=force,
+                    actor=actor,
+                    message=message,
                     durable=False,
                     last_imported=last,
                 )

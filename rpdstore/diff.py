@@ -2,8 +2,7 @@
 removed and changed, opaque tables too, and the selection.
 
 A side is a legacy file, the store (``store``), one robot of it
-(``store:ROBOT``).  Past states (``@CHANGESET``) need the store's history, which
-is not recorded yet: such a side is a clear error until then.
+(``store:ROBOT``), or the store as it was right after a changeset (``@N``).
 """
 
 from __future__ import annotations
@@ -225,7 +224,8 @@ class SideError(RpdstoreError):
 def resolve_side(spec: str, load_store: Any) -> tuple[str, Fleet]:
     """(label, fleet) for ``spec``: ``store``, ``store:ROBOT``, ``@CHANGESET`` or a file.
 
-    ``load_store(robots)`` loads the store (None: all of it).  A file that exists
+    ``load_store(robots, at=None)`` loads the store (robots None: all of it) now
+    or as it was right after changeset ``at``.  A file that exists
     wins over the keywords (``./store`` is always the file).
     """
     path = Path(spec)
@@ -238,10 +238,10 @@ def resolve_side(spec: str, load_store: Any) -> tuple[str, Fleet]:
         robot = spec[len("store:") :]
         return spec, load_store([robot])
     if spec.startswith("@"):
-        raise SideError(
-            f"{spec}: past states (changesets) are not recorded by this store yet; "
-            "compare with 'store', 'store:ROBOT' or a legacy file"
-        )
+        number = spec[1:]
+        if not (number.isascii() and number.isdigit()):
+            raise SideError(f"{spec}: a changeset side is @NUMBER (see 'rpdstore history')")
+        return spec, load_store(None, int(number))
     if path.exists():
         raise InputError(path, "is a directory, not a legacy RPD file")
     raise SideError(f"{spec}: no such file (a side is a legacy file, store or store:ROBOT)")

@@ -85,3 +85,7 @@ class OutputError(RpdstoreError):
 
 class ShapeError(RpdstoreError):
     """A ``shape_2D`` parameter that is not a 2xN matrix."""
+
+
+class EditError(RpdstoreError):
+    """An edit the legacy format (or the store) cannot take: nothing was changed."""

@@ -15,6 +15,8 @@ from sqlalchemy import Connection, Engine
 
 from rpdstore.atomic import atomic_write
 from rpdstore.db.engine import read_connection, sqlite_files, sqlite_path, write_transaction
+from rpdstore.db.history import Recorder, fleet_at, latest
+from rpdstore.db.links import Link, put_link
 from rpdstore.db.load import (
     Conflicts,
     SaveResult,
@@ -27,6 +29,7 @@ from rpdstore.db.load import (
     load_opaque,
     opaque_owners,
     robot_ids,
+    robot_name,
     save_fleet,
     selected_name,
     store_has_robots,
@@ -116,6 +119,8 @@ def import_file(
     force: bool = False,
     durable: bool = True,
     last_imported: dict[str, str] | None = None,
+    actor: str | None = None,
+    message: str | None = None,
 ) -> ImportSummary:
     """Read ``path`` like MRPT and add it to the store in one transaction.
 
@@ -127,7 +132,9 @@ def import_file(
     ``durable=False`` defers the fsync (see ``engine.write_transaction``); the
     caller must then call ``engine.flush_to_disk`` before it reports success.
     ``last_imported`` (resolved path -> checksum of its last import) saves a bulk
-    run one lookup per file.
+    run one lookup per file.  The import is one changeset (``actor``: default
+    the OS user; ``message``: default "import PATH") and links the file for
+    ``rpdstore sync`` with its content as the sync base.
     """
     if on_conflict not in ON_CONFLICT:
         raise ValueError(f"on_conflict must be one of {ON_CONFLICT}, not {on_conflict!r}")
@@ -177,10 +184,21 @@ def import_file(
                         size=source_info.size,
                     )
             replace = on_conflict == "replace"
-            gave_way = _refuse_duplicate_names(conn, fleet, replace=replace, path=os.fspath(path))
-            result: SaveResult = save_fleet(
-                conn, fleet, source=source, replace=replace, conflicts=conflicts
+            rec = Recorder()
+            gave_way = _refuse_duplicate_names(
+                conn, fleet, replace=replace, path=os.fspath(path), rec=rec
             )
+            result: SaveResult = save_fleet(
+                conn, fleet, source=source, replace=replace, conflicts=conflicts, rec=rec
+            )
+            cs = rec.commit(
+                conn,
+                command="import",
+                actor=actor,
+                message=message or f"import {os.fspath(path)}",
+                source_file_id=result.source_id,
+            )
+            put_link(conn, link_for(source, fleet, cs or latest(conn), skipped))
     return ImportSummary(
         path=os.fspath(path),
         format=source.format,
@@ -196,8 +214,21 @@ def import_file(
     )
 
 
+def link_for(source: Source, fleet: Fleet, cs: int, skipped: tuple[str, ...] = ()) -> Link:
+    """The sync link of a file whose content ``fleet`` the store holds as of ``cs``."""
+    return Link(
+        source.path,
+        source.format,
+        source.sha256,
+        cs,
+        tuple(r.name for r in fleet.robots),
+        tuple(o.name for o in fleet.opaque if o.robot is None),
+        skipped,
+    )
+
+
 def _refuse_duplicate_names(
-    conn: Connection, fleet: Fleet, *, replace: bool, path: str
+    conn: Connection, fleet: Fleet, *, replace: bool, path: str, rec: Recorder
 ) -> tuple[str, ...]:
     """Refuse an import after which an export would write one table name twice.
 
@@ -221,6 +252,10 @@ def _refuse_duplicate_names(
                 f"{path}: its robots write table {name!r}, which the store keeps "
                 "verbatim from an earlier file; pass --on-conflict replace to replace it"
             )
+        if rid is None:
+            rec.tables(conn, [name])
+        else:
+            rec.robots(conn, [robot_name(conn, rid)])
         delete_opaque(conn, name)
         notes.append(f"the verbatim table {name!r} from an earlier file gave way to this file's")
     if not fleet.opaque:
@@ -266,6 +301,22 @@ def _generated_names(fleet: Fleet) -> Iterator[str]:
             yield f"{r.name}:{s.module}:{s.alias}"
 
 
+def narrowed(fleet: Fleet, robots: list[str] | None) -> Fleet:
+    """``fleet`` narrowed like ``load_fleet(conn, robots)``: those robots, their own tables."""
+    if robots is None:
+        return fleet
+    known = {r.name: r for r in fleet.robots}
+    missing = [n for n in robots if n not in known]
+    if missing:
+        raise NotFoundError(f"unknown robot {missing[0]!r} at that changeset")
+    keep = set(robots)
+    return Fleet(
+        tuple(r for r in fleet.robots if r.name in keep),
+        fleet.selected,
+        tuple(o for o in fleet.opaque if o.robot in keep),
+    )
+
+
 def format_for(path: str | os.PathLike[str], fmt: str | None) -> Format:
     """``fmt`` if given, else from the file name: ``.gz`` gzip, ``.bin`` binary, else XML."""
     if fmt is not None:
@@ -286,13 +337,17 @@ def export_bytes(
     *,
     robots: list[str] | None = None,
     select: str | None = None,
+    at: int | None = None,
 ) -> bytes:
-    """The legacy file's bytes for the store (or ``robots``).
+    """The legacy file's bytes for the store (or ``robots``), now or ``at`` a changeset.
 
     ``selected_RPD`` is ``select`` if given, else the store's selection.
     """
     with read_connection(engine) as conn:
-        fleet = load_fleet(conn, robots or None)
+        if at is None:
+            fleet = load_fleet(conn, robots or None)
+        else:
+            fleet = narrowed(fleet_at(conn, at), robots or None)
     names = [r.name for r in fleet.robots]
     selected = fleet.selected
     if select is not None:
@@ -325,13 +380,14 @@ def export_file(
     fmt: str | None = None,
     robots: list[str] | None = None,
     select: str | None = None,
+    at: int | None = None,
 ) -> Format:
     """Write the legacy file atomically (a failed export leaves no half file)."""
     chosen = format_for(out, fmt)
     _refuse_store_path(engine, Path(out))
     try:
         with gc_paused():
-            data = export_bytes(engine, chosen, robots=robots, select=select)
+            data = export_bytes(engine, chosen, robots=robots, select=select, at=at)
     except InputError as e:
         raise e.with_path(out) from None
     atomic_write(out, data)

@@ -4,19 +4,35 @@ from __future__ import annotations
 
 import contextlib
 import os
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass
 from types import TracebackType
 
-from sqlalchemy import Engine
+from sqlalchemy import Connection, Engine
 
-from rpdstore import bulk, diff, pipeline
+from rpdstore import bulk, diff, edit, history, pipeline
 from rpdstore.db import engine as db_engine
+from rpdstore.db import history as db_history
 from rpdstore.db import migrate
-from rpdstore.db.load import load_fleet, robot_id, set_selection
+from rpdstore.db.load import load_fleet, robot_id
 from rpdstore.model import Fleet, Shape2D
 from rpdstore.query import Queries
 
 PathOrUrl = str | os.PathLike[str] | None
+
+
+@dataclass(frozen=True, slots=True)
+class Edited:
+    """What an edit wrote: its changeset (None: nothing changed) and the robots it changed."""
+
+    changeset: int | None
+    robots: tuple[str, ...]
+
+    def __str__(self) -> str:
+        if self.changeset is None:
+            return "nothing to change"
+        n = len(self.robots)
+        return f"changeset {self.changeset}: {n} robot{'s' if n != 1 else ''} changed"
 
 
 class Store:
@@ -96,12 +112,240 @@ class Store:
     def shape_2d(self, robot: str | None = None) -> Shape2D:
         return self.queries.shape_2d(robot)
 
-    def select(self, robot: str) -> None:
-        """Make ``robot`` the selected one (``selected_RPD``)."""
-        self.engine()  # an existing store: selecting must not create an empty one
-        eng = self.engine(write=True)
-        with db_engine.write_transaction(eng) as conn:
-            set_selection(conn, robot_id(conn, robot))
+    def select(self, robot: str, *, actor: str | None = None, message: str | None = None) -> Edited:
+        """Make ``robot`` the selected one (``selected_RPD``), as one changeset."""
+
+        def run(conn: Connection, rec: db_history.Recorder) -> list[str]:
+            robot_id(conn, robot)  # NotFoundError naming the robots there are
+            db_history.put_selection(conn, robot, rec)
+            return []
+
+        return self._edit("select", actor, message or f"select {robot}", run)
+
+    # -- history -----------------------------------------------------------------------
+
+    def history(self, robot: str | None = None) -> list[db_history.ChangesetInfo]:
+        """Changesets, newest first (only those touching ``robot``, if given)."""
+        with db_engine.read_connection(self.engine()) as conn:
+            return db_history.changesets(conn, robot=robot)
+
+    def show(self, changeset: int) -> history.Shown:
+        """A changeset and exactly what it changed (before -> after)."""
+        with db_engine.read_connection(self.engine()) as conn:
+            return history.show(conn, changeset)
+
+    def revert(
+        self,
+        changeset: int,
+        *,
+        force: bool = False,
+        actor: str | None = None,
+        message: str | None = None,
+    ) -> history.Reverted:
+        """Undo ``changeset`` as a new changeset (refused if later ones touched the same rows)."""
+        self.engine()
+        with db_engine.write_transaction(self.engine(write=True)) as conn:
+            return history.revert(conn, changeset, force=force, actor=actor, message=message)
+
+    def fleet_at(self, changeset: int) -> Fleet:
+        """The whole store as it was right after ``changeset``."""
+        with db_engine.read_connection(self.engine()) as conn:
+            return db_history.fleet_at(conn, changeset)
+
+    # -- editing -----------------------------------------------------------------------
+
+    def _edit(
+        self,
+        command: str,
+        actor: str | None,
+        message: str,
+        run: Callable[[Connection, db_history.Recorder], list[str]],
+        *,
+        create: bool = False,
+    ) -> Edited:
+        if not create:
+            self.engine()  # an existing store: an edit must not create an empty one
+        with (
+            self._removed_if_new_and_failing(),
+            db_engine.write_transaction(self.engine(write=True)) as conn,
+        ):
+            rec = db_history.Recorder()
+            robots = run(conn, rec)
+            cs = rec.commit(conn, command=command, actor=actor, message=message)
+        return Edited(cs, tuple(robots))
+
+    def _bulk_edit(
+        self,
+        change: edit.Edit,
+        what: str,
+        robots: Sequence[str],
+        all_robots: bool,
+        with_module: str | None,
+        actor: str | None,
+        message: str | None,
+    ) -> Edited:
+        def run(conn: Connection, rec: db_history.Recorder) -> list[str]:
+            chosen = edit.choose(conn, robots, all_robots=all_robots, with_module=with_module)
+            return edit.apply(conn, chosen, change, rec)
+
+        return self._edit("edit", actor, message or what, run)
+
+    def set_param(
+        self,
+        name: str,
+        value: str,
+        *,
+        robots: Sequence[str] = (),
+        all_robots: bool = False,
+        with_module: str | None = None,
+        actor: str | None = None,
+        message: str | None = None,
+    ) -> Edited:
+        """Set a global parameter on the robots named (globs allowed) or all."""
+        return self._bulk_edit(
+            edit.set_param(name, value),
+            f"param set {name}={value}",
+            robots,
+            all_robots,
+            with_module,
+            actor,
+            message,
+        )
+
+    def unset_param(
+        self,
+        name: str,
+        *,
+        robots: Sequence[str] = (),
+        all_robots: bool = False,
+        with_module: str | None = None,
+        actor: str | None = None,
+        message: str | None = None,
+    ) -> Edited:
+        return self._bulk_edit(
+            edit.unset_param(name),
+            f"param unset {name}",
+            robots,
+            all_robots,
+            with_module,
+            actor,
+            message,
+        )
+
+    def set_settings(
+        self,
+        module: str,
+        alias: str,
+        config: str,
+        *,
+        robots: Sequence[str] = (),
+        all_robots: bool = False,
+        with_module: str | None = None,
+        allow_named_alias: bool = False,
+        actor: str | None = None,
+        message: str | None = None,
+    ) -> Edited:
+        """Set (or add) the settings table MODULE:ALIAS's text on the robots named."""
+        return self._bulk_edit(
+            edit.set_settings(module, alias, config, allow_named_alias=allow_named_alias),
+            f"settings set {module}:{alias}",
+            robots,
+            all_robots,
+            with_module,
+            actor,
+            message,
+        )
+
+    def remove_settings(
+        self,
+        module: str,
+        alias: str,
+        *,
+        robots: Sequence[str] = (),
+        all_robots: bool = False,
+        with_module: str | None = None,
+        actor: str | None = None,
+        message: str | None = None,
+    ) -> Edited:
+        return self._bulk_edit(
+            edit.remove_settings(module, alias),
+            f"settings remove {module}:{alias}",
+            robots,
+            all_robots,
+            with_module,
+            actor,
+            message,
+        )
+
+    def set_key(
+        self,
+        module: str,
+        alias: str,
+        key: str,
+        value: str,
+        *,
+        section: str | None = None,
+        robots: Sequence[str] = (),
+        all_robots: bool = False,
+        actor: str | None = None,
+        message: str | None = None,
+    ) -> Edited:
+        """Set one key in the text of MODULE:ALIAS (ALIAS may be a glob) on robots having it."""
+        where = f"[{section}] " if section is not None else ""
+        return self._bulk_edit(
+            edit.set_key(module, alias, key, value, section),
+            f"settings set-key {module}:{alias} {where}{key}={value}",
+            robots,
+            all_robots,
+            module,
+            actor,
+            message,
+        )
+
+    def add_robot(
+        self, name: str, *, actor: str | None = None, message: str | None = None
+    ) -> Edited:
+        """A new robot with no parameters or settings (the store is created if missing)."""
+
+        def run(conn: Connection, rec: db_history.Recorder) -> list[str]:
+            edit.add_robot(conn, name, rec)
+            return [name]
+
+        return self._edit("edit", actor, message or f"robot add {name}", run, create=True)
+
+    def remove_robots(
+        self,
+        robots: Sequence[str],
+        *,
+        all_robots: bool = False,
+        actor: str | None = None,
+        message: str | None = None,
+    ) -> Edited:
+        def run(conn: Connection, rec: db_history.Recorder) -> list[str]:
+            chosen = edit.choose(conn, robots, all_robots=all_robots)
+            edit.remove_robots(conn, chosen, rec)
+            return chosen
+
+        what = "all robots" if all_robots else " ".join(robots)
+        return self._edit("edit", actor, message or f"robot remove {what}", run)
+
+    def rename_robot(
+        self, old: str, new: str, *, actor: str | None = None, message: str | None = None
+    ) -> Edited:
+        def run(conn: Connection, rec: db_history.Recorder) -> list[str]:
+            edit.rename_robot(conn, old, new, rec)
+            return [old, new]
+
+        return self._edit("edit", actor, message or f"robot rename {old} {new}", run)
+
+    def copy_robot(
+        self, source: str, new: str, *, actor: str | None = None, message: str | None = None
+    ) -> Edited:
+        def run(conn: Connection, rec: db_history.Recorder) -> list[str]:
+            edit.copy_robot(conn, source, new, rec)
+            return [new]
+
+        return self._edit("edit", actor, message or f"robot copy {source} {new}", run)
 
     # -- import / export ---------------------------------------------------------------
 
@@ -112,6 +356,8 @@ class Store:
         on_conflict: pipeline.OnConflict = "error",
         replace: bool = False,
         force: bool = False,
+        actor: str | None = None,
+        message: str | None = None,
     ) -> pipeline.ImportSummary:
         """Import one legacy file in one transaction (``replace=True``: on_conflict "replace")."""
         with self._removed_if_new_and_failing():
@@ -120,6 +366,8 @@ class Store:
                 path,
                 on_conflict="replace" if replace else on_conflict,
                 force=force,
+                actor=actor,
+                message=message,
             )
 
     @contextlib.contextmanager
@@ -163,6 +411,8 @@ class Store:
         on_conflict: pipeline.OnConflict = "error",
         force: bool = False,
         progress: bulk.Progress | None = None,
+        actor: str | None = None,
+        message: str | None = None,
     ) -> bulk.BulkResult:
         """Import files and folders (recursively), each file in its own transaction.
 
@@ -178,6 +428,8 @@ class Store:
                 on_conflict=on_conflict,
                 force=force,
                 progress=progress,
+                actor=actor,
+                message=message,
             )
         if fresh and not any(
             isinstance(r, pipeline.ImportSummary) and r.status == "imported" for r in result.results
@@ -192,18 +444,26 @@ class Store:
         fmt: str | None = None,
         robots: list[str] | None = None,
         select: str | None = None,
+        at: int | None = None,
     ) -> str:
-        """Write the store (or ``robots``) as one legacy file; see ``pipeline.export_file``."""
-        return pipeline.export_file(self.engine(), out, fmt=fmt, robots=robots, select=select)
+        """Write the store (or ``robots``) as one legacy file; see ``pipeline.export_file``.
+
+        ``at``: the store as it was right after that changeset.
+        """
+        return pipeline.export_file(
+            self.engine(), out, fmt=fmt, robots=robots, select=select, at=at
+        )
 
     def diff(self, a: str, b: str) -> diff.FleetDiff:
-        """Compare two sides: legacy files, ``store`` or ``store:ROBOT``.
+        """Compare two sides: legacy files, ``store``, ``store:ROBOT`` or ``@CHANGESET``.
 
         With a ``store:ROBOT`` side, both sides are narrowed to that robot.
         """
 
-        def load(robots: list[str] | None) -> Fleet:
+        def load(robots: list[str] | None, at: int | None = None) -> Fleet:
             with db_engine.read_connection(self.engine()) as conn:
+                if at is not None:
+                    return db_history.fleet_at(conn, at)
                 return load_fleet(conn, robots)
 
         a_name, a_fleet = diff.resolve_side(a, load)

@@ -107,7 +107,7 @@ def test_services_as_text(db: str) -> None:
     assert ok(invoke("--db", db, "aliases", "HAD_SONAR", "-r", "Sancho")) == "3\n"
     shape = ok(invoke("--db", db, "shape"))
     assert "Picasso" in shape and "-0.3" in shape and "0.2" in shape
-    assert ok(invoke("--db", db, "select", "Sancho")) == "selected Sancho\n"
+    assert ok(invoke("--db", db, "select", "Sancho")).startswith("selected Sancho (changeset ")
     assert ok(invoke("--db", db, "selected")) == "Sancho\n"
     assert ok(invoke("--db", db, "settings", "HAD_SONAR", "1")) == SONAR_1 + "\n"
 
@@ -415,8 +415,12 @@ def test_every_command_has_help_with_an_example() -> None:
     found = list(_commands(root))
     names = {" ".join(p) for p, _ in found}
     assert names == {
-        "import", "export", "diff", "robots", "selected", "select", "param", "settings", "aliases",
-        "shape", "db", "db upgrade", "db current", "db check", "db copy", "legacy", "legacy dump",
+        "import", "export", "diff", "robots", "selected", "select", "aliases", "shape",
+        "history", "show", "revert",
+        "robot", "robot add", "robot remove", "robot rename", "robot copy",
+        "param", "param get", "param set", "param unset",
+        "settings", "settings show", "settings set", "settings remove", "settings set-key",
+        "db", "db upgrade", "db current", "db check", "db copy", "legacy", "legacy dump",
         "legacy sample",
     }  # fmt: skip
     assert "Usage" in ok(invoke("--help"))

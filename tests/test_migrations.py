@@ -23,7 +23,17 @@ from rpdstore.db.engine import make_engine, read_connection, resolve_url, write_
 from rpdstore.db.schema import GlobalParam, Robot, SourceFile, metadata
 from rpdstore.errors import StoreError, StoreVersionError
 
-TABLES = {"source_file", "robot", "selection", "global_param", "module_settings", "opaque_table"}
+TABLES = {
+    "source_file",
+    "robot",
+    "selection",
+    "global_param",
+    "module_settings",
+    "opaque_table",
+    "changeset",
+    "change",
+    "sync_link",
+}
 
 
 def sqlite_url(path: Path) -> str:
@@ -65,7 +75,7 @@ def schema_sql(path: Path | str) -> list[tuple[str, str]]:
 
 
 def migrations_copy(tmp_path: Path, extra_revision: str) -> Path:
-    """The packaged migrations copied under tmp_path, plus a revision 0002."""
+    """The packaged migrations copied under tmp_path, plus a revision 9999 on top of head."""
     target = tmp_path / "migrations"
     shutil.copytree(
         Path(str(files("rpdstore.migrations"))),
@@ -76,13 +86,13 @@ def migrations_copy(tmp_path: Path, extra_revision: str) -> Path:
         import sqlalchemy as sa
         from alembic import op
 
-        revision = "0002"
-        down_revision = "0001"
+        revision = "9999"
+        down_revision = "%s"
         branch_labels = None
         depends_on = None
     """
-    code = textwrap.dedent(header) + textwrap.dedent(extra_revision)
-    (target / "versions" / "0002_test.py").write_text(code)
+    code = textwrap.dedent(header % migrate.head_revision()) + textwrap.dedent(extra_revision)
+    (target / "versions" / "9999_test.py").write_text(code)
     return target
 
 
@@ -100,7 +110,7 @@ def test_upgrade_empty_file_reaches_head(store_url: str) -> None:
     assert migrate.current_revision(engine) is None
     assert not migrate.is_current(engine)
     migrate.upgrade(engine)
-    assert migrate.current_revision(engine) == migrate.head_revision() == "0001"
+    assert migrate.current_revision(engine) == migrate.head_revision() == "0002"
     assert migrate.is_current(engine)
     assert table_names(engine) == TABLES | {"alembic_version"}
     assert set(metadata.tables) == TABLES
@@ -138,15 +148,15 @@ def test_failing_migration_leaves_file_untouched(
             op.execute("INSERT INTO scratch (id) VALUES (1)")
             with op.batch_alter_table("robot") as batch:  # a full table rebuild on SQLite
                 batch.add_column(sa.Column("extra", sa.Text))
-            raise RuntimeError("migration 0002 failed")
+            raise RuntimeError("migration 9999 failed")
         """,
     )
     sqlite = backend == "sqlite"
     before, schema_before = Path(path).read_bytes() if sqlite else b"", schema_sql(path)
     engine = make_engine(resolve_url(path))
-    with pytest.raises(RuntimeError, match="migration 0002 failed"):
+    with pytest.raises(RuntimeError, match="migration 9999 failed"):
         migrate.upgrade(engine, script_location=location)
-    assert migrate.current_revision(engine) == "0001"
+    assert migrate.current_revision(engine) == migrate.head_revision()
     assert "scratch" not in table_names(engine)
     engine.dispose()
     assert schema_sql(path) == schema_before
@@ -172,7 +182,7 @@ def test_batch_migration_keeps_child_rows(tmp_path: Path) -> None:
     )
     engine = make_engine(sqlite_url(path))
     migrate.upgrade(engine, script_location=location)
-    assert migrate.current_revision(engine) == "0002"
+    assert migrate.current_revision(engine) == "9999"
     with read_connection(engine) as conn:
         assert conn.execute(select(GlobalParam.value)).scalars().all() == ["1"]
         assert conn.exec_driver_sql("PRAGMA foreign_keys").scalar() == 1
@@ -245,7 +255,7 @@ def test_open_for_write_refuses_old_store(store_url: str) -> None:
 def test_open_for_read_refuses_old_store(store_url: str) -> None:
     path = store_url
     old_store(path)
-    with pytest.raises(StoreVersionError, match="is at 0000, code expects 0001"):
+    with pytest.raises(StoreVersionError, match="is at 0000, code expects 0002"):
         migrate.open_for_read(path)
 
 
@@ -273,4 +283,18 @@ def test_imported_at_comes_back_aware_utc(store_url: str) -> None:
         stored = conn.execute(select(SourceFile.imported_at)).scalar_one()
     assert stored == local
     assert stored.tzinfo is UTC
+    engine.dispose()
+
+
+def test_upgrade_from_0001_keeps_robots_without_history(store_url: str) -> None:
+    # A store made before history existed: its robots stay, with no changesets.
+    engine = make_engine(resolve_url(store_url), create=True)
+    migrate.upgrade(engine, "0001")
+    with write_transaction(engine) as conn:
+        conn.execute(insert(Robot).values(id=1, name="Sancho", position=0))
+    migrate.upgrade(engine)
+    assert migrate.current_revision(engine) == "0002"
+    with read_connection(engine) as conn:
+        assert conn.execute(select(Robot.name)).scalars().all() == ["Sancho"]
+        assert conn.exec_driver_sql("SELECT count(*) FROM changeset").scalar() == 0
     engine.dispose()

@@ -6,7 +6,7 @@ from typing import Annotated
 
 import typer
 
-from rpdstore.cli import compare, db, legacy, services, transfer
+from rpdstore.cli import compare, db, edit, history, legacy, services, transfer
 from rpdstore.cli._context import Options
 
 app = typer.Typer(
@@ -41,14 +41,18 @@ app.add_typer(legacy.app, name="legacy")
 app.command("import")(transfer.import_)
 app.command("export")(transfer.export)
 app.command("diff")(compare.diff)
+app.add_typer(edit.robot_app, name="robot")
+app.add_typer(edit.param_app, name="param")
+app.add_typer(edit.settings_app, name="settings")
 for _cmd in (
     services.robots,
     services.selected,
     services.select,
-    services.param,
-    services.settings,
     services.aliases,
     services.shape,
+    history.history,
+    history.show,
+    history.revert,
 ):
     app.command()(_cmd)
 

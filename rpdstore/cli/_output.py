@@ -18,6 +18,24 @@ RobotOption = Annotated[
 ]
 
 
+ActorOption = Annotated[
+    str | None,
+    typer.Option("--actor", help="Who makes this change, for the history [default: OS user]."),
+]
+MessageOption = Annotated[
+    str | None, typer.Option("--message", "-m", help="Why: recorded with the changeset.")
+]
+RobotsOption = Annotated[
+    list[str] | None,
+    typer.Option("--robot", "-r", help="A robot to change (repeatable; globs like 'AGV-*')."),
+]
+AllFlag = Annotated[bool, typer.Option("--all", help="Change every robot in the store.")]
+WithModuleOption = Annotated[
+    str | None,
+    typer.Option("--with-module", help="Of those, only robots with this module (e.g. HAD_GPS)."),
+]
+
+
 def emit_json(obj: Any) -> None:
     sys.stdout.write(json.dumps(obj, ensure_ascii=False, indent=2) + "\n")
 

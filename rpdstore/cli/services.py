@@ -8,7 +8,15 @@ import typer
 
 from rpdstore.cli._context import store_of
 from rpdstore.cli._errors import cli_errors
-from rpdstore.cli._output import JsonFlag, RobotOption, emit_json, emit_table, emit_text
+from rpdstore.cli._output import (
+    ActorOption,
+    JsonFlag,
+    MessageOption,
+    RobotOption,
+    emit_json,
+    emit_table,
+    emit_text,
+)
 from rpdstore.errors import NotFoundError
 from rpdstore.query import normal_alias
 from rpdstore.store import Store
@@ -47,15 +55,19 @@ def selected(ctx: typer.Context, json: JsonFlag = False) -> None:
 
 
 def select(
-    ctx: typer.Context, name: Annotated[str, typer.Argument(help="A robot in the store.")]
+    ctx: typer.Context,
+    name: Annotated[str, typer.Argument(help="A robot in the store.")],
+    actor: ActorOption = None,
+    message: MessageOption = None,
 ) -> None:
-    """Make NAME the selected robot (written as selected_RPD on export).
+    """Make NAME the selected robot (written as selected_RPD on export); one changeset.
 
     Example: rpdstore select Picasso
     """
     with cli_errors(), store_of(ctx) as store:
-        store.select(name)
-        typer.echo(f"selected {name}")
+        done = store.select(name, actor=actor, message=message)
+        suffix = f" (changeset {done.changeset})" if done.changeset is not None else ""
+        typer.echo(f"selected {name}{suffix}")
 
 
 def param(

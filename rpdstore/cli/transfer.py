@@ -10,7 +10,7 @@ import typer
 from rpdstore.bulk import expand
 from rpdstore.cli._context import store_of
 from rpdstore.cli._errors import cli_errors, fail
-from rpdstore.cli._output import emit_text
+from rpdstore.cli._output import ActorOption, MessageOption, emit_text
 from rpdstore.cli._progress import ImportReporter
 from rpdstore.errors import RpdstoreError
 from rpdstore.pipeline import ON_CONFLICT, OnConflict
@@ -42,13 +42,16 @@ def import_(
         bool,
         typer.Option("--dry-run", help="Print what each file would change; write nothing."),
     ] = False,
+    actor: ActorOption = None,
+    message: MessageOption = None,
 ) -> None:
     """Import legacy RPD files and folders (recursively), each file in one transaction.
 
     A file that fails changes nothing and the others are still imported; the run
     ends with a summary and exits 1 if any file failed.  A robot already in the
     store is an error naming both files unless --on-conflict skip|replace.  A file
-    whose content is what was last imported from it is reported unchanged.
+    whose content is what was last imported from it is reported unchanged.  Each
+    file imported is one changeset in the history and is linked for 'rpdstore sync'.
 
     Example: rpdstore import fleet/ --glob '*.db' --on-conflict replace
     """
@@ -66,6 +69,8 @@ def import_(
                 on_conflict=policy,
                 force=force,
                 progress=reporter.file_done,
+                actor=actor,
+                message=message,
             )
         if not quiet and len(result.results) > 1:
             reporter.summary(result)
@@ -123,6 +128,10 @@ def export(
             help="Write one file per robot into this folder, each selecting its robot.",
         ),
     ] = None,
+    at: Annotated[
+        int | None,
+        typer.Option("--at", help="Write the store as it was right after this changeset."),
+    ] = None,
 ) -> None:
     """Write the store (or some robots) as a legacy file that MRPT reads.
 
@@ -135,6 +144,8 @@ def export(
     """
     if (out is None) == (per_robot is None):
         raise fail("give either OUT or --per-robot DIR", 2)
+    if per_robot is not None and at is not None:
+        raise fail("--at does not go with --per-robot: deployment files are of the store now", 2)
     if per_robot is not None and select is not None:
         raise fail("--select does not go with --per-robot: each file selects its own robot", 2)
     with cli_errors(), store_of(ctx) as store:
@@ -147,5 +158,5 @@ def export(
             )
             return
         assert out is not None
-        fmt_written = store.export_file(out, fmt=fmt, robots=robot, select=select)
+        fmt_written = store.export_file(out, fmt=fmt, robots=robot, select=select, at=at)
         typer.echo(f"{out}: wrote {fmt_written}")

@@ -10,7 +10,7 @@ from collections import defaultdict
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from datetime import UTC, datetime
-from typing import Any, cast
+from typing import TYPE_CHECKING, Any, cast
 
 from sqlalchemy import Connection, Dialect, Table, bindparam, delete, func, insert, select
 
@@ -19,6 +19,9 @@ from rpdstore.errors import ConflictError, NotFoundError
 from rpdstore.model import Fleet, GlobalParam, ModuleSettings, OpaqueTable, Robot
 
 from . import schema
+
+if TYPE_CHECKING:
+    from rpdstore.db.history import Recorder
 
 robot_t = cast(Table, schema.Robot.__table__)
 selection_t = cast(Table, schema.Selection.__table__)
@@ -47,6 +50,7 @@ class Source:
 
 @dataclass(frozen=True, slots=True)
 class SaveResult:
+    source_id: int
     robots: int
     replaced: tuple[str, ...]
     tables: int
@@ -190,6 +194,7 @@ def save_fleet(
     source: Source,
     replace: bool,
     conflicts: Conflicts | None = None,
+    rec: Recorder | None = None,
 ) -> SaveResult:
     """Add ``fleet`` to the store inside the caller's transaction.
 
@@ -198,7 +203,8 @@ def save_fleet(
     other robots are untouched.  Opaque tables not bound to a robot conflict by
     name the same way.  ``fleet.selected`` may name a robot already in the store.
     ``conflicts`` is :func:`find_conflicts`'s answer when the caller already has it
-    (in the same transaction).
+    (in the same transaction).  ``rec`` records what the save touches, as it
+    was before (``rpdstore.db.history``).
     """
     if conflicts is None:
         conflicts = find_conflicts(conn, fleet)
@@ -226,6 +232,11 @@ def save_fleet(
     next_id = 1 if top_id is None else int(top_id) + 1
     next_pos = 0 if top_pos is None else int(top_pos) + 1
     next_opos = _next(conn, opaque_t.c.position) if fleet.opaque else 0
+    if rec is not None:
+        rec.robots(conn, clash)  # before the deletes: their images
+        rec.new_robots(r.name for r in fleet.robots if r.name not in existing)
+        rec.tables(conn, opaque_clash)
+        rec.new_tables(o.name for o in fleet.opaque if o.robot is None)
     for chunk in _chunks(sorted(replaced_ids)):
         conn.execute(delete(robot_t).where(robot_t.c.id.in_(chunk)))
     for names in _chunks(list(opaque_clash)):
@@ -292,13 +303,17 @@ def save_fleet(
     if fleet.selected is not None:
         if current is None:
             set_selection(conn, ids.get(fleet.selected) or robot_id(conn, fleet.selected))
+            current = fleet.selected
         elif current != fleet.selected:
             notes.append(
                 f"the store keeps {current!r} selected; the file selects {fleet.selected!r} "
                 f"(run 'rpdstore select {fleet.selected}' to change)"
             )
+    if rec is not None and current != previously_selected:
+        rec.selection_was(previously_selected)
     tables = sum(len(r.settings) + (1 if r.params else 0) for r in fleet.robots)
     return SaveResult(
+        source_id=int(source_id),
         robots=len(fleet.robots),
         replaced=tuple(clash),
         tables=tables,
@@ -381,6 +396,10 @@ def selected_name(conn: Connection) -> str | None:
 
 def robot_names(conn: Connection) -> list[str]:
     return list(conn.execute(select(robot_t.c.name).order_by(robot_t.c.position)).scalars())
+
+
+def robot_name(conn: Connection, rid: int) -> str:
+    return str(conn.execute(select(robot_t.c.name).where(robot_t.c.id == rid)).scalar_one())
 
 
 def robot_id(conn: Connection, name: str) -> int:

@@ -180,3 +180,70 @@ class OpaqueTable(Base):
     source_file_id: Mapped[int | None] = mapped_column(
         ForeignKey("source_file.id", ondelete="SET NULL")
     )
+
+
+class Changeset(Base):
+    """One write to the store (an import, sync, edit, revert or selection).
+
+    Its ``change`` rows hold the exact state before it of everything it touched;
+    the state after it is the next changeset's "before" of the same thing, or
+    the current rows (see ``rpdstore.db.history``).
+    """
+
+    __tablename__ = "changeset"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    created_at: Mapped[datetime] = mapped_column(UTCDateTime())
+    actor: Mapped[str] = mapped_column(FileText())
+    message: Mapped[str] = mapped_column(FileText())
+    # import | sync | edit | revert | select
+    command: Mapped[str] = mapped_column(String(SHORT))
+    source_file_id: Mapped[int | None] = mapped_column(
+        ForeignKey("source_file.id", ondelete="SET NULL")
+    )
+    reverts: Mapped[int | None] = mapped_column(ForeignKey("changeset.id", ondelete="SET NULL"))
+
+
+class Change(Base):
+    """What one changeset found before it touched one thing.
+
+    ``scope``: "robot" (``key`` a robot name: the robot with its parameters,
+    settings and the opaque tables travelling with it), "table" (an opaque table
+    bound to no robot) or "selection" (``key`` empty).  ``before`` is the JSON
+    snapshot (``rpdstore.db.history``), NULL when the thing did not exist.
+    """
+
+    __tablename__ = "change"
+    # The primary key's index serves "what did changeset N touch"; this one
+    # serves "the next change of this thing after N" (state at a changeset).
+    __table_args__ = (Index(None, "scope", "key", "changeset_id"),)
+
+    changeset_id: Mapped[int] = mapped_column(
+        ForeignKey("changeset.id", ondelete="CASCADE"), primary_key=True
+    )
+    scope: Mapped[str] = mapped_column(String(SHORT), primary_key=True)
+    key: Mapped[str] = mapped_column(FileText(), primary_key=True)
+    before: Mapped[str | None] = mapped_column(FileText())
+
+
+class SyncLink(Base):
+    """A legacy file linked to the store by import or sync: its sync base.
+
+    The base is the store as it was at ``changeset_id`` (0: before any history),
+    narrowed to the file's ``robots`` and ``tables``; ``sha256`` is the file's
+    content then.  ``skipped``: robots the import left to the store's version
+    (``--on-conflict skip``), which sync leaves alone in the file.
+    """
+
+    __tablename__ = "sync_link"
+    __table_args__ = (UniqueConstraint("path"),)
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    path: Mapped[str] = mapped_column(FileText())
+    format: Mapped[str] = mapped_column(String(SHORT))
+    sha256: Mapped[str] = mapped_column(String(64))
+    changeset_id: Mapped[int]
+    robots: Mapped[list[str]] = mapped_column(JSON)
+    tables: Mapped[list[str]] = mapped_column(JSON)
+    skipped: Mapped[list[str]] = mapped_column(JSON)
+    synced_at: Mapped[datetime] = mapped_column(UTCDateTime())

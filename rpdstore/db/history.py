@@ -1,0 +1,628 @@
+"""Changesets: what every write found before it touched something, and states in the past.
+
+Each write records, once per thing it touches, that thing's *before* image: a
+robot (scope "robot": with its parameters, settings and the opaque tables that
+travel with it), an opaque table bound to no robot ("table") or the selection
+("selection").  Nothing else is needed to know any past state exactly:
+
+* the state of a thing *after* changeset N is the before image of the next
+  changeset that touched it, or, if none did, its current rows;
+* the whole store at N is the current store with every thing touched after N
+  replaced by the before image of its first change after N.
+
+A fresh import so records one small row per robot (before: absent) and the
+rows themselves once, which keeps import within its performance targets.
+"""
+
+from __future__ import annotations
+
+import getpass
+import json
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass
+from datetime import UTC, datetime
+from typing import Any, Literal, cast
+
+from sqlalchemy import Connection, Table, case, delete, func, insert, select, update
+
+from rpdstore.db.load import (
+    _bulk_insert,
+    _chunks,
+    _next,
+    load_fleet,
+    opaque_t,
+    param_t,
+    robot_ids,
+    robot_t,
+    selected_name,
+    selection_t,
+    set_selection,
+    settings_t,
+)
+from rpdstore.errors import NotFoundError
+from rpdstore.model import Fleet, GlobalParam, ModuleSettings, OpaqueTable, Robot
+
+from . import schema
+
+changeset_t = cast(Table, schema.Changeset.__table__)
+change_t = cast(Table, schema.Change.__table__)
+
+Scope = Literal["robot", "table", "selection"]
+Key = tuple[str, str]  # (scope, key)
+SELECTION: Key = ("selection", "")
+
+
+def default_actor() -> str:
+    """The OS user, as ``--actor`` defaults to."""
+    try:
+        return getpass.getuser()
+    except Exception:  # no user database entry and no $USER: still record something
+        return "unknown"
+
+
+# -- states and their JSON snapshots ----------------------------------------------------
+
+
+@dataclass(frozen=True, slots=True)
+class RobotState:
+    """A robot as the store holds it: the domain robot, its place, its bound opaque tables."""
+
+    robot: Robot
+    position: int | None = None  # None: at the end
+    tables: tuple[tuple[OpaqueTable, int | None], ...] = ()  # with their positions
+
+    def __eq__(self, other: object) -> bool:  # positions are where, not what
+        if not isinstance(other, RobotState):
+            return NotImplemented
+        return self.robot == other.robot and self.opaque == other.opaque
+
+    def __hash__(self) -> int:
+        return hash((self.robot, self.opaque))
+
+    @property
+    def opaque(self) -> tuple[OpaqueTable, ...]:
+        return tuple(t for t, _pos in self.tables)
+
+
+@dataclass(frozen=True, slots=True)
+class TableState:
+    """An opaque table bound to no robot, with its place."""
+
+    table: OpaqueTable
+    position: int | None = None
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, TableState):
+            return NotImplemented
+        return self.table == other.table
+
+    def __hash__(self) -> int:
+        return hash(self.table)
+
+
+State = RobotState | TableState | str | None  # str: the selected robot's name
+
+
+def _dumps(obj: Any) -> str:
+    # ASCII-only JSON: lone surrogates and NUL survive as \\u escapes on both backends.
+    return json.dumps(obj, ensure_ascii=True, separators=(",", ":"))
+
+
+def _table_json(t: OpaqueTable, pos: int | None) -> list[Any]:
+    return [t.name, list(t.fields), [list(r) for r in t.records], t.encoding, pos]
+
+
+def _table_of(item: list[Any], robot: str | None) -> tuple[OpaqueTable, int | None]:
+    name, fields, records, enc, pos = item
+    return OpaqueTable(name, tuple(fields), tuple(tuple(r) for r in records), enc, robot), pos
+
+
+def dump_state(scope: str, state: State) -> str | None:
+    if state is None:
+        return None
+    if scope == "robot":
+        assert isinstance(state, RobotState)
+        r = state.robot
+        return _dumps(
+            {
+                "position": state.position,
+                "encoding": r.encoding,
+                "params": [list(p) for p in r.params],
+                "settings": [list(s) for s in r.settings],
+                "tables": [_table_json(t, pos) for t, pos in state.tables],
+            }
+        )
+    if scope == "table":
+        assert isinstance(state, TableState)
+        return _dumps(_table_json(state.table, state.position))
+    assert isinstance(state, str)
+    return _dumps(state)
+
+
+def load_state(scope: str, key: str, text: str | None) -> State:
+    if text is None:
+        return None
+    data = json.loads(text)
+    if scope == "robot":
+        robot = Robot(
+            key,
+            tuple(GlobalParam(n, v) for n, v in data["params"]),
+            tuple(ModuleSettings(m, a, c) for m, a, c in data["settings"]),
+            data["encoding"],
+        )
+        tables = tuple(_table_of(t, key) for t in data["tables"])
+        return RobotState(robot, data["position"], tables)
+    if scope == "table":
+        table, pos = _table_of(data, None)
+        return TableState(table, pos)
+    return cast(str, data)
+
+
+# -- current states ---------------------------------------------------------------------
+
+
+def robot_states(conn: Connection, names: Iterable[str] | None = None) -> dict[str, RobotState]:
+    """The current state of each robot of ``names`` that exists (None: every robot)."""
+    wanted = None if names is None else list(dict.fromkeys(names))
+    if wanted is not None:
+        known = robot_ids(conn, wanted)
+        wanted = [n for n in wanted if n in known]
+        if not wanted:
+            return {}
+    fleet = load_fleet(conn, wanted)
+    ids = robot_ids(conn, [r.name for r in fleet.robots]) if wanted is not None else None
+    positions = _positions(conn, robot_t, None if ids is None else list(ids.values()))
+    table_pos: dict[str, int] = {}
+    if any(o.robot is not None for o in fleet.opaque):
+        q = select(opaque_t.c.name, opaque_t.c.position).where(opaque_t.c.robot_id.isnot(None))
+        table_pos = {name: pos for name, pos in conn.execute(q)}
+    bound: dict[str, list[tuple[OpaqueTable, int | None]]] = {}
+    for o in fleet.opaque:
+        if o.robot is not None:
+            bound.setdefault(o.robot, []).append((o, table_pos.get(o.name)))
+    return {
+        r.name: RobotState(r, positions.get(r.name), tuple(bound.get(r.name, ())))
+        for r in fleet.robots
+    }
+
+
+def _positions(conn: Connection, table: Table, ids: list[int] | None) -> dict[str, int]:
+    q = select(table.c.name, table.c.position)
+    if ids is None:
+        return dict(conn.execute(q).all())
+    out: dict[str, int] = {}
+    for chunk in _chunks(ids):
+        out.update(conn.execute(q.where(table.c.id.in_(chunk))).all())
+    return out
+
+
+def table_states(conn: Connection, names: Iterable[str] | None = None) -> dict[str, TableState]:
+    """The current opaque tables bound to no robot (of ``names``, or all)."""
+    cols = (
+        opaque_t.c.name,
+        opaque_t.c.fields,
+        opaque_t.c.records,
+        opaque_t.c.encoding,
+        opaque_t.c.position,
+    )
+    q = select(*cols).where(opaque_t.c.robot_id.is_(None)).order_by(opaque_t.c.position)
+    rows: list[Any] = []
+    if names is None:
+        rows = list(conn.execute(q))
+    else:
+        for chunk in _chunks(list(dict.fromkeys(names))):
+            rows += conn.execute(q.where(opaque_t.c.name.in_(chunk))).all()
+    return {
+        name: TableState(OpaqueTable(name, tuple(f), tuple(tuple(r) for r in recs), enc), pos)
+        for name, f, recs, enc, pos in rows
+    }
+
+
+def current_state(conn: Connection, key: Key) -> State:
+    scope, name = key
+    if scope == "robot":
+        return robot_states(conn, [name]).get(name)
+    if scope == "table":
+        return table_states(conn, [name]).get(name)
+    return selected_name(conn)
+
+
+# -- recording --------------------------------------------------------------------------
+
+
+@dataclass
+class Recorder:
+    """Collects the before image of everything one write touches (first touch wins)."""
+
+    before: dict[Key, str | None]
+
+    def __init__(self) -> None:
+        self.before = {}
+
+    def __bool__(self) -> bool:
+        return bool(self.before)
+
+    def robots(self, conn: Connection, names: Iterable[str]) -> None:
+        todo = [n for n in dict.fromkeys(names) if ("robot", n) not in self.before]
+        if not todo:
+            return
+        states = robot_states(conn, todo)
+        for n in todo:
+            self.before[("robot", n)] = dump_state("robot", states.get(n))
+
+    def new_robots(self, names: Iterable[str]) -> None:
+        """Robots known not to exist (no lookup): a fresh import's robots."""
+        for n in names:
+            self.before.setdefault(("robot", n), None)
+
+    def tables(self, conn: Connection, names: Iterable[str]) -> None:
+        todo = [n for n in dict.fromkeys(names) if ("table", n) not in self.before]
+        if not todo:
+            return
+        states = table_states(conn, todo)
+        for n in todo:
+            self.before[("table", n)] = dump_state("table", states.get(n))
+
+    def new_tables(self, names: Iterable[str]) -> None:
+        for n in names:
+            self.before.setdefault(("table", n), None)
+
+    def selection(self, conn: Connection) -> None:
+        self.selection_was(selected_name(conn))
+
+    def selection_was(self, name: str | None) -> None:
+        """The selection before this write, when the caller already knows it."""
+        self.before.setdefault(SELECTION, dump_state("selection", name))
+
+    def commit(
+        self,
+        conn: Connection,
+        *,
+        command: str,
+        actor: str | None,
+        message: str,
+        source_file_id: int | None = None,
+        reverts: int | None = None,
+    ) -> int | None:
+        """Write the changeset and its changes; None (nothing written) if nothing was touched."""
+        if not self.before:
+            return None
+        cs = conn.execute(
+            insert(changeset_t)
+            .values(
+                created_at=datetime.now(UTC),
+                actor=actor or default_actor(),
+                message=message,
+                command=command,
+                source_file_id=source_file_id,
+                reverts=reverts,
+            )
+            .returning(changeset_t.c.id)
+        ).scalar_one()
+        _bulk_insert(
+            conn,
+            change_t,
+            ("changeset_id", "scope", "key", "before"),
+            ((cs, scope, key, before) for (scope, key), before in self.before.items()),
+        )
+        return int(cs)
+
+
+# -- writing states ---------------------------------------------------------------------
+
+
+def put_robots(conn: Connection, states: Mapping[str, RobotState | None], rec: Recorder) -> None:
+    """Make each named robot exactly ``states[name]`` (None: no such robot), recording it.
+
+    An existing robot keeps its id (and so the selection and its provenance);
+    a state's position is used where given.
+    """
+    if not states:
+        return
+    rec.robots(conn, states)
+    ids = robot_ids(conn, list(states))
+    gone = [ids[n] for n, s in states.items() if s is None and n in ids]
+    if gone:
+        sel = selected_name(conn)
+        if sel is not None and sel in states and states[sel] is None:
+            rec.selection(conn)
+        for chunk in _chunks(gone):
+            conn.execute(delete(robot_t).where(robot_t.c.id.in_(chunk)))
+    kept = {n: s for n, s in states.items() if s is not None}
+    if not kept:
+        return
+    old = [ids[n] for n in kept if n in ids]
+    for chunk in _chunks(old):
+        for t in (param_t, settings_t, opaque_t):
+            conn.execute(delete(t).where(t.c.robot_id.in_(chunk)))
+    next_id = _next(conn, robot_t.c.id, start=1)
+    next_pos = _next(conn, robot_t.c.position)
+    next_opos = _next(conn, opaque_t.c.position)
+    new_rows: list[tuple[Any, ...]] = []
+    for name, s in kept.items():
+        if name in ids:
+            values: dict[str, Any] = {"encoding": s.robot.encoding}
+            if s.position is not None:
+                values["position"] = s.position
+            conn.execute(update(robot_t).where(robot_t.c.id == ids[name]).values(**values))
+        else:
+            pos = s.position
+            if pos is None:
+                pos, next_pos = next_pos, next_pos + 1
+            ids[name] = next_id
+            new_rows.append((next_id, name, pos, s.robot.encoding))
+            next_id += 1
+    _bulk_insert(conn, robot_t, ("id", "name", "position", "encoding"), new_rows)
+    _bulk_insert(
+        conn,
+        param_t,
+        ("robot_id", "position", "name", "value"),
+        (
+            (ids[n], i, p.name, p.value)
+            for n, s in kept.items()
+            for i, p in enumerate(s.robot.params)
+        ),
+    )
+    _bulk_insert(
+        conn,
+        settings_t,
+        ("robot_id", "module", "alias", "config"),
+        ((ids[n], x.module, x.alias, x.config) for n, s in kept.items() for x in s.robot.settings),
+    )
+    rows = []
+    for n, s in kept.items():
+        for t, pos in s.tables:
+            if pos is None:
+                pos, next_opos = next_opos, next_opos + 1
+            rows.append(_opaque_row(t, pos, ids[n]))
+    if rows:
+        conn.execute(insert(opaque_t), rows)
+
+
+def _opaque_row(t: OpaqueTable, pos: int, robot_id: int | None) -> dict[str, Any]:
+    return {
+        "name": t.name,
+        "position": pos,
+        "fields": list(t.fields),
+        "records": [list(r) for r in t.records],
+        "encoding": t.encoding,
+        "robot_id": robot_id,
+    }
+
+
+def put_tables(conn: Connection, states: Mapping[str, TableState | None], rec: Recorder) -> None:
+    """Make each named unbound opaque table exactly ``states[name]`` (None: none)."""
+    if not states:
+        return
+    rec.tables(conn, states)
+    for chunk in _chunks(list(states)):
+        conn.execute(
+            delete(opaque_t).where(opaque_t.c.name.in_(chunk), opaque_t.c.robot_id.is_(None))
+        )
+    next_opos = _next(conn, opaque_t.c.position)
+    rows = []
+    for s in states.values():
+        if s is None:
+            continue
+        pos = s.position
+        if pos is None:
+            pos, next_opos = next_opos, next_opos + 1
+        rows.append(_opaque_row(s.table, pos, None))
+    if rows:
+        conn.execute(insert(opaque_t), rows)
+
+
+def put_selection(conn: Connection, name: str | None, rec: Recorder) -> None:
+    if selected_name(conn) == name:
+        return
+    rec.selection(conn)
+    if name is None:
+        conn.execute(delete(selection_t))
+    else:
+        rid = conn.execute(select(robot_t.c.id).where(robot_t.c.name == name)).scalar()
+        if rid is None:
+            raise NotFoundError(f"cannot select {name!r}: no such robot")
+        set_selection(conn, int(rid))
+
+
+def put_state(conn: Connection, states: Mapping[Key, State], rec: Recorder) -> None:
+    """Write a mixed set of states (robots first, then tables, then the selection)."""
+    put_robots(
+        conn,
+        {k: cast(RobotState | None, s) for (scope, k), s in states.items() if scope == "robot"},
+        rec,
+    )
+    put_tables(
+        conn,
+        {k: cast(TableState | None, s) for (scope, k), s in states.items() if scope == "table"},
+        rec,
+    )
+    if SELECTION in states:
+        put_selection(conn, cast(str | None, states[SELECTION]), rec)
+
+
+# -- reading history --------------------------------------------------------------------
+
+
+@dataclass(frozen=True, slots=True)
+class ChangesetInfo:
+    id: int
+    created_at: datetime
+    actor: str
+    message: str
+    command: str
+    source: str | None
+    reverts: int | None
+    robots: int  # robots touched
+    tables: int  # unbound opaque tables touched
+    selection: bool
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "id": self.id,
+            "time": self.created_at.isoformat(),
+            "actor": self.actor,
+            "message": self.message,
+            "command": self.command,
+            "source": self.source,
+            "reverts": self.reverts,
+            "robots": self.robots,
+            "tables": self.tables,
+            "selection": self.selection,
+        }
+
+
+def latest(conn: Connection) -> int:
+    """The newest changeset's id (0: none yet)."""
+    return int(conn.execute(select(func.coalesce(func.max(changeset_t.c.id), 0))).scalar_one())
+
+
+def changesets(
+    conn: Connection, *, robot: str | None = None, ids: Sequence[int] | None = None
+) -> list[ChangesetInfo]:
+    """Changesets, newest first (those touching ``robot``, or of ``ids``, if given)."""
+    source_t = cast(Table, schema.SourceFile.__table__)
+    counts = (
+        select(
+            change_t.c.changeset_id.label("cs"),
+            func.sum(case((change_t.c.scope == "robot", 1), else_=0)).label("robots"),
+            func.sum(case((change_t.c.scope == "table", 1), else_=0)).label("tables"),
+            func.sum(case((change_t.c.scope == "selection", 1), else_=0)).label("sel"),
+        )
+        .group_by(change_t.c.changeset_id)
+        .subquery()
+    )
+    q = (
+        select(
+            changeset_t.c.id,
+            changeset_t.c.created_at,
+            changeset_t.c.actor,
+            changeset_t.c.message,
+            changeset_t.c.command,
+            source_t.c.path,
+            changeset_t.c.reverts,
+            counts.c.robots,
+            counts.c.tables,
+            counts.c.sel,
+        )
+        .join(counts, counts.c.cs == changeset_t.c.id)
+        .outerjoin(source_t, source_t.c.id == changeset_t.c.source_file_id)
+        .order_by(changeset_t.c.id.desc())
+    )
+    if robot is not None:
+        touched = select(change_t.c.changeset_id).where(
+            change_t.c.scope == "robot", change_t.c.key == robot
+        )
+        q = q.where(changeset_t.c.id.in_(touched))
+    if ids is not None:
+        q = q.where(changeset_t.c.id.in_(list(ids)))
+    return [
+        ChangesetInfo(int(i), at, actor, msg, cmd, path, rev, int(r or 0), int(t or 0), bool(s))
+        for i, at, actor, msg, cmd, path, rev, r, t, s in conn.execute(q)
+    ]
+
+
+def changeset(conn: Connection, cs: int) -> ChangesetInfo:
+    found = changesets(conn, ids=[cs])
+    if not found:
+        top = latest(conn)
+        known = f"changesets are 1..{top}" if top else "the store has no history yet"
+        raise NotFoundError(f"no changeset {cs} ({known})")
+    return found[0]
+
+
+def touched(conn: Connection, cs: int) -> dict[Key, State]:
+    """What changeset ``cs`` touched, each with its state before ``cs``."""
+    q = select(change_t.c.scope, change_t.c.key, change_t.c.before).where(
+        change_t.c.changeset_id == cs
+    )
+    return {(scope, key): load_state(scope, key, b) for scope, key, b in conn.execute(q)}
+
+
+def states_after(conn: Connection, cs: int, keys: Iterable[Key]) -> dict[Key, State]:
+    """The state of each of ``keys`` right after changeset ``cs`` (and so at ``cs``)."""
+    keys = list(keys)
+    later = _first_after(conn, cs, keys)
+    out: dict[Key, State] = {}
+    missing = [k for k in keys if k not in later]
+    robots = robot_states(conn, [k for s, k in missing if s == "robot"])
+    tables = table_states(conn, [k for s, k in missing if s == "table"])
+    for k in keys:
+        if k in later:
+            out[k] = later[k]
+        elif k[0] == "robot":
+            out[k] = robots.get(k[1])
+        elif k[0] == "table":
+            out[k] = tables.get(k[1])
+        else:
+            out[k] = selected_name(conn)
+    return out
+
+
+def _first_after(conn: Connection, cs: int, keys: Sequence[Key] | None) -> dict[Key, State]:
+    """For each key changed after ``cs`` (of ``keys``, or any): its first change's before."""
+    q = (
+        select(change_t.c.scope, change_t.c.key, change_t.c.before)
+        .where(change_t.c.changeset_id > cs)
+        .order_by(change_t.c.changeset_id.desc())
+    )
+    rows: list[Any] = []
+    if keys is None:
+        rows = list(conn.execute(q))
+    else:
+        by_scope: dict[str, list[str]] = {}
+        for scope, key in keys:
+            by_scope.setdefault(scope, []).append(key)
+        for scope, names in by_scope.items():
+            for chunk in _chunks(names):
+                part = q.where(change_t.c.scope == scope, change_t.c.key.in_(chunk))
+                rows += conn.execute(part).all()
+    out: dict[Key, State] = {}
+    # Newest first: the last write for a key is its earliest change after cs.
+    for scope, key, before in rows:
+        out[(scope, key)] = before
+    return {k: load_state(k[0], k[1], cast(str | None, b)) for k, b in out.items()}
+
+
+def changed_since(conn: Connection, cs: int) -> set[Key]:
+    """Every thing some changeset after ``cs`` touched."""
+    q = select(change_t.c.scope, change_t.c.key).where(change_t.c.changeset_id > cs).distinct()
+    return {(scope, key) for scope, key in conn.execute(q)}
+
+
+def fleet_at(conn: Connection, cs: int) -> Fleet:
+    """The whole store as it was right after changeset ``cs``."""
+    if cs:
+        changeset(conn, cs)  # NotFoundError for an unknown id
+    robots: dict[str, RobotState | None] = dict(robot_states(conn))
+    tables: dict[str, TableState | None] = dict(table_states(conn))
+    selected: str | None = selected_name(conn)
+    for (scope, key), state in _first_after(conn, cs, None).items():
+        if scope == "robot":
+            robots[key] = cast(RobotState | None, state)
+        elif scope == "table":
+            tables[key] = cast(TableState | None, state)
+        else:
+            selected = cast(str | None, state)
+    return states_to_fleet(robots, tables, selected)
+
+
+def states_to_fleet(
+    robots: Mapping[str, RobotState | None],
+    tables: Mapping[str, TableState | None],
+    selected: str | None,
+) -> Fleet:
+    """A Fleet of robot and table states, in their positions' order."""
+    big = 1 << 62
+    live = [(n, s) for n, s in robots.items() if s is not None]
+    live.sort(key=lambda item: big if item[1].position is None else item[1].position)
+    opaque: list[tuple[int, OpaqueTable]] = []
+    for _n, s in live:
+        opaque += [(big if pos is None else pos, t) for t, pos in s.tables]
+    opaque += [
+        (big if s.position is None else s.position, s.table)
+        for s in tables.values()
+        if s is not None
+    ]
+    opaque.sort(key=lambda item: item[0])
+    return Fleet(tuple(s.robot for _n, s in live), selected, tuple(t for _p, t in opaque))

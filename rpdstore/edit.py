@@ -1,0 +1,359 @@
+"""Editing, as the old visual RPD editor offered it: robots, parameters, settings tables.
+
+Each operation is a pure function from a robot's state to its new state, with
+the checks the legacy format demands; :func:`apply` runs one over many robots
+in the caller's write transaction and records one changeset.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import fnmatch
+import re
+import sys
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+from sqlalchemy import Connection, select, update
+
+from rpdstore.db import history as h
+from rpdstore.db.load import opaque_t, robot_listing, robot_names, robot_t, selected_name
+from rpdstore.errors import ConflictError, EditError, InputError, NotFoundError, RpdstoreError
+from rpdstore.model import GlobalParam, ModuleSettings, Robot
+from rpdstore.query import SHAPE_PARAM, parse_shape
+
+Edit = Callable[[h.RobotState], h.RobotState]
+
+
+def _ascii_lower(s: str) -> str:
+    return s.translate(_LOWER)
+
+
+_LOWER = {c: c + 32 for c in range(ord("A"), ord("Z") + 1)}
+
+
+def check_text(what: str, value: str, *, empty: bool = True) -> None:
+    if "\x00" in value:
+        raise EditError(f"{what} contains a NUL byte, which the legacy format cannot hold")
+    if not empty and not value.strip():
+        raise EditError(f"{what} is empty")
+
+
+def check_robot_name(name: str) -> None:
+    check_text("robot name", name, empty=False)
+    if ":" in name:
+        raise EditError(
+            f"robot name {name!r} contains ':', which separates the parts of table names"
+        )
+
+
+_ALIAS = re.compile(r"[0-9]+")
+
+
+def check_settings_key(module: str, alias: str, *, allow_named_alias: bool) -> None:
+    check_text("module name", module, empty=False)
+    if ":" in module:
+        raise EditError(f"module name {module!r} contains ':', which separates table name parts")
+    check_text("alias", alias)
+    if not allow_named_alias and not (alias.isascii() and _ALIAS.fullmatch(alias)):
+        raise EditError(
+            f"alias {alias!r} of module {module!r} is not a non-negative integer "
+            "(pass --allow-named-alias to use a name)"
+        )
+
+
+def _encodable(state: h.RobotState, what: str, value: str) -> None:
+    try:
+        value.encode(state.robot.encoding)
+    except UnicodeEncodeError:
+        raise EditError(
+            f"robot {state.robot.name!r}: {what} cannot be written in the robot's "
+            f"encoding ({state.robot.encoding})"
+        ) from None
+
+
+def _with(state: h.RobotState, **changes: object) -> h.RobotState:
+    return dataclasses.replace(state, robot=dataclasses.replace(state.robot, **changes))
+
+
+# -- the operations ---------------------------------------------------------------------
+
+
+def set_param(name: str, value: str) -> Edit:
+    """Set the parameter RPD_Server's getParam reads (the first record matching ``name``
+    ASCII-case-insensitively), or append ``name = value``."""
+    check_text("parameter name", name, empty=False)
+    check_text(f"parameter {name!r}", value)
+    if _ascii_lower(name) == _ascii_lower(SHAPE_PARAM):
+        try:
+            parse_shape(value)
+        except RpdstoreError as e:
+            raise EditError(f"{SHAPE_PARAM} must be a 2xN matrix: {e}") from None
+
+    def edit(state: h.RobotState) -> h.RobotState:
+        _encodable(state, f"parameter {name!r}", name + value)
+        params = list(state.robot.params)
+        key = _ascii_lower(name)
+        for i, p in enumerate(params):
+            if _ascii_lower(p.name) == key:
+                params[i] = GlobalParam(p.name, value)
+                break
+        else:
+            params.append(GlobalParam(name, value))
+        return _with(state, params=tuple(params))
+
+    return edit
+
+
+def unset_param(name: str) -> Edit:
+    """Remove every record ``name`` matches (so getParam no longer finds it)."""
+    key = _ascii_lower(name)
+
+    def edit(state: h.RobotState) -> h.RobotState:
+        kept = tuple(p for p in state.robot.params if _ascii_lower(p.name) != key)
+        return _with(state, params=kept)
+
+    return edit
+
+
+def set_settings(module: str, alias: str, config: str, *, allow_named_alias: bool = False) -> Edit:
+    """Set (or add) the ``config`` text of table ``<robot>:<module>:<alias>``."""
+    check_settings_key(module, alias, allow_named_alias=allow_named_alias)
+    check_text(f"settings {module}:{alias}", config)
+
+    def edit(state: h.RobotState) -> h.RobotState:
+        _encodable(state, f"settings {module}:{alias}", module + alias + config)
+        settings = list(state.robot.settings)
+        for i, s in enumerate(settings):
+            if (s.module, s.alias) == (module, alias):
+                settings[i] = ModuleSettings(module, alias, config)
+                break
+        else:
+            settings.append(ModuleSettings(module, alias, config))
+        return _with(state, settings=tuple(settings))
+
+    return edit
+
+
+def remove_settings(module: str, alias: str) -> Edit:
+    def edit(state: h.RobotState) -> h.RobotState:
+        kept = tuple(s for s in state.robot.settings if (s.module, s.alias) != (module, alias))
+        return _with(state, settings=kept)
+
+    return edit
+
+
+_SECTION = re.compile(r"^\s*\[([^\]]*)\]")
+
+
+def set_key(
+    module: str, alias_pattern: str, key: str, value: str, section: str | None = None
+) -> Edit:
+    """Set ``key = value`` in each matching settings table's text.
+
+    Keys are matched as MRPT's CConfigFile reads them: trimmed and
+    ASCII-case-insensitively.  ``section`` None: the key's first line wherever
+    it is (added before any section if missing); "" the keys before any
+    section; else that ``[section]`` (added at the end if missing).  The line
+    keeps its key and spacing.  Robots without such a table are left alone.
+    """
+    check_text("key", key, empty=False)
+    check_text(f"key {key!r}", value)
+    if "\n" in value or "\r" in value:
+        raise EditError(f"the value of {key!r} spans lines")
+
+    def edit(state: h.RobotState) -> h.RobotState:
+        settings = list(state.robot.settings)
+        for i, s in enumerate(settings):
+            if s.module == module and fnmatch.fnmatchcase(s.alias, alias_pattern):
+                text = set_ini_value(s.config, section, key, value)
+                _encodable(state, f"settings {module}:{s.alias}", text)
+                settings[i] = ModuleSettings(s.module, s.alias, text)
+        return _with(state, settings=tuple(settings))
+
+    return edit
+
+
+def _key_of(line: str) -> str | None:
+    body = line.split("//", 1)[0].split("#", 1)[0].split(";", 1)[0]
+    if "=" not in body:
+        return None
+    return _ascii_lower(body.split("=", 1)[0].strip())
+
+
+def set_ini_value(text: str, section: str | None, key: str, value: str) -> str:
+    """``text`` with ``key`` set to ``value`` (``section`` as for :func:`set_key`)."""
+    newline = "\r\n" if "\r\n" in text else "\n"
+    lines = text.splitlines(keepends=True)
+    want_key = _ascii_lower(key.strip())
+    want_section = None if section is None else _ascii_lower(section.strip())
+    current = ""
+    end_of_section: int | None = 0 if not want_section else None
+    for i, line in enumerate(lines):
+        m = _SECTION.match(line)
+        if m:
+            current = _ascii_lower(m.group(1).strip())
+            continue
+        if want_section is not None and current != want_section:
+            continue
+        if want_section is not None or current == "":
+            end_of_section = i + 1
+        if _key_of(line) == want_key:
+            before, _sep, rest = line.partition("=")
+            ending = line[len(line.rstrip("\r\n")) :]
+            spacing = " " if rest[:1] == " " else ""
+            lines[i] = f"{before}={spacing}{value}{ending}"
+            return "".join(lines)
+    new_line = f"{key} = {value}{newline}"
+    if end_of_section is None:  # no such section: add it at the end
+        if lines and not lines[-1].endswith(("\n", "\r")):
+            lines[-1] += newline
+        lines += [f"[{section}]{newline}", new_line]
+    else:
+        if end_of_section and not lines[end_of_section - 1].endswith(("\n", "\r")):
+            lines[end_of_section - 1] += newline
+        lines.insert(end_of_section, new_line)
+    return "".join(lines)
+
+
+# -- choosing robots --------------------------------------------------------------------
+
+
+def choose(
+    conn: Connection,
+    patterns: Sequence[str],
+    *,
+    all_robots: bool = False,
+    with_module: str | None = None,
+) -> list[str]:
+    """The robots named by ``patterns`` (globs allowed) or all, in store order.
+
+    A plain name that is not a robot, or a pattern matching none, is an error:
+    a bulk edit never silently does nothing.
+    """
+    names = robot_names(conn)
+    if all_robots:
+        chosen = names
+    elif not patterns:
+        raise EditError("name the robots to edit with --robot NAME (globs allowed) or --all")
+    else:
+        wanted: set[str] = set()
+        known = set(names)
+        for p in patterns:
+            if any(c in p for c in "*?["):
+                hits = [n for n in names if fnmatch.fnmatchcase(n, p)]
+                if not hits:
+                    raise NotFoundError(f"no robot matches {p!r}")
+                wanted.update(hits)
+            elif p in known:
+                wanted.add(p)
+            else:
+                raise NotFoundError(f"unknown robot {p!r}; {robot_listing(names)}")
+        chosen = [n for n in names if n in wanted]
+    if with_module is not None:
+        states = h.robot_states(conn, chosen)
+        key = _ascii_lower(with_module)
+        chosen = [
+            n
+            for n in chosen
+            if any(_ascii_lower(s.module) == key for s in states[n].robot.settings)
+        ]
+    return chosen
+
+
+# -- applying ---------------------------------------------------------------------------
+
+
+def apply(conn: Connection, robots: Sequence[str], edit: Edit, rec: h.Recorder) -> list[str]:
+    """Apply ``edit`` to each robot; only those it changes are written. Returns them."""
+    states = h.robot_states(conn, robots)
+    new: dict[str, h.RobotState | None] = {}
+    for name in robots:
+        if name not in states:
+            raise NotFoundError(f"unknown robot {name!r}")
+        after = edit(states[name])
+        if after != states[name]:
+            new[name] = after
+    h.put_robots(conn, new, rec)
+    return list(new)
+
+
+def add_robot(conn: Connection, name: str, rec: h.Recorder) -> None:
+    check_robot_name(name)
+    if h.robot_states(conn, [name]):
+        raise ConflictError(f"robot {name!r} is already in the store")
+    h.put_robots(conn, {name: h.RobotState(Robot(name))}, rec)
+
+
+def remove_robots(conn: Connection, names: Sequence[str], rec: h.Recorder) -> None:
+    h.put_robots(conn, dict.fromkeys(names), rec)
+
+
+def _renamed_tables(state: h.RobotState, old: str, new: str) -> h.RobotState:
+    tables = tuple(
+        (dataclasses.replace(t, name=new + t.name[len(old) :], robot=new), pos)
+        for t, pos in state.tables
+    )
+    return dataclasses.replace(state, tables=tables)
+
+
+def copy_robot(conn: Connection, source: str, new: str, rec: h.Recorder) -> None:
+    check_robot_name(new)
+    states = h.robot_states(conn, [source, new])
+    if source not in states:
+        raise NotFoundError(f"unknown robot {source!r}")
+    if new in states:
+        raise ConflictError(f"robot {new!r} is already in the store")
+    copied = _renamed_tables(states[source], source, new)
+    copied = dataclasses.replace(
+        copied,
+        robot=dataclasses.replace(copied.robot, name=new),
+        position=None,
+        tables=tuple((t, None) for t, _pos in copied.tables),
+    )
+    _refuse_table_names(conn, copied)
+    h.put_robots(conn, {new: copied}, rec)
+
+
+def rename_robot(conn: Connection, old: str, new: str, rec: h.Recorder) -> None:
+    """Rename in place: the robot keeps its id, place, selection and provenance."""
+    check_robot_name(new)
+    states = h.robot_states(conn, [old, new])
+    if old not in states:
+        raise NotFoundError(f"unknown robot {old!r}")
+    if new in states:
+        raise ConflictError(f"robot {new!r} is already in the store")
+    renamed = _renamed_tables(states[old], old, new)
+    _refuse_table_names(conn, renamed)
+    rec.robots(conn, [old, new])
+    if selected_name(conn) == old:
+        rec.selection_was(old)
+    rid = conn.execute(select(robot_t.c.id).where(robot_t.c.name == old)).scalar_one()
+    conn.execute(update(robot_t).where(robot_t.c.id == rid).values(name=new))
+    for (t_old, _p), (t_new, _q) in zip(states[old].tables, renamed.tables, strict=True):
+        conn.execute(
+            update(opaque_t)
+            .where(opaque_t.c.robot_id == rid, opaque_t.c.name == t_old.name)
+            .values(name=t_new.name)
+        )
+
+
+def _refuse_table_names(conn: Connection, state: h.RobotState) -> None:
+    names = [t.name for t, _pos in state.tables]
+    if not names:
+        return
+    taken = conn.execute(select(opaque_t.c.name).where(opaque_t.c.name.in_(names))).first()
+    if taken is not None:
+        raise ConflictError(f"the store already has a table named {taken[0]!r}")
+
+
+def read_config(path: str) -> str:
+    """Settings text from a file (``-``: standard input), as UTF-8."""
+    try:
+        data = sys.stdin.buffer.read() if path == "-" else Path(path).read_bytes()
+    except OSError as e:
+        raise InputError(Path(path), f"cannot read: {e.strerror}") from None
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise InputError(Path(path), f"is not UTF-8 text (byte {e.start})") from None
