@@ -3,8 +3,10 @@
 usage: bench_bulk.py [N] [FILES] [--pg URL]      (default 20000 robots in 500 files)
 
 Targets (issue 3): the bulk import <= 1.3x the single-file import of the same
-robots; re-running it when nothing changed <= 2 s.  Both runs use fresh SQLite
-stores in a temporary folder; the data is generated here (benchmarks/fleet.py).
+robots; re-running it when nothing changed <= 2 s; ``sync --dry-run`` over the
+same files with one of them changed <= 3 s (then the real sync, for reference).
+Both runs use fresh SQLite stores in a temporary folder; the data is generated
+here (benchmarks/fleet.py).
 With ``--pg URL`` (e.g. postgresql+psycopg://postgres@127.0.0.1:5432/test) the
 same bulk import also runs on PostgreSQL, in a fresh schema dropped afterwards,
 and its ratio to SQLite is printed.
@@ -106,6 +108,19 @@ def main() -> None:
             again = store.import_paths([folder / "fleet"])
             rerun = time.perf_counter() - t
             unchanged = sum(1 for r in again.results if getattr(r, "status", "") == "unchanged")
+            changed = parts[len(parts) // 2]
+            text = changed.read_text(encoding="utf-8")
+            at = text.index("<value>", text.index("<param>"))
+            changed.write_text(text[:at] + "<value>edited " + text[at + 7 :], encoding="utf-8")
+            t = time.perf_counter()
+            plan = store.sync([folder / "fleet"], dry_run=True)
+            dry = time.perf_counter() - t
+            statuses = plan.counts()
+            assert statuses.get("to-store") == 1, statuses
+            t = time.perf_counter()
+            done = store.sync([folder / "fleet"])
+            real = time.perf_counter() - t
+            assert done.counts().get("to-store") == 1, done.counts()
         ratio = bulk / single
         print(f"single file import  {single:6.2f} s")
         print(
@@ -116,6 +131,11 @@ def main() -> None:
             f"re-run, unchanged   {rerun:6.2f} s  ({unchanged} unchanged) "
             f"(target <= 2 s) {'OK' if rerun <= 2 else 'OVER'}"
         )
+        print(
+            f"sync --dry-run      {dry:6.2f} s  ({len(parts)} files, 1 changed) "
+            f"(target <= 3 s) {'OK' if dry <= 3 else 'OVER'}"
+        )
+        print(f"sync (real)         {real:6.2f} s")
         extra = ""
         if pg_url:
             pg = _pg_bulk(pg_url, folder / "fleet")
@@ -123,7 +143,7 @@ def main() -> None:
             extra = f" pg_bulk_s={pg:.3f} pg_ratio={pg / bulk:.3f}"
         print(
             f"RESULT n={n} files={len(parts)} single_s={single:.3f} bulk_s={bulk:.3f} "
-            f"ratio={ratio:.3f} rerun_s={rerun:.3f}{extra}"
+            f"ratio={ratio:.3f} rerun_s={rerun:.3f} sync_dry_s={dry:.3f} sync_s={real:.3f}{extra}"
         )
 
 

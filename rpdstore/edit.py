@@ -72,8 +72,20 @@ def _encodable(state: h.RobotState, what: str, value: str) -> None:
         ) from None
 
 
-def _with(state: h.RobotState, **changes: object) -> h.RobotState:
-    return dataclasses.replace(state, robot=dataclasses.replace(state.robot, **changes))
+def _with(
+    state: h.RobotState,
+    *,
+    params: tuple[GlobalParam, ...] | None = None,
+    settings: tuple[ModuleSettings, ...] | None = None,
+) -> h.RobotState:
+    r = state.robot
+    robot = Robot(
+        r.name,
+        r.params if params is None else params,
+        r.settings if settings is None else settings,
+        r.encoding,
+    )
+    return dataclasses.replace(state, robot=robot)
 
 
 # -- the operations ---------------------------------------------------------------------

@@ -15,7 +15,7 @@ from sqlalchemy import Connection
 from rpdstore.db import history as h
 from rpdstore.diff import FleetDiff, diff_fleets
 from rpdstore.errors import ConflictError, NotFoundError
-from rpdstore.merge import Conflict, merge_robot, merge_selection, merge_table
+from rpdstore.merge import Conflict, Prefer, merge_robot, merge_selection, merge_table
 
 
 @dataclass(frozen=True, slots=True)
@@ -76,11 +76,12 @@ def revert(
     before = h.touched(conn, cs)
     after = h.states_after(conn, cs, before)
     now = h.states_after(conn, h.latest(conn), before)
-    prefer = "theirs" if force else None
+    prefer: Prefer = "theirs" if force else None
     target: dict[h.Key, h.State] = {}
     conflicts: list[Conflict] = []
     for key in before:
         scope, name = key
+        merged: h.State
         if scope == "robot":
             merged, clash = merge_robot(
                 name,

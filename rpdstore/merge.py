@@ -141,7 +141,7 @@ def _build(
     params: list[GlobalParam] = []
     done: set[str] = set()
     for p in (*ours.robot.params, *theirs.robot.params):
-        key = ("param", p.name)
+        key: Item = ("param", p.name)
         if p.name in done or key not in items:
             continue
         done.add(p.name)

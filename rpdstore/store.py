@@ -10,7 +10,8 @@ from types import TracebackType
 
 from sqlalchemy import Connection, Engine
 
-from rpdstore import bulk, diff, edit, history, pipeline
+from rpdstore import bulk, diff, edit, pipeline, sync
+from rpdstore import history as changes
 from rpdstore.db import engine as db_engine
 from rpdstore.db import history as db_history
 from rpdstore.db import migrate
@@ -129,10 +130,10 @@ class Store:
         with db_engine.read_connection(self.engine()) as conn:
             return db_history.changesets(conn, robot=robot)
 
-    def show(self, changeset: int) -> history.Shown:
+    def show(self, changeset: int) -> changes.Shown:
         """A changeset and exactly what it changed (before -> after)."""
         with db_engine.read_connection(self.engine()) as conn:
-            return history.show(conn, changeset)
+            return changes.show(conn, changeset)
 
     def revert(
         self,
@@ -141,11 +142,11 @@ class Store:
         force: bool = False,
         actor: str | None = None,
         message: str | None = None,
-    ) -> history.Reverted:
+    ) -> changes.Reverted:
         """Undo ``changeset`` as a new changeset (refused if later ones touched the same rows)."""
         self.engine()
         with db_engine.write_transaction(self.engine(write=True)) as conn:
-            return history.revert(conn, changeset, force=force, actor=actor, message=message)
+            return changes.revert(conn, changeset, force=force, actor=actor, message=message)
 
     def fleet_at(self, changeset: int) -> Fleet:
         """The whole store as it was right after ``changeset``."""
@@ -472,6 +473,43 @@ class Store:
         if scoped:
             a_fleet, b_fleet = diff.only(a_fleet, scoped), diff.only(b_fleet, scoped)
         return diff.diff_fleets(a_fleet, b_fleet, a_name, b_name)
+
+    def sync(
+        self,
+        paths: Sequence[str | os.PathLike[str]] = (),
+        *,
+        pattern: str = "*",
+        dry_run: bool = False,
+        prefer: sync.Side | None = None,
+        on_conflict: pipeline.OnConflict = "error",
+        actor: str | None = None,
+        message: str | None = None,
+        progress: sync.Progress | None = None,
+    ) -> sync.SyncResult:
+        """Two-way sync of linked legacy files (no paths: all of them); see ``rpdstore.sync``."""
+        if dry_run and not db_engine.store_exists(self.url):
+            eng = None
+        else:
+            eng = self.engine(write=not dry_run)
+        if eng is None:
+            return sync.SyncResult(
+                [
+                    sync.FileSync(str(p), "linked", to_store=pipeline.preview_import(None, p))
+                    for p in bulk.expand(paths, pattern)
+                ]
+            )
+        with self._removed_if_new_and_failing():
+            return sync.sync_paths(
+                eng,
+                paths,
+                pattern=pattern,
+                dry_run=dry_run,
+                prefer=prefer,
+                on_conflict=on_conflict,
+                actor=actor,
+                message=message,
+                progress=progress,
+            )
 
     def export_per_robot(
         self,

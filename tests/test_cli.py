@@ -416,7 +416,7 @@ def test_every_command_has_help_with_an_example() -> None:
     names = {" ".join(p) for p, _ in found}
     assert names == {
         "import", "export", "diff", "robots", "selected", "select", "aliases", "shape",
-        "history", "show", "revert",
+        "history", "show", "revert", "sync",
         "robot", "robot add", "robot remove", "robot rename", "robot copy",
         "param", "param get", "param set", "param unset",
         "settings", "settings show", "settings set", "settings remove", "settings set-key",

@@ -6,7 +6,7 @@ from typing import Annotated
 
 import typer
 
-from rpdstore.cli import compare, db, edit, history, legacy, services, transfer
+from rpdstore.cli import compare, db, edit, history, legacy, services, sync, transfer
 from rpdstore.cli._context import Options
 
 app = typer.Typer(
@@ -41,6 +41,7 @@ app.add_typer(legacy.app, name="legacy")
 app.command("import")(transfer.import_)
 app.command("export")(transfer.export)
 app.command("diff")(compare.diff)
+app.command("sync")(sync.sync)
 app.add_typer(edit.robot_app, name="robot")
 app.add_typer(edit.param_app, name="param")
 app.add_typer(edit.settings_app, name="settings")

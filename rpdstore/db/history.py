@@ -371,10 +371,10 @@ def put_robots(conn: Connection, states: Mapping[str, RobotState | None], rec: R
     )
     rows = []
     for n, s in kept.items():
-        for t, pos in s.tables:
+        for table, pos in s.tables:
             if pos is None:
                 pos, next_opos = next_opos, next_opos + 1
-            rows.append(_opaque_row(t, pos, ids[n]))
+            rows.append(_opaque_row(table, pos, ids[n]))
     if rows:
         conn.execute(insert(opaque_t), rows)
 

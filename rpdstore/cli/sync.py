@@ -1,0 +1,107 @@
+"""``rpdstore sync``: keep linked legacy files and the store in step, both ways."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from rpdstore.cli._context import store_of
+from rpdstore.cli._errors import cli_errors, fail
+from rpdstore.cli._output import ActorOption, JsonFlag, MessageOption, emit_json, emit_text
+from rpdstore.pipeline import ON_CONFLICT
+from rpdstore.sync import FileSync
+
+
+def _json(f: FileSync) -> dict[str, object]:
+    return {
+        "path": f.path,
+        "status": f.status,
+        "changeset": f.changeset,
+        "error": f.error or None,
+        "conflicts": [
+            {"robot": c.robot, "item": c.item, "base": c.base, "store": c.ours, "file": c.theirs}
+            for c in f.conflicts
+        ],
+        "to_store": None if f.to_store is None else f.to_store.to_json(),
+        "to_file": None if f.to_file is None else f.to_file.to_json(),
+        "notes": list(f.notes),
+    }
+
+
+def sync(
+    ctx: typer.Context,
+    paths: Annotated[
+        list[Path] | None,
+        typer.Argument(help="Legacy files and folders [default: every linked file]."),
+    ] = None,
+    glob: Annotated[
+        str, typer.Option("--glob", help="In folders, sync the files matching this pattern.")
+    ] = "*",
+    dry_run: Annotated[
+        bool, typer.Option("--dry-run", help="Print the plan; write nothing.")
+    ] = False,
+    prefer: Annotated[
+        str | None,
+        typer.Option("--prefer", help="Settle conflicts: store or file wins."),
+    ] = None,
+    on_conflict: Annotated[
+        str,
+        typer.Option(
+            "--on-conflict",
+            help="For files not linked yet (imported first): error, skip or replace.",
+        ),
+    ] = "error",
+    json: JsonFlag = False,
+    actor: ActorOption = None,
+    message: MessageOption = None,
+) -> None:
+    """Two-way sync of linked legacy files with the store.
+
+    Importing a file links it.  For each linked file: only the file changed ->
+    the store takes its changes; only the store changed -> the file is rewritten
+    atomically; both -> merged item by item (parameter, settings table, opaque
+    table).  The same item changed differently on both sides is a conflict: the
+    file and the store are left as they were for that file, and the run exits 3
+    listing base, store and file values, unless --prefer store|file.  A file not
+    linked yet is imported and linked.  Exit 1 if a file failed.
+
+    Example: rpdstore sync deploy/ --dry-run
+    """
+    if prefer not in (None, "store", "file"):
+        raise fail(f"--prefer must be store or file, not {prefer!r}", 2)
+    if on_conflict not in ON_CONFLICT:
+        raise fail(f"--on-conflict must be error, skip or replace, not {on_conflict!r}", 2)
+
+    def report(f: FileSync) -> None:
+        if json:
+            return
+        if f.status == "failed":
+            typer.echo(f"error: {f.error}", err=True)
+        elif f.status != "unchanged" or dry_run:
+            emit_text("\n".join(f.lines(dry_run)))
+
+    with cli_errors(), store_of(ctx) as store:
+        result = store.sync(
+            paths or [],
+            pattern=glob,
+            dry_run=dry_run,
+            prefer=prefer,  # type: ignore[arg-type]
+            on_conflict=on_conflict,
+            actor=actor,
+            message=message,
+            progress=report,
+        )
+    if json:
+        emit_json([_json(f) for f in result.files])
+    else:
+        counts = result.counts()
+        emit_text(
+            f"{len(result.files)} files: "
+            + ", ".join(f"{n} {status}" for status, n in sorted(counts.items()))
+        )
+    if result.conflicts:
+        raise typer.Exit(3)
+    if result.failed:
+        raise typer.Exit(1)

@@ -1,0 +1,415 @@
+"""Two-way sync between the store and the legacy files linked to it.
+
+Importing a file links it: the link records the file's checksum and the
+changeset after which the store held exactly the file's robots and tables (the
+*sync base*; the base content itself comes from the history, so nothing is
+stored twice).  Syncing a linked file then compares three states per item
+(parameter, settings table, opaque table; ``rpdstore.merge``):
+
+* only the file changed -> its changes go into the store (one changeset);
+* only the store changed -> the file is rewritten atomically;
+* both -> a three-way merge: changes to different items merge, the same item
+  changed differently is a conflict.  A file with conflicts is left untouched,
+  and the store too for that file, unless ``prefer`` settles them.
+
+The file's ``selected_RPD`` is the file's own (a deployment file selects its
+robot): it is kept when the file is rewritten, and not pushed into the store.
+Robots the import skipped (``--on-conflict skip``) stay the file's own, too.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import os
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal, cast
+
+from sqlalchemy import Connection, Engine, func, select
+
+from rpdstore.atomic import atomic_write
+from rpdstore.bulk import expand
+from rpdstore.db import history as h
+from rpdstore.db.engine import read_connection, write_transaction
+from rpdstore.db.links import Link, links, put_link
+from rpdstore.diff import FleetDiff, diff_fleets
+from rpdstore.errors import InputError, RpdstoreError
+from rpdstore.history import describe
+from rpdstore.importers.csimpledb.files import encode, read_bytes, read_fleet
+from rpdstore.importers.csimpledb.mapping import fleet_to_document
+from rpdstore.merge import Conflict, Prefer, merge_robot, merge_table
+from rpdstore.model import Fleet, OpaqueTable
+from rpdstore.pipeline import (
+    Format,
+    ImportSummary,
+    OnConflict,
+    gc_paused,
+    import_file,
+    preview_import,
+)
+
+Side = Literal["store", "file"]
+Status = Literal["unchanged", "to-store", "to-file", "merged", "conflict", "linked", "failed"]
+
+
+@dataclass(frozen=True, slots=True)
+class FileSync:
+    """What sync did (or, in a dry run, would do) with one file."""
+
+    path: str
+    status: Status
+    to_store: FleetDiff | None = None  # what the store takes from the file
+    to_file: FleetDiff | None = None  # what the file takes from the store
+    conflicts: tuple[Conflict, ...] = ()
+    changeset: int | None = None
+    error: str = ""
+    notes: tuple[str, ...] = ()
+
+    def lines(self, dry_run: bool = False) -> list[str]:
+        verb = {
+            "unchanged": "unchanged",
+            "to-store": "file changed: store updated"
+            if not dry_run
+            else "file changed: would update the store",
+            "to-file": "store changed: file rewritten"
+            if not dry_run
+            else "store changed: would rewrite the file",
+            "merged": "both changed: merged" if not dry_run else "both changed: would merge",
+            "conflict": f"{_plural(len(self.conflicts), 'conflict')}: left as it was",
+            "linked": "imported and linked" if not dry_run else "not linked: would import and link",
+            "failed": f"failed: {self.error}",
+        }[self.status]
+        if self.changeset is not None:
+            verb += f" (changeset {self.changeset})"
+        out = [f"{self.path}: {verb}"]
+        out += [
+            f"  conflict: {line}"
+            for line in describe(list(self.conflicts), ("base", "store", "file"))
+        ]
+        shown = () if self.status == "conflict" else (self.to_store, self.to_file)
+        for title, d in zip(("into the store", "into the file"), shown, strict=False):
+            if d is not None and not d.equal:
+                out.append(f"  {title}:")
+                out += ["    " + line for line in d.lines()[2:]]
+        out += [f"  note: {n}" for n in self.notes]
+        return out
+
+
+@dataclass
+class SyncResult:
+    files: list[FileSync] = field(default_factory=list)
+
+    @property
+    def conflicts(self) -> list[FileSync]:
+        return [f for f in self.files if f.status == "conflict"]
+
+    @property
+    def failed(self) -> list[FileSync]:
+        return [f for f in self.files if f.status == "failed"]
+
+    def counts(self) -> dict[str, int]:
+        out: dict[str, int] = {}
+        for f in self.files:
+            out[f.status] = out.get(f.status, 0) + 1
+        return out
+
+
+Progress = Callable[[FileSync], None]
+
+
+def _plural(n: int, word: str) -> str:
+    return f"{n} {word}{'s' if n != 1 else ''}"
+
+
+def _sha256(data: bytes) -> str:
+    return hashlib.sha256(data).hexdigest()
+
+
+def sync_paths(
+    engine: Engine,
+    paths: Sequence[str | os.PathLike[str]],
+    *,
+    pattern: str = "*",
+    dry_run: bool = False,
+    prefer: Side | None = None,
+    on_conflict: OnConflict = "error",
+    actor: str | None = None,
+    message: str | None = None,
+    progress: Progress | None = None,
+) -> SyncResult:
+    """Sync each file (folders: recursively, matching ``pattern``); no paths: every linked file.
+
+    Each file is one transaction (and at most one changeset).  ``prefer``
+    settles conflicts ("store" or "file" wins); ``on_conflict`` is for the
+    import of files not linked yet.
+    """
+    with read_connection(engine) as conn:
+        known = links(conn)
+        since = min((link.changeset for link in known.values()), default=0)
+        last = {(scope, key): cs for scope, key, cs in _last_changes(conn, since)}
+    files = [Path(p) for p in known] if not paths else list(expand(paths, pattern))
+    result = SyncResult()
+    for path in files:
+        resolved = str(path.resolve())
+        try:
+            link = known.get(resolved)
+            if link is None:
+                outcome = _link_new(
+                    engine,
+                    path,
+                    dry_run=dry_run,
+                    on_conflict=on_conflict,
+                    actor=actor,
+                    message=message,
+                )
+            else:
+                outcome = _sync_one(
+                    engine,
+                    path,
+                    link,
+                    last,
+                    dry_run=dry_run,
+                    prefer=prefer,
+                    actor=actor,
+                    message=message,
+                )
+        except RpdstoreError as e:
+            outcome = FileSync(os.fspath(path), "failed", error=str(e))
+        result.files.append(outcome)
+        if progress is not None:
+            progress(outcome)
+    return result
+
+
+def _last_changes(conn: Connection, since: int) -> list[tuple[str, str, int]]:
+    """(scope, key, newest changeset) of everything changed after ``since``."""
+    c = h.change_t
+    q = (
+        select(c.c.scope, c.c.key, func.max(c.c.changeset_id))
+        .where(c.c.changeset_id > since)
+        .group_by(c.c.scope, c.c.key)
+    )
+    return [(scope, key, int(cs)) for scope, key, cs in conn.execute(q)]
+
+
+def _link_new(
+    engine: Engine,
+    path: Path,
+    *,
+    dry_run: bool,
+    on_conflict: OnConflict,
+    actor: str | None,
+    message: str | None,
+) -> FileSync:
+    if dry_run:
+        preview = preview_import(engine, path, on_conflict=on_conflict)
+        return FileSync(os.fspath(path), "linked", to_store=preview)
+    summary: ImportSummary = import_file(
+        engine,
+        path,
+        on_conflict=on_conflict,
+        force=True,
+        actor=actor,
+        message=message or f"sync {os.fspath(path)} (first import)",
+    )
+    with read_connection(engine) as conn:
+        cs = h.latest(conn)
+    return FileSync(
+        os.fspath(path),
+        "linked",
+        changeset=cs if summary.status == "imported" else None,
+        notes=summary.warnings,
+    )
+
+
+def _sync_one(
+    engine: Engine,
+    path: Path,
+    link: Link,
+    last: dict[tuple[str, str], int],
+    *,
+    dry_run: bool,
+    prefer: Side | None,
+    actor: str | None,
+    message: str | None,
+) -> FileSync:
+    data = read_bytes(path)
+    file_changed = _sha256(data) != link.sha256
+    keys = [("robot", r) for r in link.robots] + [("table", t) for t in link.tables]
+    store_changed = any(last.get(k, 0) > link.changeset for k in keys)
+    if not file_changed and not store_changed:
+        return FileSync(os.fspath(path), "unchanged")
+    with gc_paused():
+        _source, file_fleet = read_fleet(path)
+    if dry_run:
+        with read_connection(engine) as conn:
+            return _merge(conn, path, link, file_fleet, prefer=prefer, write=None)
+    with write_transaction(engine) as conn:
+
+        def write(new: bytes) -> None:
+            atomic_write(path, new)
+
+        outcome = _merge(
+            conn, path, link, file_fleet, prefer=prefer, write=write, actor=actor, message=message
+        )
+    return outcome
+
+
+def _merge(
+    conn: Connection,
+    path: Path,
+    link: Link,
+    file_fleet: Fleet,
+    *,
+    prefer: Side | None,
+    write: Callable[[bytes], None] | None,
+    actor: str | None = None,
+    message: str | None = None,
+) -> FileSync:
+    """Merge base, store and file for one link; with ``write``, apply it (same transaction)."""
+    how: Prefer = None if prefer is None else ("ours" if prefer == "store" else "theirs")
+    skipped = set(link.skipped)
+    file_robots = {r.name: r for r in file_fleet.robots if r.name not in skipped}
+    bound: dict[str, list[tuple[OpaqueTable, int | None]]] = {}
+    for o in file_fleet.opaque:
+        if o.robot is not None:
+            bound.setdefault(o.robot, []).append((o, None))
+    file_tables = {o.name: o for o in file_fleet.opaque if o.robot is None}
+    robot_names = list(dict.fromkeys([*link.robots, *file_robots]))
+    table_names = list(dict.fromkeys([*link.tables, *file_tables]))
+    keys: list[h.Key] = [("robot", n) for n in robot_names] + [("table", n) for n in table_names]
+    linked = {("robot", n) for n in link.robots} | {("table", n) for n in link.tables}
+    base_known = h.states_after(conn, link.changeset, [k for k in keys if k in linked])
+    current_robots = h.robot_states(conn, robot_names)
+    current_tables = h.table_states(conn, table_names)
+    merged: dict[h.Key, h.State] = {}
+    to_store: dict[h.Key, h.State] = {}
+    conflicts: list[Conflict] = []
+    before_store: dict[h.Key, h.State] = {}
+    for key in keys:
+        scope, name = key
+        base = base_known.get(key)
+        value: h.State
+        if scope == "robot":
+            ours = current_robots.get(name)
+            theirs = None
+            if name in file_robots:
+                theirs = h.RobotState(file_robots[name], None, tuple(bound.get(name, ())))
+            value, clash = merge_robot(
+                name,
+                cast(h.RobotState | None, base),
+                ours,
+                theirs,
+                how,
+            )
+            before_store[key] = ours
+        else:
+            ours_t = current_tables.get(name)
+            theirs_t = h.TableState(file_tables[name]) if name in file_tables else None
+            value, clash = merge_table(name, cast(h.TableState | None, base), ours_t, theirs_t, how)
+            before_store[key] = ours_t
+        conflicts += clash
+        merged[key] = value
+        if value != before_store[key]:
+            to_store[key] = value
+    new_fleet = _file_content(file_fleet, robot_names, table_names, merged, skipped)
+    store_diff = diff_fleets(*_as_fleets(before_store, merged), "store", os.fspath(path))
+    file_diff = diff_fleets(
+        _without_selection(file_fleet), _without_selection(new_fleet), os.fspath(path), "store"
+    )
+    if conflicts:
+        return FileSync(os.fspath(path), "conflict", store_diff, file_diff, tuple(conflicts))
+    new_bytes = None
+    if not file_diff.equal or new_fleet.selected != file_fleet.selected:
+        try:
+            new_bytes = encode(fleet_to_document(new_fleet), cast(Format, link.format))
+        except InputError as e:
+            raise e.with_path(path) from None
+    status: Status = "unchanged"
+    if to_store and new_bytes is not None:
+        status = "merged"
+    elif to_store:
+        status = "to-store"
+    elif new_bytes is not None:
+        status = "to-file"
+    notes: tuple[str, ...] = ()
+    if new_fleet.selected != file_fleet.selected:
+        notes = (
+            f"the file's selected robot {file_fleet.selected!r} is gone; "
+            f"it now selects {new_fleet.selected!r}",
+        )
+    if write is None:
+        return FileSync(os.fspath(path), status, store_diff, file_diff, notes=notes)
+    rec = h.Recorder()
+    h.put_state(conn, to_store, rec)
+    cs = rec.commit(conn, command="sync", actor=actor, message=message or f"sync {os.fspath(path)}")
+    content = new_bytes if new_bytes is not None else read_bytes(path)
+    put_link(
+        conn,
+        Link(
+            link.path,
+            link.format,
+            _sha256(content),
+            cs or h.latest(conn),
+            tuple(r.name for r in new_fleet.robots if r.name not in skipped),
+            tuple(o.name for o in new_fleet.opaque if o.robot is None),
+            tuple(r.name for r in new_fleet.robots if r.name in skipped),
+        ),
+    )
+    if new_bytes is not None:
+        # Before the commit: if the commit then fails, the next sync sees the
+        # file changed (with the store's changes in it) and merges them cleanly.
+        write(new_bytes)
+    return FileSync(os.fspath(path), status, store_diff, file_diff, changeset=cs, notes=notes)
+
+
+def _without_selection(f: Fleet) -> Fleet:
+    return dataclasses.replace(f, selected=None)
+
+
+def _as_fleets(before: dict[h.Key, h.State], after: dict[h.Key, h.State]) -> tuple[Fleet, Fleet]:
+    def fleet(states: dict[h.Key, h.State]) -> Fleet:
+        robots = {
+            k: cast(h.RobotState | None, s) for (scope, k), s in states.items() if scope == "robot"
+        }
+        tables = {
+            k: cast(h.TableState | None, s) for (scope, k), s in states.items() if scope == "table"
+        }
+        return h.states_to_fleet(robots, tables, None)
+
+    return fleet(before), fleet(after)
+
+
+def _file_content(
+    file_fleet: Fleet,
+    robot_names: list[str],
+    table_names: list[str],
+    merged: dict[h.Key, h.State],
+    skipped: set[str],
+) -> Fleet:
+    """The file after the merge: its own order, robots and tables as merged, its selection."""
+    robots = []
+    opaque = []
+    in_file = {r.name for r in file_fleet.robots}
+    order = [r.name for r in file_fleet.robots] + [n for n in robot_names if n not in in_file]
+    for name in order:
+        if name in skipped:
+            robots += [r for r in file_fleet.robots if r.name == name]
+            opaque += [o for o in file_fleet.opaque if o.robot == name]
+            continue
+        state = cast(h.RobotState | None, merged.get(("robot", name)))
+        if state is not None:
+            robots.append(state.robot)
+            opaque += [dataclasses.replace(t, robot=name) for t in state.opaque]
+    file_tables = [o.name for o in file_fleet.opaque if o.robot is None]
+    for name in [*file_tables, *(n for n in table_names if n not in file_tables)]:
+        t = cast(h.TableState | None, merged.get(("table", name)))
+        if t is not None:
+            opaque.append(t.table)
+    names = [r.name for r in robots]
+    selected = file_fleet.selected
+    if selected is not None and selected not in names:
+        selected = names[0] if names else None
+    return Fleet(tuple(robots), selected, tuple(opaque))
