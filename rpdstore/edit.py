@@ -17,8 +17,16 @@ from pathlib import Path
 from sqlalchemy import Connection, select, update
 
 from rpdstore.db import history as h
-from rpdstore.db.load import opaque_t, robot_listing, robot_names, robot_t, selected_name
+from rpdstore.db.load import (
+    opaque_owners,
+    opaque_t,
+    robot_listing,
+    robot_names,
+    robot_t,
+    selected_name,
+)
 from rpdstore.errors import ConflictError, EditError, InputError, NotFoundError, RpdstoreError
+from rpdstore.importers.csimpledb.mapping import GLOBAL_PARAMS
 from rpdstore.model import GlobalParam, ModuleSettings, Robot
 from rpdstore.query import SHAPE_PARAM, parse_shape
 
@@ -205,6 +213,8 @@ def set_ini_value(text: str, section: str | None, key: str, value: str) -> str:
         m = _SECTION.match(line)
         if m:
             current = _ascii_lower(m.group(1).strip())
+            if want_section and current == want_section and end_of_section is None:
+                end_of_section = i + 1  # the section exists: add the key in it, even if empty
             continue
         if want_section is not None and current != want_section:
             continue
@@ -286,6 +296,7 @@ def apply(conn: Connection, robots: Sequence[str], edit: Edit, rec: h.Recorder) 
         after = edit(states[name])
         if after != states[name]:
             new[name] = after
+    _refuse_written_names(conn, [(states[n], s) for n, s in new.items()])
     h.put_robots(conn, new, rec)
     return list(new)
 
@@ -324,6 +335,7 @@ def copy_robot(conn: Connection, source: str, new: str, rec: h.Recorder) -> None
         tables=tuple((t, None) for t, _pos in copied.tables),
     )
     _refuse_table_names(conn, copied)
+    _refuse_written_names(conn, [(None, copied)])
     h.put_robots(conn, {new: copied}, rec)
 
 
@@ -337,6 +349,8 @@ def rename_robot(conn: Connection, old: str, new: str, rec: h.Recorder) -> None:
         raise ConflictError(f"robot {new!r} is already in the store")
     renamed = _renamed_tables(states[old], old, new)
     _refuse_table_names(conn, renamed)
+    as_new = dataclasses.replace(renamed, robot=dataclasses.replace(renamed.robot, name=new))
+    _refuse_written_names(conn, [(None, as_new)])
     rec.robots(conn, [old, new])
     if selected_name(conn) == old:
         rec.selection_was(old)
@@ -357,6 +371,35 @@ def _refuse_table_names(conn: Connection, state: h.RobotState) -> None:
     taken = conn.execute(select(opaque_t.c.name).where(opaque_t.c.name.in_(names))).first()
     if taken is not None:
         raise ConflictError(f"the store already has a table named {taken[0]!r}")
+
+
+def _written(state: h.RobotState) -> set[str]:
+    """The names of the tables an export writes for the robot's parameters and settings."""
+    r = state.robot
+    names = {f"{r.name}:{s.module}:{s.alias}" for s in r.settings}
+    if r.params:
+        names.add(f"{r.name}:{GLOBAL_PARAMS}")
+    return names
+
+
+def _refuse_written_names(
+    conn: Connection, changes: Sequence[tuple[h.RobotState | None, h.RobotState]]
+) -> None:
+    """Refuse an edit after which an export would write one table name twice.
+
+    As an import does (``pipeline._refuse_duplicate_names``): a verbatim table
+    may carry the name a robot's new parameters or settings table would get.
+    """
+    new: list[str] = []
+    for before, after in changes:
+        new += sorted(_written(after) - (set() if before is None else _written(before)))
+    taken = opaque_owners(conn, new)
+    for name in new:
+        if name in taken:
+            raise ConflictError(
+                f"robot {name.split(':', 1)[0]!r} would write table {name!r}, which the store "
+                "keeps verbatim from an earlier file"
+            )
 
 
 def read_config(path: str) -> str:

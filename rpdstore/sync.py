@@ -34,6 +34,7 @@ from rpdstore.bulk import expand
 from rpdstore.db import history as h
 from rpdstore.db.engine import read_connection, write_transaction
 from rpdstore.db.links import Link, links, put_link
+from rpdstore.db.load import Source
 from rpdstore.diff import FleetDiff, diff_fleets
 from rpdstore.errors import InputError, RpdstoreError
 from rpdstore.history import describe
@@ -47,6 +48,7 @@ from rpdstore.pipeline import (
     OnConflict,
     gc_paused,
     import_file,
+    link_for,
     preview_import,
 )
 
@@ -67,6 +69,11 @@ class FileSync:
     error: str = ""
     notes: tuple[str, ...] = ()
 
+    def _linked(self, dry_run: bool) -> str:
+        if self.to_store is None and self.changeset is None:
+            return "would link: the store holds its content" if dry_run else "linked as it is"
+        return "not linked: would import and link" if dry_run else "imported and linked"
+
     def lines(self, dry_run: bool = False) -> list[str]:
         verb = {
             "unchanged": "unchanged",
@@ -78,7 +85,7 @@ class FileSync:
             else "store changed: would rewrite the file",
             "merged": "both changed: merged" if not dry_run else "both changed: would merge",
             "conflict": f"{_plural(len(self.conflicts), 'conflict')}: left as it was",
-            "linked": "imported and linked" if not dry_run else "not linked: would import and link",
+            "linked": self._linked(dry_run),
             "failed": f"failed: {self.error}",
         }[self.status]
         if self.changeset is not None:
@@ -203,6 +210,29 @@ def _link_new(
     actor: str | None,
     message: str | None,
 ) -> FileSync:
+    """A file not linked yet: link it as it is if the store holds exactly its content
+    (e.g. a deployment file ``export --per-robot`` wrote), else import and link it."""
+    data = read_bytes(path)
+    with gc_paused():
+        source, fleet = read_fleet(path)
+    if fleet.robots:
+        if dry_run:
+            with read_connection(engine) as conn:
+                same = _store_holds(conn, fleet)
+        else:
+            with write_transaction(engine) as conn:
+                same = _store_holds(conn, fleet)
+                if same:
+                    put_link(
+                        conn,
+                        link_for(
+                            Source(str(path.resolve()), _sha256(data), source.format),
+                            fleet,
+                            h.latest(conn),
+                        ),
+                    )
+        if same:
+            return FileSync(os.fspath(path), "linked")
     if dry_run:
         preview = preview_import(engine, path, on_conflict=on_conflict)
         return FileSync(os.fspath(path), "linked", to_store=preview)
@@ -222,6 +252,24 @@ def _link_new(
         changeset=cs if summary.status == "imported" else None,
         notes=summary.warnings,
     )
+
+
+def _store_holds(conn: Connection, fleet: Fleet) -> bool:
+    """Whether the store holds exactly the fleet's robots (with their tables) and tables."""
+    names = [r.name for r in fleet.robots]
+    tables = [o.name for o in fleet.opaque if o.robot is None]
+    robots = h.robot_states(conn, names)
+    shared = h.table_states(conn, tables)
+    if len(robots) != len(names) or len(shared) != len(tables):
+        return False
+    bound: dict[str, list[OpaqueTable]] = {}
+    for o in fleet.opaque:
+        if o.robot is not None:
+            bound.setdefault(o.robot, []).append(o)
+    return all(
+        robots[r.name].robot == r and robots[r.name].opaque == tuple(bound.get(r.name, ()))
+        for r in fleet.robots
+    ) and all(shared[o.name].table == o for o in fleet.opaque if o.robot is None)
 
 
 def _sync_one(

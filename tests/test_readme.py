@@ -40,15 +40,10 @@ def test_readme_first_lines_are_the_two_commands() -> None:
     assert blocks[1] in ci, ".ci/run runs the README's test command"
 
 
-def test_readme_session(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, store_url: str) -> None:
-    """The session as shown, its store ``fleet.sqlite`` replaced by each backend's store."""
-    shutil.copy(SAMPLE, tmp_path / "roboticPlatformDescriptors.db")
-    monkeypatch.chdir(tmp_path)
-    monkeypatch.delenv("RPDSTORE_DB", raising=False)
+def _run_session(
+    steps: list[tuple[str, list[str]]], monkeypatch: pytest.MonkeyPatch, store_url: str
+) -> None:
     runner = CliRunner()
-    steps = _session()
-    assert len(steps) >= 10
-    assert any(STORE in command for command, _ in steps)
     for command, expected in steps:
         if command.startswith("export "):
             name, value = command.removeprefix("export ").split("#")[0].strip().split("=", 1)
@@ -60,6 +55,31 @@ def test_readme_session(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, store_u
         assert result.exit_code == 0, (command, result.output)
         if expected:
             assert result.stdout.splitlines() == expected, command
+
+
+def test_readme_history_session(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, store_url: str
+) -> None:
+    """The history, editing and sync session, as shown, on each backend."""
+    shutil.copy(SAMPLE, tmp_path / "roboticPlatformDescriptors.db")
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.delenv("RPDSTORE_DB", raising=False)
+    steps = _session(1)
+    assert any(c.startswith("rpdstore revert") for c, _ in steps)
+    assert any(c.startswith("rpdstore sync") for c, _ in steps)
+    _run_session(steps, monkeypatch, store_url)
+    assert (tmp_path / "deploy" / "Picasso-2.db").is_file()
+
+
+def test_readme_session(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, store_url: str) -> None:
+    """The session as shown, its store ``fleet.sqlite`` replaced by each backend's store."""
+    shutil.copy(SAMPLE, tmp_path / "roboticPlatformDescriptors.db")
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.delenv("RPDSTORE_DB", raising=False)
+    steps = _session()
+    assert len(steps) >= 10
+    assert any(STORE in command for command, _ in steps)
+    _run_session(steps, monkeypatch, store_url)
     assert (tmp_path / "Sancho.db").is_file()
     assert (tmp_path / "fleet.bin").is_file()
 
@@ -76,7 +96,7 @@ def test_readme_postgresql_section(
     monkeypatch.chdir(tmp_path)
     monkeypatch.delenv("RPDSTORE_DB", raising=False)
     runner = CliRunner()
-    steps = _session(1)
+    steps = _session(2)
     assert any("db copy" in command and PG_STORE in command for command, _ in steps)
     for command, expected in steps:
         if command.startswith("export "):

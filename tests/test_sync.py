@@ -271,3 +271,26 @@ def test_usage_errors(db: tuple[str, Path]) -> None:
     url, path = db
     one_error(run("--db", url, "sync", path, "--prefer", "nobody"), code=2)
     one_error(run("--db", url, "sync", path, "--on-conflict", "maybe"), code=2)
+
+
+def test_deployment_files_link_as_they_are_and_follow_the_store(
+    db: tuple[str, Path], tmp_path: Path
+) -> None:
+    url, _path = db
+    deploy = tmp_path / "out"
+    ok(run("--db", url, "export", "--per-robot", deploy))
+    changesets = history_len(url)
+    out = ok(run("--db", url, "sync", deploy))
+    assert out.count("linked as it is") == 2
+    assert history_len(url) == changesets  # linking wrote no changeset
+    ok(run("--db", url, "param", "set", "wheels", "8", "-r", "A"))
+    out = ok(run("--db", url, "sync", deploy))
+    assert "A.db: store changed: file rewritten" in out and "1 to-file, 1 unchanged" in out
+    _src, fleet = read_fleet(deploy / "A.db")
+    assert fleet.selected == "A" and [r.name for r in fleet.robots] == ["A"]
+    assert params_of(deploy / "A.db", "A")["wheels"] == "8"
+    # A deployment file edited on the robot flows back into the store.
+    rpd_file(deploy / "B.db", ["B"], selected="B", params={"B": [("max_speed", "0.4")]},
+             settings={"B": {("HAD_GPS", "0"): "[gps]\nbaud = 4800\n"}})  # fmt: skip
+    ok(run("--db", url, "sync", deploy / "B.db"))
+    assert ok(run("--db", url, "param", "max_speed", "-r", "B")) == "0.4\n"
