@@ -243,8 +243,7 @@ def _refuse_duplicate_names(
     notes: list[str] = []
     incoming = [r.name for r in fleet.robots]
     replaced = set(robot_ids(conn, incoming).values()) if replace else set()
-    generated = list(_generated_names(fleet))
-    for name, rid in opaque_owners(conn, generated).items():
+    for name, rid in opaque_owners(conn, _generated_names(fleet)).items():
         if rid in replaced:
             continue  # travels with a robot this import replaces
         if not replace:

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 from datetime import UTC, datetime
 from typing import Any, Literal, cast
 
-from sqlalchemy import Connection, Table, case, delete, func, insert, select, update
+from sqlalchemy import Connection, Table, bindparam, case, delete, func, insert, select, update
 
 from rpdstore.db.load import (
     _bulk_insert,
@@ -229,6 +229,18 @@ def current_state(conn: Connection, key: Key) -> State:
 
 # -- recording --------------------------------------------------------------------------
 
+#: Built once: a bulk import writes one changeset per file.
+_NEW_CHANGESET = (
+    insert(changeset_t)
+    .values(
+        {
+            c: bindparam(c)
+            for c in ("created_at", "actor", "message", "command", "source_file_id", "reverts")
+        }
+    )
+    .returning(changeset_t.c.id)
+)
+
 
 @dataclass
 class Recorder:
@@ -288,16 +300,15 @@ class Recorder:
         if not self.before:
             return None
         cs = conn.execute(
-            insert(changeset_t)
-            .values(
-                created_at=datetime.now(UTC),
-                actor=actor or default_actor(),
-                message=message,
-                command=command,
-                source_file_id=source_file_id,
-                reverts=reverts,
-            )
-            .returning(changeset_t.c.id)
+            _NEW_CHANGESET,
+            {
+                "created_at": datetime.now(UTC),
+                "actor": actor or default_actor(),
+                "message": message,
+                "command": command,
+                "source_file_id": source_file_id,
+                "reverts": reverts,
+            },
         ).scalar_one()
         _bulk_insert(
             conn,

@@ -4,9 +4,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from datetime import UTC, datetime
-from typing import cast
+from typing import Any, cast
 
-from sqlalchemy import Connection, Table, delete, insert, select
+from sqlalchemy import Connection, Table, bindparam, select
+from sqlalchemy.dialects.postgresql import insert as pg_insert
+from sqlalchemy.dialects.sqlite import insert as sqlite_insert
 
 from . import schema
 
@@ -26,19 +28,37 @@ class Link:
     skipped: tuple[str, ...] = ()
 
 
+_COLUMNS = ("path", "format", "sha256", "changeset_id", "robots", "tables", "skipped", "synced_at")
+
+
+def _upsert(dialect: str) -> Any:
+    """INSERT ... ON CONFLICT (path) DO UPDATE, as both backends spell it; built once."""
+    stmt = (pg_insert if dialect == "postgresql" else sqlite_insert)(link_t).values(
+        {c: bindparam(c) for c in _COLUMNS}
+    )
+    return stmt.on_conflict_do_update(
+        index_elements=[link_t.c.path],
+        set_={c: stmt.excluded[c] for c in _COLUMNS if c != "path"},
+    )
+
+
+_UPSERTS = {name: _upsert(name) for name in ("sqlite", "postgresql")}
+
+
 def put_link(conn: Connection, link: Link) -> None:
-    conn.execute(delete(link_t).where(link_t.c.path == link.path))
+    """Create or replace the link of ``link.path`` (one statement: a bulk import has many)."""
     conn.execute(
-        insert(link_t).values(
-            path=link.path,
-            format=link.format,
-            sha256=link.sha256,
-            changeset_id=link.changeset,
-            robots=list(link.robots),
-            tables=list(link.tables),
-            skipped=list(link.skipped),
-            synced_at=datetime.now(UTC),
-        )
+        _UPSERTS[conn.dialect.name],
+        {
+            "path": link.path,
+            "format": link.format,
+            "sha256": link.sha256,
+            "changeset_id": link.changeset,
+            "robots": list(link.robots),
+            "tables": list(link.tables),
+            "skipped": list(link.skipped),
+            "synced_at": datetime.now(UTC),
+        },
     )
 
 

@@ -143,6 +143,27 @@ class Conflicts:
         )
 
 
+# Statements a bulk import runs once per file, built once: building a statement
+# and its cache key per call cost more than running it (profiled: ~1 ms a file).
+_CLASHING_ROBOTS = (
+    select(robot_t.c.name, source_t.c.path)
+    .select_from(robot_t.outerjoin(source_t, source_t.c.id == robot_t.c.source_file_id))
+    .where(robot_t.c.name.in_(bindparam("names", expanding=True)))
+)
+_ANY_OPAQUE = select(opaque_t.c.id).limit(1)
+_TOP_ROBOT = select(func.max(robot_t.c.id), func.max(robot_t.c.position))
+_NEW_SOURCE = (
+    insert(source_t)
+    .values(
+        path=bindparam("path"),
+        sha256=bindparam("sha256"),
+        format=bindparam("format"),
+        imported_at=bindparam("imported_at"),
+    )
+    .returning(source_t.c.id)
+)
+
+
 def find_conflicts(conn: Connection, fleet: Fleet) -> Conflicts:
     """The fleet's robots and opaque tables that the store already has.
 
@@ -150,10 +171,8 @@ def find_conflicts(conn: Connection, fleet: Fleet) -> Conflicts:
     store (a bulk import of many small files stays linear).
     """
     robots: dict[str, str | None] = {}
-    from_file = robot_t.outerjoin(source_t, source_t.c.id == robot_t.c.source_file_id)
     for chunk in _chunks([r.name for r in fleet.robots]):
-        q = select(robot_t.c.name, source_t.c.path).select_from(from_file)
-        for name, path in conn.execute(q.where(robot_t.c.name.in_(chunk))):
+        for name, path in conn.execute(_CLASHING_ROBOTS, {"names": list(chunk)}):
             robots[name] = path
     robots = {r.name: robots[r.name] for r in fleet.robots if r.name in robots}  # file order
     tables: dict[str, str | None] = {}
@@ -226,9 +245,7 @@ def save_fleet(
     )
     # Before the deletes: a replaced robot may hold the highest id or position,
     # and a new robot must not be given it again.
-    top_id, top_pos = conn.execute(
-        select(func.max(robot_t.c.id), func.max(robot_t.c.position))
-    ).one()
+    top_id, top_pos = conn.execute(_TOP_ROBOT).one()
     next_id = 1 if top_id is None else int(top_id) + 1
     next_pos = 0 if top_pos is None else int(top_pos) + 1
     next_opos = _next(conn, opaque_t.c.position) if fleet.opaque else 0
@@ -243,14 +260,13 @@ def save_fleet(
         conn.execute(delete(opaque_t).where(opaque_t.c.name.in_(names)))
 
     source_id = conn.execute(
-        insert(source_t)
-        .values(
-            path=source.path,
-            sha256=source.sha256,
-            format=source.format,
-            imported_at=datetime.now(UTC),
-        )
-        .returning(source_t.c.id)
+        _NEW_SOURCE,
+        {
+            "path": source.path,
+            "sha256": source.sha256,
+            "format": source.format,
+            "imported_at": datetime.now(UTC),
+        },
     ).scalar_one()
 
     robot_rows: list[tuple[Any, ...]] = []
@@ -356,7 +372,7 @@ def opaque_owners(conn: Connection, names: Iterable[str]) -> dict[str, int | Non
     Costs what the names cost, not what the store holds: a store with no opaque
     table (the usual case) answers with one cheap query.
     """
-    if conn.execute(select(opaque_t.c.id).limit(1)).first() is None:
+    if conn.execute(_ANY_OPAQUE).first() is None:
         return {}
     out: dict[str, int | None] = {}
     q = select(opaque_t.c.name, opaque_t.c.robot_id)
