@@ -104,13 +104,14 @@ def set_param(name: str, value: str) -> Edit:
     ASCII-case-insensitively), or append ``name = value``."""
     check_text("parameter name", name, empty=False)
     check_text(f"parameter {name!r}", value)
-    if _ascii_lower(name) == _ascii_lower(SHAPE_PARAM):
-        try:
-            parse_shape(value)
-        except RpdstoreError as e:
-            raise EditError(f"{SHAPE_PARAM} must be a 2xN matrix: {e}") from None
+    is_shape = _ascii_lower(name) == _ascii_lower(SHAPE_PARAM)
 
     def edit(state: h.RobotState) -> h.RobotState:
+        if is_shape and value.strip():  # empty: no footprint, as some legacy files have
+            try:
+                parse_shape(value, state.robot.name)
+            except RpdstoreError as e:
+                raise EditError(str(e)) from None  # names robot, value and problem
         _encodable(state, f"parameter {name!r}", name + value)
         params = list(state.robot.params)
         key = _ascii_lower(name)
@@ -201,6 +202,21 @@ def _key_of(line: str) -> str | None:
     return _ascii_lower(body.split("=", 1)[0].strip())
 
 
+_TAIL = re.compile(r"(\s+//.*|\s*)$", re.S)
+
+
+def _replace_value(line: str, value: str) -> str:
+    """``line`` (``key = old  // note``) with the value replaced: the key, the spacing
+    around the value, a trailing ``//`` comment and the line ending all kept."""
+    before, _sep, rest = line.partition("=")
+    body = rest.rstrip("\r\n")
+    ending = rest[len(body) :]
+    lead = body[: len(body) - len(body.lstrip(" \t"))]
+    tail = _TAIL.search(body, len(lead))
+    assert tail is not None  # the pattern matches the empty end
+    return f"{before}={lead}{value}{tail.group(0)}{ending}"
+
+
 def set_ini_value(text: str, section: str | None, key: str, value: str) -> str:
     """``text`` with ``key`` set to ``value`` (``section`` as for :func:`set_key`)."""
     newline = "\r\n" if "\r\n" in text else "\n"
@@ -221,10 +237,7 @@ def set_ini_value(text: str, section: str | None, key: str, value: str) -> str:
         if want_section is not None or current == "":
             end_of_section = i + 1
         if _key_of(line) == want_key:
-            before, _sep, rest = line.partition("=")
-            ending = line[len(line.rstrip("\r\n")) :]
-            spacing = " " if rest[:1] == " " else ""
-            lines[i] = f"{before}={spacing}{value}{ending}"
+            lines[i] = _replace_value(line, value)
             return "".join(lines)
     new_line = f"{key} = {value}{newline}"
     if end_of_section is None:  # no such section: add it at the end
@@ -289,7 +302,7 @@ def choose(
 def apply(conn: Connection, robots: Sequence[str], edit: Edit, rec: h.Recorder) -> list[str]:
     """Apply ``edit`` to each robot; only those it changes are written. Returns them."""
     states = h.robot_states(conn, robots)
-    new: dict[str, h.RobotState | None] = {}
+    new: dict[str, h.RobotState] = {}
     for name in robots:
         if name not in states:
             raise NotFoundError(f"unknown robot {name!r}")

@@ -16,6 +16,7 @@ from rpdstore.db import engine as db_engine
 from rpdstore.db import history as db_history
 from rpdstore.db import migrate
 from rpdstore.db.load import load_fleet, robot_id
+from rpdstore.errors import EditError
 from rpdstore.model import Fleet, Shape2D
 from rpdstore.query import Queries
 
@@ -323,6 +324,8 @@ class Store:
         message: str | None = None,
     ) -> Edited:
         def run(conn: Connection, rec: db_history.Recorder) -> list[str]:
+            if not robots and not all_robots:  # choose()'s hint names --robot, not arguments
+                raise EditError("name the robots to remove (globs allowed) or pass --all")
             chosen = edit.choose(conn, robots, all_robots=all_robots)
             edit.remove_robots(conn, chosen, rec)
             return chosen
@@ -335,7 +338,7 @@ class Store:
     ) -> Edited:
         def run(conn: Connection, rec: db_history.Recorder) -> list[str]:
             edit.rename_robot(conn, old, new, rec)
-            return [old, new]
+            return [new]
 
         return self._edit("edit", actor, message or f"robot rename {old} {new}", run)
 

@@ -349,6 +349,14 @@ def put_robots(conn: Connection, states: Mapping[str, RobotState | None], rec: R
     next_id = _next(conn, robot_t.c.id, start=1)
     next_pos = _next(conn, robot_t.c.position)
     next_opos = _next(conn, opaque_t.c.position)
+    # A robot coming back finds its place taken if, after it left as the last one,
+    # a new robot was given that position: two robots at one place would leave the
+    # RPD_list order to chance, so it goes at the end instead.
+    wanted = [s.position for n, s in kept.items() if n not in ids and s.position is not None]
+    taken: set[int] = set()
+    for chunk in _chunks(wanted):
+        q = select(robot_t.c.position).where(robot_t.c.position.in_(chunk))
+        taken.update(conn.execute(q).scalars())
     new_rows: list[tuple[Any, ...]] = []
     for name, s in kept.items():
         if name in ids:
@@ -358,7 +366,7 @@ def put_robots(conn: Connection, states: Mapping[str, RobotState | None], rec: R
             conn.execute(update(robot_t).where(robot_t.c.id == ids[name]).values(**values))
         else:
             pos = s.position
-            if pos is None:
+            if pos is None or pos in taken:
                 pos, next_pos = next_pos, next_pos + 1
             ids[name] = next_id
             new_rows.append((next_id, name, pos, s.robot.encoding))
