@@ -26,6 +26,9 @@ from rpdstore.importers.csimpledb.document import LegacyDocument, LegacyTable
 from rpdstore.importers.csimpledb.writer import write_xml
 from rpdstore.store import open_store
 
+#: Rounds of (single-file import, bulk import); the best of each is reported.
+ROUNDS = 5
+
 
 def split(n: int, files: int, folder: Path) -> tuple[Path, list[Path]]:
     """One file of all robots, and ``files`` files of n/files robots each."""
@@ -94,15 +97,29 @@ def main() -> None:
             f"bulk benchmark: {n:,} robots; 1 file of {whole.stat().st_size / 1e6:.1f} MB "
             f"and {len(parts)} files (generated in {time.perf_counter() - t:.1f} s)"
         )
-        with open_store(folder / "single.sqlite") as store:
-            t = time.perf_counter()
-            store.import_file(whole)
-            single = time.perf_counter() - t
-        with open_store(folder / "bulk.sqlite") as store:
-            t = time.perf_counter()
-            result = store.import_paths([folder / "fleet"])
-            bulk = time.perf_counter() - t
-            assert not result.failed, result.failed[:1]
+        # Alternate the two imports, fresh stores each time, and keep each one's best
+        # time: this VM's speed drifts by tens of percent between runs, and the best
+        # of several is the figure least disturbed by neighbours.
+        singles: list[float] = []
+        bulks: list[float] = []
+        for rep in range(ROUNDS):
+            with open_store(folder / f"single{rep}.sqlite") as store:
+                store.engine(write=True)
+                t = time.perf_counter()
+                store.import_file(whole)
+                singles.append(time.perf_counter() - t)
+            with open_store(folder / f"bulk{rep}.sqlite") as store:
+                store.engine(write=True)
+                t = time.perf_counter()
+                result = store.import_paths([folder / "fleet"])
+                bulks.append(time.perf_counter() - t)
+                assert not result.failed, result.failed[:1]
+        single, bulk = min(singles), min(bulks)
+        print(
+            "rounds (single / bulk s): "
+            + ", ".join(f"{a:.2f}/{b:.2f}" for a, b in zip(singles, bulks, strict=True))
+        )
+        with open_store(folder / "bulk0.sqlite") as store:
             robots = len(store.robots())
             t = time.perf_counter()
             again = store.import_paths([folder / "fleet"])
@@ -122,7 +139,7 @@ def main() -> None:
             real = time.perf_counter() - t
             assert done.counts().get("to-store") == 1, done.counts()
         ratio = bulk / single
-        print(f"single file import  {single:6.2f} s")
+        print(f"single file import  {single:6.2f} s  (best of {ROUNDS})")
         print(
             f"bulk import         {bulk:6.2f} s  ({len(parts)} files, {robots:,} robots)  "
             f"ratio {ratio:.2f}x (target <= 1.3x) {'OK' if ratio <= 1.3 else 'OVER'}"

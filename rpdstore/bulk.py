@@ -2,9 +2,15 @@
 
 from __future__ import annotations
 
+import dataclasses
 import fnmatch
+import hashlib
+import itertools
+import multiprocessing
 import os
+from collections import deque
 from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import Future, ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -13,7 +19,7 @@ from sqlalchemy import Engine
 from rpdstore.db.engine import flush_to_disk, read_connection
 from rpdstore.db.load import last_imports
 from rpdstore.errors import InputError, RpdstoreError
-from rpdstore.pipeline import ImportSummary, OnConflict, import_file
+from rpdstore.pipeline import ImportSummary, OnConflict, ReadFile, read_for_import, write_import
 
 
 @dataclass(frozen=True, slots=True)
@@ -88,27 +94,34 @@ def import_paths(
     result = BulkResult()
     with read_connection(engine) as conn:
         last = last_imports(conn)  # one query for the run instead of one per file
+    files = list(expand(paths, pattern))
     try:
-        for path in expand(paths, pattern):
+        for path, read in _read_all(files, last, force):
             outcome: ImportSummary | Failure
-            try:
-                # Each file commits atomically; the fsync waits for the end of
-                # the run (one flush instead of one per file).
-                outcome = import_file(
-                    engine,
-                    path,
-                    on_conflict=on_conflict,
-                    force=force,
-                    actor=actor,
-                    message=message,
-                    durable=False,
-                    last_imported=last,
-                )
-                if isinstance(outcome, ImportSummary) and outcome.status == "imported":
-                    # Named twice in one run, the file is unchanged the second time.
-                    last[str(path.resolve())] = outcome.sha256
-            except RpdstoreError as e:
-                outcome = Failure(os.fspath(path), str(e), _size(path))
+            if isinstance(read, Failure):
+                outcome = read
+            else:
+                if (
+                    not force
+                    and read.fleet is not None
+                    and last.get(read.resolved) == read.source.sha256
+                ):
+                    read = dataclasses.replace(read, fleet=None)  # named twice in one run
+                try:
+                    # Each file commits atomically; the fsync waits for the end of
+                    # the run (one flush instead of one per file).
+                    outcome = write_import(
+                        engine,
+                        read,
+                        on_conflict=on_conflict,
+                        actor=actor,
+                        message=message,
+                        durable=False,
+                    )
+                    if outcome.status == "imported":
+                        last[read.resolved] = outcome.sha256
+                except RpdstoreError as e:
+                    outcome = Failure(os.fspath(path), str(e), _size(path))
             result.results.append(outcome)
             if progress is not None:
                 progress(outcome)
@@ -120,6 +133,79 @@ def import_paths(
             f"no files to import (pattern {pattern!r})",
         )
     return result
+
+
+#: From this many files on, a second process reads and parses the next files
+#: while this one writes: it costs a process start (~0.3 s), which only a run of
+#: many files wins back.
+PARALLEL_FROM = 16
+#: Files read ahead of the writer at most (bounds the memory held in flight).
+READ_AHEAD = 4
+
+
+def _read_one(path: Path, force: bool, previous: str | None) -> ReadFile | Failure:
+    """Read one file for import (in the reader process): errors come back as values."""
+    resolved = str(path.resolve())
+    known = {resolved: previous} if previous is not None else {}
+    try:
+        return read_for_import(None, path, force=force, last_imported=known)
+    except RpdstoreError as e:
+        return Failure(os.fspath(path), str(e), _size(path))
+
+
+def _read_all(
+    files: list[Path], last: dict[str, str], force: bool
+) -> Iterator[tuple[Path, ReadFile | Failure]]:
+    """Each file read for import, in order.
+
+    Reading and parsing is most of an import's work and needs no store, so for a
+    run of many files a second process does it, a few files ahead, while this
+    process writes: both cores work.  (Threads do not: parsing and SQLAlchemy
+    both hold the GIL, and measured slower than one thread.)  The reader is a
+    fresh interpreter ("spawn"), never a fork of this one with its open
+    connections and threads.
+    """
+
+    def previous(p: Path) -> str | None:
+        return last.get(str(p.resolve()))
+
+    # Only files that must be parsed go to the reader: an unchanged re-run (its
+    # files' checksums as last imported) never pays for starting it.
+    parse = [p for p in files if force or previous(p) is None or _sha256(p) != previous(p)]
+    if len(parse) < PARALLEL_FROM:
+        for p in files:
+            yield p, _read_one(p, force, previous(p))
+        return
+    context = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=1, mp_context=context) as reader:
+        ahead: deque[Future[ReadFile | Failure]] = deque()
+        todo = iter(parse)
+
+        def submit(n: int) -> None:
+            for p in itertools.islice(todo, n):
+                ahead.append(reader.submit(_read_one, p, force, previous(p)))
+
+        submit(READ_AHEAD)
+        wanted = set(parse)
+        try:
+            for p in files:
+                if p not in wanted:
+                    yield p, _read_one(p, force, previous(p))
+                    continue
+                future = ahead.popleft()
+                submit(1)
+                yield p, future.result()
+        finally:
+            for future in ahead:
+                future.cancel()
+
+
+def _sha256(path: Path) -> str | None:
+    try:
+        with path.open("rb") as f:
+            return hashlib.file_digest(f, "sha256").hexdigest()
+    except OSError:
+        return None  # the read reports it
 
 
 def _size(path: Path) -> int:

@@ -111,6 +111,47 @@ class ImportSummary:
         return f"{self.path}: {self.status} {self.format}: " + ", ".join(parts)
 
 
+@dataclass(frozen=True, slots=True)
+class ReadFile:
+    """A legacy file read for import (the part that needs no store): see :func:`read_for_import`."""
+
+    path: str | os.PathLike[str]
+    resolved: str
+    source: Source
+    size: int
+    fleet: Fleet | None  # None: unchanged since its last import (not read)
+
+
+def read_for_import(
+    engine: Engine | None,
+    path: str | os.PathLike[str],
+    *,
+    force: bool = False,
+    last_imported: dict[str, str] | None = None,
+) -> ReadFile:
+    """Checksum ``path`` and, unless it is unchanged since its last import, read it.
+
+    Only reads the store (the last import's checksum, when ``last_imported`` is
+    None), so a bulk run can read the next file while the current one is written.
+    """
+    resolved = str(Path(path).resolve())
+    with gc_paused():
+        scanned = scan_file(path)
+        info = scanned[0]
+        source = Source(resolved, info.sha256, info.format)
+        if not force:
+            if last_imported is None:
+                assert engine is not None, "pass the engine or last_imported"
+                with read_connection(engine) as conn:
+                    previous = last_import_sha256(conn, resolved)
+            else:
+                previous = last_imported.get(resolved)
+            if previous == info.sha256:
+                return ReadFile(path, resolved, source, info.size, None)
+        _source, fleet = read_fleet(path, scanned=scanned)
+    return ReadFile(path, resolved, source, info.size, fleet)
+
+
 def import_file(
     engine: Engine,
     path: str | os.PathLike[str],
@@ -138,30 +179,37 @@ def import_file(
     """
     if on_conflict not in ON_CONFLICT:
         raise ValueError(f"on_conflict must be one of {ON_CONFLICT}, not {on_conflict!r}")
-    resolved = str(Path(path).resolve())
+    read = read_for_import(engine, path, force=force, last_imported=last_imported)
+    return write_import(
+        engine, read, on_conflict=on_conflict, durable=durable, actor=actor, message=message
+    )
+
+
+def write_import(
+    engine: Engine,
+    read: ReadFile,
+    *,
+    on_conflict: OnConflict = "error",
+    durable: bool = True,
+    actor: str | None = None,
+    message: str | None = None,
+) -> ImportSummary:
+    """The write half of :func:`import_file`: ``read``'s fleet into the store, one transaction."""
+    path, source = read.path, read.source
+    fleet = read.fleet
+    if fleet is None:
+        return ImportSummary(
+            os.fspath(path),
+            source.format,
+            "unchanged",
+            0,
+            0,
+            0,
+            size=read.size,
+            sha256=source.sha256,
+        )
     with gc_paused():
-        scanned = scan_file(path)
-        source_info = scanned[0]
-        if not force:
-            if last_imported is None:
-                with read_connection(engine) as conn:
-                    previous = last_import_sha256(conn, resolved)
-            else:
-                previous = last_imported.get(resolved)
-            if previous == source_info.sha256:
-                return ImportSummary(
-                    os.fspath(path),
-                    source_info.format,
-                    "unchanged",
-                    0,
-                    0,
-                    0,
-                    size=source_info.size,
-                    sha256=source_info.sha256,
-                )
-        _source, fleet = read_fleet(path, scanned=scanned)
         warnings = fleet.warnings
-        source = Source(resolved, source_info.sha256, source_info.format)
         skipped: tuple[str, ...] = ()
         with write_transaction(engine, durable=durable) as conn:
             conflicts = find_conflicts(conn, fleet)
@@ -181,7 +229,7 @@ def import_file(
                         0,
                         skipped=skipped,
                         warnings=warnings,
-                        size=source_info.size,
+                        size=read.size,
                     )
             replace = on_conflict == "replace"
             rec = Recorder()
@@ -209,8 +257,8 @@ def import_file(
         replaced=result.replaced,
         skipped=skipped,
         warnings=warnings + gave_way + result.notes,
-        size=source_info.size,
-        sha256=source_info.sha256,
+        size=read.size,
+        sha256=source.sha256,
     )
 
 

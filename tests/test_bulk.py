@@ -32,6 +32,7 @@ from helpers import no_bug, ok, one_error, rpd_file
 from typer.testing import CliRunner, Result
 
 import rpdstore
+import rpdstore.bulk
 from rpdstore import InputError, NotFoundError
 from rpdstore.bulk import BulkResult, Failure, expand
 from rpdstore.cli import app
@@ -853,3 +854,32 @@ def test_import_paths_reports_one_outcome_per_file_in_order(tmp_path: Path, stor
         assert seen == again.results
         assert [o.status for o in seen if isinstance(o, ImportSummary)] == ["unchanged"] * 7
         assert again.totals()["unchanged"][0] == 7 and again.totals()["failed"][0] == 1
+
+
+def test_a_second_reader_process_gives_the_same_results_as_one(
+    tmp_path: Path, new_store: Callable[[str], str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # From PARALLEL_FROM files on, another process parses ahead of the writer;
+    # failures, conflicts between files and order must come out exactly as when
+    # one process does everything.
+    fleet = tmp_path / "fleet"
+    files = small_fleet(fleet, rpdstore.bulk.PARALLEL_FROM + 4)
+    files[5].write_text("<CSimpleDatabase-MRPT-Object><table name=")  # broken
+    rpd_file(files[9], ["F02R0", "F09R1"])  # F02R0 is also in file 2: a conflict
+    stores: dict[str, Any] = {}
+    for label, threshold in (("parallel", rpdstore.bulk.PARALLEL_FROM), ("serial", 10**9)):
+        monkeypatch.setattr(rpdstore.bulk, "PARALLEL_FROM", threshold)
+        url = new_store(label)
+        with rpdstore.open_store(url) as store:
+            result = store.import_paths([fleet])
+        outcomes = [
+            (r.path, "failed" if isinstance(r, Failure) else r.status, getattr(r, "error", ""))
+            for r in result.results
+        ]
+        stores[label] = (outcomes, snapshot(url))
+    assert stores["parallel"] == stores["serial"]
+    outcomes, _snap = stores["parallel"]
+    assert [p for p, _s, _e in outcomes] == [str(f) for f in files]
+    failed = {p: e for p, s, e in outcomes if s == "failed"}
+    assert set(failed) == {str(files[5]), str(files[9])}
+    assert "F02R0" in failed[str(files[9])]

@@ -47,6 +47,8 @@ DEFAULT_WAIT = 5.0
 _WRITE = "rpdstore_write"
 #: Execution option: this write need not be on disk at COMMIT (see write_transaction).
 _DEFERRED = "rpdstore_deferred_sync"
+#: SQLite's default: checkpoint the WAL once it holds this many pages.
+WAL_AUTOCHECKPOINT = 1000
 
 
 def resolve_url(path_or_url: str | os.PathLike[str] | None) -> str:
@@ -175,10 +177,19 @@ def _install_sqlite_hooks(engine: Engine, path: Path | None, *, create: bool) ->
             # every commit atomic, only not yet durable) and makes all of it
             # durable at the end with flush_to_disk().  The pragma cannot change
             # inside a transaction, so it is set here, before BEGIN.
-            want = "NORMAL" if options.get(_DEFERRED) else "FULL"
+            # Deferred commits also leave the WAL to grow instead of checkpointing
+            # every 1000 pages: each checkpoint fsyncs the log and the database,
+            # and a run of small commits would pay that every dozen files
+            # (measured: the biggest per-file cost of a 500-file import).  The
+            # one checkpoint happens when the run's connections close.
+            deferred = bool(options.get(_DEFERRED))
+            want = "NORMAL" if deferred else "FULL"
             info = conn.connection.info
             if info.get("synchronous") != want:
                 conn.exec_driver_sql(f"PRAGMA synchronous = {want}")
+                conn.exec_driver_sql(
+                    f"PRAGMA wal_autocheckpoint = {0 if deferred else WAL_AUTOCHECKPOINT}"
+                )
                 info["synchronous"] = want
             conn.exec_driver_sql("BEGIN IMMEDIATE")
         else:
@@ -411,13 +422,17 @@ def flush_to_disk(engine: Engine) -> None:
     """Make every commit so far durable (after ``write_transaction(durable=False)``).
 
     In WAL mode a commit is durable once its log frames are on disk; fsyncing the
-    ``-wal`` file writes out all of them at once.  PostgreSQL commits are always
-    durable here (writes are never deferred there).
+    ``-wal`` file writes out all of them at once.  The deferred commits also left
+    the log unchecked (see ``_on_begin``): one passive checkpoint folds it into
+    the database now, as a single large import's commit does.  PostgreSQL
+    commits are always durable here (writes are never deferred there).
     """
     path = sqlite_path(engine.url.render_as_string(hide_password=False))
     if path is None:
         return
     wal = Path(f"{path}-wal")
+    with engine.connect() as conn:  # never blocks: PASSIVE skips what readers still use
+        conn.exec_driver_sql("PRAGMA wal_checkpoint(PASSIVE)").fetchall()
     try:
         fd = os.open(wal, os.O_RDONLY)
     except FileNotFoundError:
