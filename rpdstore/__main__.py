@@ -2,4 +2,5 @@
 
 from rpdstore.cli import main
 
-main()
+if __name__ == "__main__":  # also keeps a spawned reader process from running the CLI
+    main()
