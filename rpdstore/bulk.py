@@ -2,15 +2,16 @@
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import fnmatch
 import hashlib
 import itertools
-import multiprocessing
 import os
-from collections import deque
+import pickle
+import subprocess
+import sys
 from collections.abc import Callable, Iterator, Sequence
-from concurrent.futures import Future, ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -143,7 +144,7 @@ PARALLEL_FROM = 16
 READ_AHEAD = 4
 
 
-def _read_one(path: Path, force: bool, previous: str | None) -> ReadFile | Failure:
+def read_one(path: Path, force: bool, previous: str | None) -> ReadFile | Failure:
     """Read one file for import (in the reader process): errors come back as values."""
     resolved = str(path.resolve())
     known = {resolved: previous} if previous is not None else {}
@@ -162,8 +163,8 @@ def _read_all(
     run of many files a second process does it, a few files ahead, while this
     process writes: both cores work.  (Threads do not: parsing and SQLAlchemy
     both hold the GIL, and measured slower than one thread.)  The reader is a
-    fresh interpreter ("spawn"), never a fork of this one with its open
-    connections and threads.
+    fresh interpreter (``rpdstore._reader``), never a fork of this one with its
+    open connections and threads.
     """
 
     def previous(p: Path) -> str | None:
@@ -174,30 +175,50 @@ def _read_all(
     parse = [p for p in files if force or previous(p) is None or _sha256(p) != previous(p)]
     if len(parse) < PARALLEL_FROM:
         for p in files:
-            yield p, _read_one(p, force, previous(p))
+            yield p, read_one(p, force, previous(p))
         return
-    context = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=1, mp_context=context) as reader:
-        ahead: deque[Future[ReadFile | Failure]] = deque()
-        todo = iter(parse)
+    try:
+        reader = subprocess.Popen(
+            [sys.executable, "-m", "rpdstore._reader"],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+        )
+    except OSError:  # no second process to be had: read here
+        for p in files:
+            yield p, read_one(p, force, previous(p))
+        return
+    assert reader.stdin is not None and reader.stdout is not None
+    requests, answers = reader.stdin, reader.stdout
+    todo = iter(parse)
+    in_flight = 0
 
-        def submit(n: int) -> None:
-            for p in itertools.islice(todo, n):
-                ahead.append(reader.submit(_read_one, p, force, previous(p)))
+    def ask(n: int) -> None:
+        nonlocal in_flight
+        for p in itertools.islice(todo, n):
+            pickle.dump((p, force, previous(p)), requests)
+            in_flight += 1
+        requests.flush()
 
-        submit(READ_AHEAD)
+    try:
+        ask(READ_AHEAD)  # requests are small: a few never fill the pipe
         wanted = set(parse)
-        try:
-            for p in files:
-                if p not in wanted:
-                    yield p, _read_one(p, force, previous(p))
-                    continue
-                future = ahead.popleft()
-                submit(1)
-                yield p, future.result()
-        finally:
-            for future in ahead:
-                future.cancel()
+        for p in files:
+            if p not in wanted:
+                yield p, read_one(p, force, previous(p))
+                continue
+            answer = pickle.load(answers)
+            in_flight -= 1
+            if isinstance(answer, tuple) and answer[:1] == ("bug",):
+                raise RuntimeError(f"the bulk import's reader process failed:\n{answer[1]}")
+            ask(1)
+            yield p, answer
+    finally:
+        requests.close()
+        for _ in range(in_flight):  # let it finish what it was asked, then exit on EOF
+            with contextlib.suppress(EOFError, pickle.UnpicklingError):
+                pickle.load(answers)
+        answers.close()
+        reader.wait()
 
 
 def _sha256(path: Path) -> str | None:

@@ -19,6 +19,7 @@ import re
 import select
 import shutil
 import subprocess
+import sys
 import tempfile
 import time
 from collections.abc import Callable
@@ -883,3 +884,23 @@ def test_a_second_reader_process_gives_the_same_results_as_one(
     failed = {p: e for p, s, e in outcomes if s == "failed"}
     assert set(failed) == {str(files[5]), str(files[9])}
     assert "F02R0" in failed[str(files[9])]
+
+
+def test_a_script_without_a_main_guard_runs_once(tmp_path: Path) -> None:
+    # The reader process must not re-run the caller's script (multiprocessing's
+    # spawn would, and fail, for a script with no `if __name__ == "__main__"`).
+    fleet = tmp_path / "fleet"
+    small_fleet(fleet, rpdstore.bulk.PARALLEL_FROM + 1)
+    script = tmp_path / "unguarded.py"
+    script.write_text(
+        "import rpdstore\n"
+        "print('script ran')\n"
+        f"with rpdstore.open_store({str(tmp_path / 's.sqlite')!r}) as store:\n"
+        f"    result = store.import_paths([{str(fleet)!r}])\n"
+        "print(len(result.results), len(result.failed))\n"
+    )
+    done = subprocess.run(
+        [sys.executable, str(script)], capture_output=True, text=True, timeout=120, check=False
+    )
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.splitlines() == ["script ran", f"{rpdstore.bulk.PARALLEL_FROM + 1} 0"]
