@@ -12,11 +12,16 @@ a second time.
 from __future__ import annotations
 
 import pickle
+import signal
 import sys
 import traceback
 
 
 def main() -> None:
+    # Ctrl-C goes to the whole process group: the importing process handles it
+    # (and closes our stdin, which ends us); a traceback from here would only
+    # clutter the terminal.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     from rpdstore.bulk import read_one
 
     requests, results = sys.stdin.buffer, sys.stdout.buffer

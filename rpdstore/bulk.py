@@ -19,7 +19,7 @@ from sqlalchemy import Engine
 
 from rpdstore.db.engine import flush_to_disk, read_connection
 from rpdstore.db.load import last_imports
-from rpdstore.errors import InputError, RpdstoreError
+from rpdstore.errors import InputError, RpdstoreError, StoreError
 from rpdstore.pipeline import ImportSummary, OnConflict, ReadFile, read_for_import, write_import
 
 
@@ -194,10 +194,13 @@ def _read_all(
 
     def ask(n: int) -> None:
         nonlocal in_flight
-        for p in itertools.islice(todo, n):
-            pickle.dump((p, force, previous(p)), requests)
-            in_flight += 1
-        requests.flush()
+        try:
+            for p in itertools.islice(todo, n):
+                pickle.dump((p, force, previous(p)), requests)
+                in_flight += 1
+            requests.flush()
+        except BrokenPipeError:
+            pass  # it died: reading its next answer reports that
 
     try:
         ask(READ_AHEAD)  # requests are small: a few never fill the pipe
@@ -206,17 +209,28 @@ def _read_all(
             if p not in wanted:
                 yield p, read_one(p, force, previous(p))
                 continue
-            answer = pickle.load(answers)
+            try:
+                answer = pickle.load(answers)
+            except (EOFError, pickle.UnpicklingError, OSError):
+                in_flight = 0
+                code = reader.poll()
+                raise StoreError(
+                    f"the bulk import's reader process ended (exit code {code}) before {p}; "
+                    "the files before it are imported: run the import again"
+                ) from None
             in_flight -= 1
             if isinstance(answer, tuple) and answer[:1] == ("bug",):
                 raise RuntimeError(f"the bulk import's reader process failed:\n{answer[1]}")
             ask(1)
             yield p, answer
     finally:
-        requests.close()
+        with contextlib.suppress(OSError):
+            requests.close()
         for _ in range(in_flight):  # let it finish what it was asked, then exit on EOF
-            with contextlib.suppress(EOFError, pickle.UnpicklingError):
+            try:
                 pickle.load(answers)
+            except (EOFError, pickle.UnpicklingError, OSError):
+                break
         answers.close()
         reader.wait()
 

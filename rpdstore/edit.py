@@ -17,6 +17,7 @@ from pathlib import Path
 from sqlalchemy import Connection, select, update
 
 from rpdstore.db import history as h
+from rpdstore.db.links import links, put_link
 from rpdstore.db.load import (
     opaque_owners,
     opaque_t,
@@ -309,7 +310,7 @@ def apply(conn: Connection, robots: Sequence[str], edit: Edit, rec: h.Recorder) 
         after = edit(states[name])
         if after != states[name]:
             new[name] = after
-    _refuse_written_names(conn, [(states[n], s) for n, s in new.items()])
+    refuse_written_names(conn, [(states[n], s) for n, s in new.items()])
     h.put_robots(conn, new, rec)
     return list(new)
 
@@ -348,7 +349,7 @@ def copy_robot(conn: Connection, source: str, new: str, rec: h.Recorder) -> None
         tables=tuple((t, None) for t, _pos in copied.tables),
     )
     _refuse_table_names(conn, copied)
-    _refuse_written_names(conn, [(None, copied)])
+    refuse_written_names(conn, [(None, copied)])
     h.put_robots(conn, {new: copied}, rec)
 
 
@@ -363,12 +364,17 @@ def rename_robot(conn: Connection, old: str, new: str, rec: h.Recorder) -> None:
     renamed = _renamed_tables(states[old], old, new)
     _refuse_table_names(conn, renamed)
     as_new = dataclasses.replace(renamed, robot=dataclasses.replace(renamed.robot, name=new))
-    _refuse_written_names(conn, [(None, as_new)])
+    refuse_written_names(conn, [(None, as_new)])
     rec.robots(conn, [old, new])
     if selected_name(conn) == old:
         rec.selection_was(old)
     rid = conn.execute(select(robot_t.c.id).where(robot_t.c.name == old)).scalar_one()
     conn.execute(update(robot_t).where(robot_t.c.id == rid).values(name=new))
+    # Linked files holding the robot follow: to sync, the old name is gone from
+    # the store and the new one is the file's too, so the file gets renamed.
+    for link in links(conn).values():
+        if old in link.robots and new not in link.robots:
+            put_link(conn, dataclasses.replace(link, robots=(*link.robots, new)))
     for (t_old, _p), (t_new, _q) in zip(states[old].tables, renamed.tables, strict=True):
         conn.execute(
             update(opaque_t)
@@ -395,7 +401,7 @@ def _written(state: h.RobotState) -> set[str]:
     return names
 
 
-def _refuse_written_names(
+def refuse_written_names(
     conn: Connection, changes: Sequence[tuple[h.RobotState | None, h.RobotState]]
 ) -> None:
     """Refuse an edit after which an export would write one table name twice.

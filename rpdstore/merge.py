@@ -138,20 +138,11 @@ def _build(
     name: str, items: dict[Item, Hashable], ours: RobotState, theirs: RobotState
 ) -> RobotState:
     """A robot of ``items``, in ``ours``' order with what only ``theirs`` has after it."""
-    params: list[GlobalParam] = []
-    done: set[str] = set()
-    for p in (*ours.robot.params, *theirs.robot.params):
-        key: Item = ("param", p.name)
-        if p.name in done or key not in items:
-            continue
-        done.add(p.name)
-        values = items[key]
-        assert isinstance(values, tuple)
-        params += [GlobalParam(p.name, v) for v in values]
+    params = _params(items, ours.robot.params, theirs.robot.params)
     settings: list[ModuleSettings] = []
     seen: set[Item] = set()
     for x in (*ours.robot.settings, *theirs.robot.settings):
-        key = ("settings", x.module, x.alias)
+        key: Item = ("settings", x.module, x.alias)
         if key in seen or key not in items:
             continue
         seen.add(key)
@@ -168,6 +159,32 @@ def _build(
     encoding = str(items.get(("encoding",), ours.robot.encoding))
     robot = Robot(name, tuple(params), tuple(settings), encoding)
     return RobotState(robot, ours.position, tuple(tables))
+
+
+def _params(
+    items: dict[Item, Hashable],
+    ours: tuple[GlobalParam, ...],
+    theirs: tuple[GlobalParam, ...],
+) -> list[GlobalParam]:
+    """The merged parameter records, in ``ours``' record order.
+
+    Each name's merged values take the places its records had in ``ours``, so
+    names repeated out of order stay interleaved; extra values, and names only
+    ``theirs`` has, follow in ``theirs``' order.
+    """
+    left: dict[str, list[str]] = {}
+    for key, values in items.items():
+        if key[0] == "param":
+            assert isinstance(values, tuple)
+            left[key[1]] = list(values)
+    out: list[GlobalParam] = []
+    for p in ours:
+        if left.get(p.name):
+            out.append(GlobalParam(p.name, left[p.name].pop(0)))
+    for p in theirs:
+        if left.get(p.name):
+            out.append(GlobalParam(p.name, left[p.name].pop(0)))
+    return out
 
 
 def merge_table(

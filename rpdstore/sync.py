@@ -34,12 +34,13 @@ from rpdstore.bulk import expand
 from rpdstore.db import history as h
 from rpdstore.db.engine import read_connection, write_transaction
 from rpdstore.db.links import Link, links, put_link
-from rpdstore.db.load import Source
+from rpdstore.db.load import Source, opaque_owners, robot_ids
 from rpdstore.diff import FleetDiff, diff_fleets
-from rpdstore.errors import InputError, RpdstoreError
+from rpdstore.edit import refuse_written_names
+from rpdstore.errors import ConflictError, InputError, RpdstoreError
 from rpdstore.history import describe
-from rpdstore.importers.csimpledb.files import encode, read_bytes, read_fleet
-from rpdstore.importers.csimpledb.mapping import fleet_to_document
+from rpdstore.importers.csimpledb.files import decode, encode, read_bytes, read_fleet
+from rpdstore.importers.csimpledb.mapping import document_to_fleet, fleet_to_document
 from rpdstore.merge import Conflict, Prefer, merge_robot, merge_table
 from rpdstore.model import Fleet, OpaqueTable
 from rpdstore.pipeline import (
@@ -184,6 +185,11 @@ def sync_paths(
                 )
         except RpdstoreError as e:
             outcome = FileSync(os.fspath(path), "failed", error=str(e))
+        if outcome.changeset is not None:
+            # This file changed the store: files later in the run that share its
+            # robots must see that (one query, only after a write).
+            with read_connection(engine) as conn:
+                last.update({(sc, k): cs for sc, k, cs in _last_changes(conn, since)})
         result.files.append(outcome)
         if progress is not None:
             progress(outcome)
@@ -290,17 +296,26 @@ def _sync_one(
     if not file_changed and not store_changed:
         return FileSync(os.fspath(path), "unchanged")
     with gc_paused():
-        _source, file_fleet = read_fleet(path)
+        # From the bytes just checksummed: what is merged is what the link records.
+        file_fleet = document_to_fleet(decode(data, path)[1])
     if dry_run:
         with read_connection(engine) as conn:
-            return _merge(conn, path, link, file_fleet, prefer=prefer, write=None)
+            return _merge(conn, path, link, file_fleet, data, prefer=prefer, write=None)
     with write_transaction(engine) as conn:
 
         def write(new: bytes) -> None:
             atomic_write(path, new)
 
         outcome = _merge(
-            conn, path, link, file_fleet, prefer=prefer, write=write, actor=actor, message=message
+            conn,
+            path,
+            link,
+            file_fleet,
+            data,
+            prefer=prefer,
+            write=write,
+            actor=actor,
+            message=message,
         )
     return outcome
 
@@ -310,6 +325,7 @@ def _merge(
     path: Path,
     link: Link,
     file_fleet: Fleet,
+    data: bytes,
     *,
     prefer: Side | None,
     write: Callable[[bytes], None] | None,
@@ -388,12 +404,13 @@ def _merge(
             f"the file's selected robot {file_fleet.selected!r} is gone; "
             f"it now selects {new_fleet.selected!r}",
         )
+    _refuse_clashes(conn, to_store, before_store, path)
     if write is None:
         return FileSync(os.fspath(path), status, store_diff, file_diff, notes=notes)
     rec = h.Recorder()
     h.put_state(conn, to_store, rec)
     cs = rec.commit(conn, command="sync", actor=actor, message=message or f"sync {os.fspath(path)}")
-    content = new_bytes if new_bytes is not None else read_bytes(path)
+    content = new_bytes if new_bytes is not None else data  # the bytes merged, not re-read
     put_link(
         conn,
         Link(
@@ -411,6 +428,41 @@ def _merge(
         # file changed (with the store's changes in it) and merges them cleanly.
         write(new_bytes)
     return FileSync(os.fspath(path), status, store_diff, file_diff, changeset=cs, notes=notes)
+
+
+def _refuse_clashes(
+    conn: Connection, to_store: dict[h.Key, h.State], before: dict[h.Key, h.State], path: Path
+) -> None:
+    """Refuse (ConflictError) store changes that would give two tables one name.
+
+    As imports and edits do: a robot's new parameters, settings or own tables
+    may carry the name of a table the store keeps for another robot or for no
+    robot, and nothing read may be dropped to make room.
+    """
+    robots = [
+        (cast(h.RobotState | None, before[k]), cast(h.RobotState, s))
+        for k, s in to_store.items()
+        if k[0] == "robot" and s is not None
+    ]
+    try:
+        refuse_written_names(conn, robots)
+    except ConflictError as e:
+        raise ConflictError(f"{path}: {e}") from None
+    ids = robot_ids(conn, [after.robot.name for _b, after in robots])
+    for _before, after in robots:
+        names = [t.name for t in after.opaque]
+        for name, owner in opaque_owners(conn, names).items():
+            if owner != ids.get(after.robot.name):
+                raise ConflictError(
+                    f"{path}: robot {after.robot.name!r} brings table {name!r}, which the "
+                    "store already keeps for another robot or for none"
+                )
+    tables = [k for (scope, k), s in to_store.items() if scope == "table" and s is not None]
+    for name, owner in opaque_owners(conn, tables).items():
+        if owner is not None:
+            raise ConflictError(
+                f"{path}: table {name!r} is kept in the store with a robot of that name"
+            )
 
 
 def _without_selection(f: Fleet) -> Fleet:
@@ -459,5 +511,8 @@ def _file_content(
     names = [r.name for r in robots]
     selected = file_fleet.selected
     if selected is not None and selected not in names:
-        selected = names[0] if names else None
+        # Gone (removed or renamed in the store): the robot that took its place
+        # at the end, for a one-robot deployment file its new name.
+        added = [n for n in names if n not in in_file]
+        selected = added[0] if added else (names[0] if names else None)
     return Fleet(tuple(robots), selected, tuple(opaque))

@@ -922,3 +922,30 @@ def test_store_from_0001_edits_and_reverts_robots_without_history(
     assert snapshot(store_url, out) == before
     assert snapshot(store_url, out, at=2) == before
     assert snapshot(store_url, out, at=0) == before
+
+
+def test_a_replace_import_taking_another_robots_table_is_recorded_and_revertable(
+    store_url: str, tmp_path: Path
+) -> None:
+    from helpers import rpd_file
+
+    from rpdstore.importers.csimpledb.document import LegacyTable
+
+    own = LegacyTable("A:extra", ("f",), (("orig",),))
+    a = rpd_file(tmp_path / "a.db", ["A"], params={"A": [("a", "1")]}, extra=[own])
+    taker = LegacyTable("A:extra", ("f",), (("taken",),))
+    b = rpd_file(tmp_path / "b.db", ["B"], params={"B": [("b", "1")]}, extra=[taker])
+    with rpdstore.open_store(store_url) as store:
+        store.import_file(a)
+        first = store.fleet_at(1)
+        store.import_file(b, on_conflict="replace")
+        # The state before changeset 2 still has A's own table ...
+        assert store.fleet_at(1) == first
+        assert [(o.name, o.robot, o.records) for o in first.opaque] == [
+            ("A:extra", "A", (("orig",),))
+        ]
+        # ... and reverting 2 brings it back where it was.
+        store.revert(2)
+        now = store.fleet_at(3)
+    assert [r.name for r in now.robots] == ["A"]
+    assert [(o.name, o.robot, o.records) for o in now.opaque] == [("A:extra", "A", (("orig",),))]

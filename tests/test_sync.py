@@ -294,3 +294,69 @@ def test_deployment_files_link_as_they_are_and_follow_the_store(
              settings={"B": {("HAD_GPS", "0"): "[gps]\nbaud = 4800\n"}})  # fmt: skip
     ok(run("--db", url, "sync", deploy / "B.db"))
     assert ok(run("--db", url, "param", "max_speed", "-r", "B")) == "0.4\n"
+
+
+def test_a_robot_renamed_in_the_store_is_renamed_in_its_files(
+    store_url: str, tmp_path: Path
+) -> None:
+    path = rpd_file(tmp_path / "a.db", ["A"], selected="A", params={"A": [("k", "1")]})
+    ok(run("--db", store_url, "import", path))
+    ok(run("--db", store_url, "robot", "rename", "A", "A2"))
+    out = ok(run("--db", store_url, "sync", path))
+    assert "it now selects 'A2'" in out
+    _src, fleet = read_fleet(path)
+    assert [r.name for r in fleet.robots] == ["A2"] and fleet.selected == "A2"
+    assert params_of(path, "A2") == {"k": "1"}
+    assert "1 unchanged" in ok(run("--db", store_url, "sync", path))
+
+
+def test_a_merge_keeps_repeated_parameters_in_their_order(store_url: str, tmp_path: Path) -> None:
+    params = [("a", "1"), ("b", "2"), ("a", "3")]
+    path = rpd_file(tmp_path / "a.db", ["A"], params={"A": params})
+    ok(run("--db", store_url, "import", path))
+    ok(run("--db", store_url, "param", "set", "b", "5", "-r", "A"))
+    rpd_file(path, ["A"], params={"A": [*params, ("c", "9")]})
+    assert "both changed: merged" in ok(run("--db", store_url, "sync", path))
+    _src, fleet = read_fleet(path)
+    assert [tuple(p) for p in fleet.robots[0].params] == [
+        ("a", "1"), ("b", "5"), ("a", "3"), ("c", "9")
+    ]  # fmt: skip
+    assert run("--db", store_url, "diff", path, "store").exit_code == 0
+
+
+def test_a_file_bringing_a_table_the_store_keeps_elsewhere_fails_in_one_line(
+    store_url: str, tmp_path: Path
+) -> None:
+    a = rpd_file(tmp_path / "a.db", ["A"], params={"A": [("k", "1")]})
+    ok(run("--db", store_url, "import", a))
+    extra = LegacyTable("A:extra", ("f",), (("from b",),))  # kept verbatim: A is not in b
+    ok(run("--db", store_url, "import", rpd_file(tmp_path / "b.db", ["B"], extra=[extra])))
+    mine = LegacyTable("A:extra", ("f",), (("from a",),))
+    rpd_file(a, ["A"], params={"A": [("k", "1")]}, extra=[mine])
+    before = history_len(store_url)
+    r = run("--db", store_url, "sync", a)
+    assert r.exit_code == 1
+    assert one_line_error(r).endswith(
+        "robot 'A' brings table 'A:extra', which the store already keeps for another robot or "
+        "for none"
+    )
+    assert history_len(store_url) == before
+
+
+def test_files_later_in_a_run_see_what_earlier_ones_changed(
+    db: tuple[str, Path], tmp_path: Path
+) -> None:
+    url, path = db
+    deploy = tmp_path / "z-deploy"  # after deploy/ in the walk
+    ok(run("--db", url, "export", "--per-robot", deploy))
+    ok(run("--db", url, "sync", deploy))
+    fleet_file(path, speed_a="0.8")
+    out = ok(run("--db", url, "sync", path, deploy))
+    assert "file changed: store updated" in out and "A.db: store changed: file rewritten" in out
+    assert params_of(deploy / "A.db", "A")["max_speed"] == "0.8"
+
+
+def one_line_error(r: Result) -> str:
+    lines = r.stderr.splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: "), r.stderr
+    return lines[0]

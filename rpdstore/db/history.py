@@ -445,17 +445,19 @@ def put_selection(conn: Connection, name: str | None, rec: Recorder) -> None:
 
 
 def put_state(conn: Connection, states: Mapping[Key, State], rec: Recorder) -> None:
-    """Write a mixed set of states (robots first, then tables, then the selection)."""
+    """Write a mixed set of states: table removals, robots, other tables, the selection.
+
+    Removals go first: a table name may pass from an unbound table to a robot's
+    own (or back) in one write, and names are unique.
+    """
+    tables = {k: cast(TableState | None, s) for (scope, k), s in states.items() if scope == "table"}
+    put_tables(conn, {k: s for k, s in tables.items() if s is None}, rec)
     put_robots(
         conn,
         {k: cast(RobotState | None, s) for (scope, k), s in states.items() if scope == "robot"},
         rec,
     )
-    put_tables(
-        conn,
-        {k: cast(TableState | None, s) for (scope, k), s in states.items() if scope == "table"},
-        rec,
-    )
+    put_tables(conn, {k: s for k, s in tables.items() if s is not None}, rec)
     if SELECTION in states:
         put_selection(conn, cast(str | None, states[SELECTION]), rec)
 

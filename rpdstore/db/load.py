@@ -252,7 +252,11 @@ def save_fleet(
     if rec is not None:
         rec.robots(conn, clash)  # before the deletes: their images
         rec.new_robots(r.name for r in fleet.robots if r.name not in existing)
-        rec.tables(conn, opaque_clash)
+        # A clashing table may travel with a robot this file does not bring: it
+        # changes that robot, so that robot's image is what to record.
+        owners = _table_owners(conn, list(opaque_clash))
+        rec.robots(conn, sorted(set(owners.values())))
+        rec.tables(conn, [n for n in opaque_clash if n not in owners])
         rec.new_tables(o.name for o in fleet.opaque if o.robot is None)
     for chunk in _chunks(sorted(replaced_ids)):
         conn.execute(delete(robot_t).where(robot_t.c.id.in_(chunk)))
@@ -336,6 +340,15 @@ def save_fleet(
         opaque=len(fleet.opaque),
         notes=tuple(notes),
     )
+
+
+def _table_owners(conn: Connection, names: list[str]) -> dict[str, str]:
+    """Of the opaque tables ``names``, those bound to a robot, with its name."""
+    out: dict[str, str] = {}
+    q = select(opaque_t.c.name, robot_t.c.name).join(robot_t, robot_t.c.id == opaque_t.c.robot_id)
+    for chunk in _chunks(names):
+        out.update({t: r for t, r in conn.execute(q.where(opaque_t.c.name.in_(chunk)))})
+    return out
 
 
 def robot_ids(conn: Connection, names: Sequence[str] | None = None) -> dict[str, int]:
