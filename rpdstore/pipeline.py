@@ -211,12 +211,14 @@ def write_import(
     with gc_paused():
         warnings = fleet.warnings
         skipped: tuple[str, ...] = ()
+        skipped_tables: tuple[str, ...] = ()
         with write_transaction(engine, durable=durable) as conn:
             conflicts = find_conflicts(conn, fleet)
             if conflicts and on_conflict == "error":
                 raise ConflictError(conflicts.message(os.fspath(path)))
             if conflicts and on_conflict == "skip":
                 skipped = tuple(conflicts.robots)
+                skipped_tables = tuple(conflicts.tables)
                 fleet = without(fleet, conflicts)
                 conflicts = Conflicts({}, {})  # what clashed is no longer in the fleet
                 if not fleet.robots and not fleet.opaque:
@@ -246,7 +248,8 @@ def write_import(
                 message=message or f"import {os.fspath(path)}",
                 source_file_id=result.source_id,
             )
-            put_link(conn, link_for(source, fleet, cs or latest(conn), skipped))
+            link = link_for(source, fleet, cs or latest(conn), skipped + skipped_tables)
+            put_link(conn, link)
     return ImportSummary(
         path=os.fspath(path),
         format=source.format,

@@ -14,7 +14,8 @@ stored twice).  Syncing a linked file then compares three states per item
 
 The file's ``selected_RPD`` is the file's own (a deployment file selects its
 robot): it is kept when the file is rewritten, and not pushed into the store.
-Robots the import skipped (``--on-conflict skip``) stay the file's own, too.
+Robots and tables the import skipped (``--on-conflict skip``) stay the file's
+own, too.
 """
 
 from __future__ import annotations
@@ -340,7 +341,9 @@ def _merge(
     for o in file_fleet.opaque:
         if o.robot is not None:
             bound.setdefault(o.robot, []).append((o, None))
-    file_tables = {o.name: o for o in file_fleet.opaque if o.robot is None}
+    file_tables = {
+        o.name: o for o in file_fleet.opaque if o.robot is None and o.name not in skipped
+    }
     robot_names = list(dict.fromkeys([*link.robots, *file_robots]))
     table_names = list(dict.fromkeys([*link.tables, *file_tables]))
     keys: list[h.Key] = [("robot", n) for n in robot_names] + [("table", n) for n in table_names]
@@ -419,8 +422,9 @@ def _merge(
             _sha256(content),
             cs or h.latest(conn),
             tuple(r.name for r in new_fleet.robots if r.name not in skipped),
-            tuple(o.name for o in new_fleet.opaque if o.robot is None),
-            tuple(r.name for r in new_fleet.robots if r.name in skipped),
+            tuple(o.name for o in new_fleet.opaque if o.robot is None and o.name not in skipped),
+            tuple(r.name for r in new_fleet.robots if r.name in skipped)
+            + tuple(o.name for o in new_fleet.opaque if o.robot is None and o.name in skipped),
         ),
     )
     if new_bytes is not None:
@@ -505,6 +509,9 @@ def _file_content(
             opaque += [dataclasses.replace(t, robot=name) for t in state.opaque]
     file_tables = [o.name for o in file_fleet.opaque if o.robot is None]
     for name in [*file_tables, *(n for n in table_names if n not in file_tables)]:
+        if name in skipped:  # the file's own, as its import left it
+            opaque += [o for o in file_fleet.opaque if o.robot is None and o.name == name]
+            continue
         t = cast(h.TableState | None, merged.get(("table", name)))
         if t is not None:
             opaque.append(t.table)

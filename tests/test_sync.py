@@ -360,3 +360,19 @@ def one_line_error(r: Result) -> str:
     lines = r.stderr.splitlines()
     assert len(lines) == 1 and lines[0].startswith("error: "), r.stderr
     return lines[0]
+
+
+def test_tables_skipped_at_import_stay_the_files_own(store_url: str, tmp_path: Path) -> None:
+    one = LegacyTable("shared", ("f",), (("one",),))
+    ok(run("--db", store_url, "import", rpd_file(tmp_path / "a.db", ["A"], extra=[one])))
+    two = LegacyTable("shared", ("f",), (("two",),))
+    b = rpd_file(tmp_path / "b.db", ["B"], params={"B": [("k", "1")]}, extra=[two])
+    ok(run("--db", store_url, "import", b, "--on-conflict", "skip"))
+    ok(run("--db", store_url, "param", "set", "k", "2", "-r", "B"))
+    assert "file rewritten" in ok(run("--db", store_url, "sync", b))  # no conflict on 'shared'
+    _src, fleet = read_fleet(b)
+    assert [(o.name, o.records) for o in fleet.opaque] == [("shared", (("two",),))]
+    with open_store(store_url) as store:
+        (table,) = store.fleet_at(history_len(store_url)).opaque
+    assert table.records == (("one",),)  # the store keeps its own
+    assert "1 unchanged" in ok(run("--db", store_url, "sync", b))

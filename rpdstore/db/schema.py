@@ -231,8 +231,9 @@ class SyncLink(Base):
 
     The base is the store as it was at ``changeset_id`` (0: before any history),
     narrowed to the file's ``robots`` and ``tables``; ``sha256`` is the file's
-    content then.  ``skipped``: robots the import left to the store's version
-    (``--on-conflict skip``), which sync leaves alone in the file.
+    content then.  ``skipped``: names of the robots and unbound tables the
+    import left to the store's version (``--on-conflict skip``), which sync
+    leaves alone in the file.
     """
 
     __tablename__ = "sync_link"
