@@ -210,11 +210,7 @@ def diff_fleets(a: Fleet, b: Fleet, a_name: str = "a", b_name: str = "b") -> Fle
 
 
 def _bound(f: Fleet) -> dict[str, dict[str, Any]]:
-    out: dict[str, list[OpaqueTable]] = {}
-    for o in f.opaque:
-        if o.robot is not None:
-            out.setdefault(o.robot, []).append(o)
-    return {robot: _opaque(ts) for robot, ts in out.items()}
+    return {robot: _opaque(ts) for robot, ts in f.bound().items()}
 
 
 class SideError(RpdstoreError):

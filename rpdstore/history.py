@@ -14,7 +14,7 @@ from sqlalchemy import Connection
 
 from rpdstore.db import history as h
 from rpdstore.diff import FleetDiff, diff_fleets
-from rpdstore.errors import ConflictError, NotFoundError
+from rpdstore.errors import ConflictError
 from rpdstore.merge import Conflict, Prefer, merge_robot, merge_selection, merge_table
 
 
@@ -128,10 +128,3 @@ def revert(
     )
     robots = tuple(k for scope, k in target if scope == "robot")
     return Reverted(new, cs, robots)
-
-
-def require_history(conn: Connection, cs: int) -> None:
-    if cs < 0:
-        raise NotFoundError(f"no changeset {cs}")
-    if cs:
-        h.changeset(conn, cs)

@@ -20,9 +20,6 @@ from rpdstore.model import GlobalParam, ModuleSettings, OpaqueTable, Robot
 
 Prefer = Literal["ours", "theirs"] | None
 
-#: Marks an absent item or thing in a conflict's values.
-ABSENT = None
-
 
 @dataclass(frozen=True, slots=True)
 class Conflict:

@@ -69,6 +69,14 @@ class Fleet:
     opaque: tuple[OpaqueTable, ...] = ()
     warnings: tuple[str, ...] = field(default=(), compare=False)
 
+    def bound(self) -> dict[str, tuple[OpaqueTable, ...]]:
+        """Robot name -> the opaque tables travelling with it, in order."""
+        out: dict[str, list[OpaqueTable]] = {}
+        for o in self.opaque:
+            if o.robot is not None:
+                out.setdefault(o.robot, []).append(o)
+        return {robot: tuple(tables) for robot, tables in out.items()}
+
 
 @dataclass(frozen=True, slots=True)
 class Shape2D:

@@ -47,7 +47,7 @@ from rpdstore.importers.csimpledb.mapping import (
     fleet_to_document,
     split_robot_table,
 )
-from rpdstore.model import Fleet, OpaqueTable
+from rpdstore.model import Fleet
 
 Format = Literal["xml", "binary", "gzip"]
 
@@ -483,15 +483,12 @@ def export_per_robot(
         with read_connection(engine) as conn:
             fleet = load_fleet(conn, robots or None)
         names = deployment_names([r.name for r in fleet.robots], SUFFIX[chosen])
-        bound: dict[str, list[OpaqueTable]] = {}
-        for o in fleet.opaque:
-            if o.robot is not None:
-                bound.setdefault(o.robot, []).append(o)
+        bound = fleet.bound()
         out = []
         for r in fleet.robots:
             path = inside(target, names[r.name])
             _refuse_store_path(engine, path)
-            one = Fleet((r,), r.name, tuple(bound.get(r.name, ())))
+            one = Fleet((r,), r.name, bound.get(r.name, ()))
             try:
                 data = encode(fleet_to_document(one), chosen)
             except InputError as e:

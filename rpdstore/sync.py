@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal, cast
 
-from sqlalchemy import Connection, Engine, func, select
+from sqlalchemy import Connection, Engine
 
 from rpdstore.atomic import atomic_write
 from rpdstore.bulk import expand
@@ -43,7 +43,7 @@ from rpdstore.history import describe
 from rpdstore.importers.csimpledb.files import decode, encode, read_bytes, read_fleet
 from rpdstore.importers.csimpledb.mapping import document_to_fleet, fleet_to_document
 from rpdstore.merge import Conflict, Prefer, merge_robot, merge_table
-from rpdstore.model import Fleet, OpaqueTable
+from rpdstore.model import Fleet
 from rpdstore.pipeline import (
     Format,
     ImportSummary,
@@ -157,7 +157,7 @@ def sync_paths(
     with read_connection(engine) as conn:
         known = links(conn)
         since = min((link.changeset for link in known.values()), default=0)
-        last = {(scope, key): cs for scope, key, cs in _last_changes(conn, since)}
+        last = h.last_changes(conn, since)
     files = [Path(p) for p in known] if not paths else list(expand(paths, pattern))
     result = SyncResult()
     for path in files:
@@ -190,22 +190,11 @@ def sync_paths(
             # This file changed the store: files later in the run that share its
             # robots must see that (one query, only after a write).
             with read_connection(engine) as conn:
-                last.update({(sc, k): cs for sc, k, cs in _last_changes(conn, since)})
+                last.update(h.last_changes(conn, since))
         result.files.append(outcome)
         if progress is not None:
             progress(outcome)
     return result
-
-
-def _last_changes(conn: Connection, since: int) -> list[tuple[str, str, int]]:
-    """(scope, key, newest changeset) of everything changed after ``since``."""
-    c = h.change_t
-    q = (
-        select(c.c.scope, c.c.key, func.max(c.c.changeset_id))
-        .where(c.c.changeset_id > since)
-        .group_by(c.c.scope, c.c.key)
-    )
-    return [(scope, key, int(cs)) for scope, key, cs in conn.execute(q)]
 
 
 def _link_new(
@@ -269,14 +258,19 @@ def _store_holds(conn: Connection, fleet: Fleet) -> bool:
     shared = h.table_states(conn, tables)
     if len(robots) != len(names) or len(shared) != len(tables):
         return False
-    bound: dict[str, list[OpaqueTable]] = {}
-    for o in fleet.opaque:
-        if o.robot is not None:
-            bound.setdefault(o.robot, []).append(o)
-    return all(
-        robots[r.name].robot == r and robots[r.name].opaque == tuple(bound.get(r.name, ()))
+    mine = _robot_states(fleet)
+    return all(robots[n] == state for n, state in mine.items()) and all(
+        shared[o.name].table == o for o in fleet.opaque if o.robot is None
+    )
+
+
+def _robot_states(fleet: Fleet) -> dict[str, h.RobotState]:
+    """A file's robots as store states (no positions: a file has none)."""
+    bound = fleet.bound()
+    return {
+        r.name: h.RobotState(r, None, tuple((o, None) for o in bound.get(r.name, ())))
         for r in fleet.robots
-    ) and all(shared[o.name].table == o for o in fleet.opaque if o.robot is None)
+    }
 
 
 def _sync_one(
@@ -336,11 +330,7 @@ def _merge(
     """Merge base, store and file for one link; with ``write``, apply it (same transaction)."""
     how: Prefer = None if prefer is None else ("ours" if prefer == "store" else "theirs")
     skipped = set(link.skipped)
-    file_robots = {r.name: r for r in file_fleet.robots if r.name not in skipped}
-    bound: dict[str, list[tuple[OpaqueTable, int | None]]] = {}
-    for o in file_fleet.opaque:
-        if o.robot is not None:
-            bound.setdefault(o.robot, []).append((o, None))
+    file_robots = {n: s for n, s in _robot_states(file_fleet).items() if n not in skipped}
     file_tables = {
         o.name: o for o in file_fleet.opaque if o.robot is None and o.name not in skipped
     }
@@ -361,9 +351,7 @@ def _merge(
         value: h.State
         if scope == "robot":
             ours = current_robots.get(name)
-            theirs = None
-            if name in file_robots:
-                theirs = h.RobotState(file_robots[name], None, tuple(bound.get(name, ())))
+            theirs = file_robots.get(name)
             value, clash = merge_robot(
                 name,
                 cast(h.RobotState | None, base),

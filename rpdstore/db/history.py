@@ -164,24 +164,26 @@ def load_state(scope: str, key: str, text: str | None) -> State:
 def robot_states(conn: Connection, names: Iterable[str] | None = None) -> dict[str, RobotState]:
     """The current state of each robot of ``names`` that exists (None: every robot)."""
     wanted = None if names is None else list(dict.fromkeys(names))
+    ids: list[int] | None = None
     if wanted is not None:
         known = robot_ids(conn, wanted)
         wanted = [n for n in wanted if n in known]
         if not wanted:
             return {}
+        ids = [known[n] for n in wanted]
     fleet = load_fleet(conn, wanted)
-    ids = robot_ids(conn, [r.name for r in fleet.robots]) if wanted is not None else None
-    positions = _positions(conn, robot_t, None if ids is None else list(ids.values()))
+    positions = _positions(conn, robot_t, ids)
     table_pos: dict[str, int] = {}
     if any(o.robot is not None for o in fleet.opaque):
         q = select(opaque_t.c.name, opaque_t.c.position).where(opaque_t.c.robot_id.isnot(None))
         table_pos = {name: pos for name, pos in conn.execute(q)}
-    bound: dict[str, list[tuple[OpaqueTable, int | None]]] = {}
-    for o in fleet.opaque:
-        if o.robot is not None:
-            bound.setdefault(o.robot, []).append((o, table_pos.get(o.name)))
+    bound = fleet.bound()
     return {
-        r.name: RobotState(r, positions.get(r.name), tuple(bound.get(r.name, ())))
+        r.name: RobotState(
+            r,
+            positions.get(r.name),
+            tuple((o, table_pos.get(o.name)) for o in bound.get(r.name, ())),
+        )
         for r in fleet.robots
     }
 
@@ -242,14 +244,11 @@ _NEW_CHANGESET = (
 )
 
 
-@dataclass
 class Recorder:
     """Collects the before image of everything one write touches (first touch wins)."""
 
-    before: dict[Key, str | None]
-
     def __init__(self) -> None:
-        self.before = {}
+        self.before: dict[Key, str | None] = {}
 
     def __bool__(self) -> bool:
         return bool(self.before)
@@ -605,10 +604,15 @@ def _first_after(conn: Connection, cs: int, keys: Sequence[Key] | None) -> dict[
     return {k: load_state(k[0], k[1], cast(str | None, b)) for k, b in out.items()}
 
 
-def changed_since(conn: Connection, cs: int) -> set[Key]:
-    """Every thing some changeset after ``cs`` touched."""
-    q = select(change_t.c.scope, change_t.c.key).where(change_t.c.changeset_id > cs).distinct()
-    return {(scope, key) for scope, key in conn.execute(q)}
+def last_changes(conn: Connection, since: int) -> dict[Key, int]:
+    """Everything changed after changeset ``since``, with the newest changeset that did."""
+    c = change_t.c
+    q = (
+        select(c.scope, c.key, func.max(c.changeset_id))
+        .where(c.changeset_id > since)
+        .group_by(c.scope, c.key)
+    )
+    return {(scope, key): int(cs) for scope, key, cs in conn.execute(q)}
 
 
 def fleet_at(conn: Connection, cs: int) -> Fleet:
