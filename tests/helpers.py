@@ -5,8 +5,10 @@ from __future__ import annotations
 from collections.abc import Sequence
 from pathlib import Path
 
+import sqlalchemy as sa
 from typer.testing import Result
 
+from rpdstore.db.engine import resolve_url
 from rpdstore.importers.csimpledb.binary import write_binary
 from rpdstore.importers.csimpledb.document import LegacyDocument, LegacyTable
 from rpdstore.importers.csimpledb.writer import write_xml
@@ -59,3 +61,16 @@ def rpd_file(
     doc = LegacyDocument.from_tables(tables)
     path.write_bytes(write_binary(doc) if binary else write_xml(doc))
     return path
+
+
+def row_counts(store: str) -> dict[str, int]:
+    """Every table's row count (history tables included), read with plain SQLAlchemy."""
+    engine = sa.create_engine(resolve_url(store))
+    try:
+        with engine.connect() as conn:
+            names = sa.inspect(conn).get_table_names()
+            return {
+                n: conn.execute(sa.text(f'SELECT count(*) FROM "{n}"')).scalar_one() for n in names
+            }
+    finally:
+        engine.dispose()

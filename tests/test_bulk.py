@@ -29,7 +29,7 @@ from typing import Any
 
 import pytest
 import sqlalchemy as sa
-from helpers import no_bug, ok, one_error, rpd_file
+from helpers import no_bug, ok, one_error, row_counts, rpd_file
 from typer.testing import CliRunner, Result
 
 import rpdstore
@@ -85,16 +85,7 @@ def snapshot(store_path: str) -> tuple[str, dict[str, int]]:
         with rpdstore.open_store(store_path) as store:
             store.export_file(out, fmt="binary")
         exported = read_legacy(out).document.to_json()
-    engine = sa.create_engine(resolve_url(store_path))  # plain SQLAlchemy, not rpdstore's
-    try:
-        with engine.connect() as conn:
-            names = sa.inspect(conn).get_table_names()
-            counts = {
-                n: conn.execute(sa.text(f'SELECT count(*) FROM "{n}"')).scalar_one() for n in names
-            }
-    finally:
-        engine.dispose()
-    return exported, counts
+    return exported, row_counts(store_path)
 
 
 def sql(store_path: str, query: str, **params: Any) -> list[tuple[Any, ...]]:

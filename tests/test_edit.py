@@ -12,15 +12,14 @@ import json
 from pathlib import Path
 
 import pytest
-import sqlalchemy as sa
-from helpers import ok, one_error, rpd_file
+from helpers import ok, one_error, row_counts, rpd_file
 from typer.testing import CliRunner, Result
 
 import rpdstore
 from rpdstore import ConflictError, NotFoundError
 from rpdstore.cli import app
 from rpdstore.data import sample_path
-from rpdstore.db.engine import read_connection, resolve_url
+from rpdstore.db.engine import read_connection
 from rpdstore.db.load import load_fleet
 from rpdstore.edit import set_ini_value
 from rpdstore.errors import EditError
@@ -78,18 +77,6 @@ def exported(store: str, out: Path) -> Fleet:
     with rpdstore.open_store(store) as s:
         s.export_file(out)
     return read_fleet(out)[1]
-
-
-def row_counts(store: str) -> dict[str, int]:
-    engine = sa.create_engine(resolve_url(store))
-    try:
-        with engine.connect() as conn:
-            names = sa.inspect(conn).get_table_names()
-            return {
-                n: conn.execute(sa.text(f'SELECT count(*) FROM "{n}"')).scalar_one() for n in names
-            }
-    finally:
-        engine.dispose()
 
 
 def content(store: str, scratch: Path) -> tuple[bytes, dict[str, int]]:
@@ -663,3 +650,18 @@ def test_edits_refuse_the_name_of_a_verbatim_table(store_url: str, tmp_path: Pat
     cli(store_url, "export", out)
     for name in ("B:global_params", "B:HAD_GPS:0", "C:HAD_GPS:0", "D:global_params", "D:HAD_GPS:0"):
         assert out.read_bytes().count(f'<table name="{name}">'.encode()) == 1, name
+
+
+def test_usage_errors_and_table_name_clashes_of_edits(sample: str, tmp_path: Path) -> None:
+    before = content(sample, tmp_path)
+    line = one_error(invoke("--db", sample, "settings", "set", "HAD_GPS", "0", "-r", "SENA"), 2)
+    assert line == "error: give the text with --file FILE or '-' (standard input)"
+    # A copy whose own tables would take a name the store already has.
+    log = LegacyTable("Picasso:log", ("when",), (("today",),))
+    cli(sample, "import", rpd_file(tmp_path / "log.db", ["Picasso"], extra=[log]), "--replace")
+    taken = LegacyTable("P2:log", ("when",), (("other",),))
+    cli(sample, "import", rpd_file(tmp_path / "taken.db", ["X"], extra=[taken]))
+    before = content(sample, tmp_path)
+    line = one_error(invoke("--db", sample, "robot", "copy", "Picasso", "P2"))
+    assert line == "error: the store already has a table named 'P2:log'"
+    assert content(sample, tmp_path) == before

@@ -18,7 +18,7 @@ from typing import Any
 
 import pytest
 import sqlalchemy as sa
-from helpers import ok, one_error, rpd_file
+from helpers import ok, one_error, row_counts, rpd_file
 from typer.testing import CliRunner, Result
 
 import rpdstore
@@ -111,19 +111,6 @@ def snapshot(store: str, out: Path, at: int | None = None, fmt: str = "xml") -> 
     data = out.read_bytes()
     out.unlink()
     return data
-
-
-def row_counts(store: str) -> dict[str, int]:
-    """Every table's row count, history tables included, read with plain SQLAlchemy."""
-    engine = sa.create_engine(resolve_url(store))
-    try:
-        with engine.connect() as conn:
-            names = sa.inspect(conn).get_table_names()
-            return {
-                n: conn.execute(sa.text(f'SELECT count(*) FROM "{n}"')).scalar_one() for n in names
-            }
-    finally:
-        engine.dispose()
 
 
 def content(store: str, scratch: Path) -> tuple[bytes, dict[str, int]]:
@@ -927,10 +914,6 @@ def test_store_from_0001_edits_and_reverts_robots_without_history(
 def test_a_replace_import_taking_another_robots_table_is_recorded_and_revertable(
     store_url: str, tmp_path: Path
 ) -> None:
-    from helpers import rpd_file
-
-    from rpdstore.importers.csimpledb.document import LegacyTable
-
     own = LegacyTable("A:extra", ("f",), (("orig",),))
     a = rpd_file(tmp_path / "a.db", ["A"], params={"A": [("a", "1")]}, extra=[own])
     taker = LegacyTable("A:extra", ("f",), (("taken",),))
@@ -949,3 +932,13 @@ def test_a_replace_import_taking_another_robots_table_is_recorded_and_revertable
         now = store.fleet_at(3)
     assert [r.name for r in now.robots] == ["A"]
     assert [(o.name, o.robot, o.records) for o in now.opaque] == [("A:extra", "A", (("orig",),))]
+
+
+def test_export_at_does_not_go_with_per_robot(sample: str, tmp_path: Path) -> None:
+    line = one_error(
+        invoke("--db", sample, "export", "--per-robot", tmp_path / "d", "--at", "1"), 2
+    )
+    assert line == (
+        "error: --at does not go with --per-robot: deployment files are of the store now"
+    )
+    assert not (tmp_path / "d").exists()

@@ -19,8 +19,8 @@ from pathlib import Path
 
 import pytest
 import sqlalchemy as sa
-from helpers import rpd_file
-from sqlalchemy import create_engine, inspect
+from helpers import row_counts, rpd_file
+from sqlalchemy import create_engine
 
 import rpdstore
 from rpdstore import (
@@ -53,19 +53,6 @@ SONAR = {
 
 
 # -- helpers ---------------------------------------------------------------------------
-
-
-def row_counts(store: str) -> dict[str, int]:
-    """Every table's row count, read with plain SQLAlchemy (not rpdstore's engine)."""
-    engine = create_engine(resolve_url(store))
-    try:
-        with engine.connect() as conn:
-            names = inspect(conn).get_table_names()
-            return {
-                n: conn.execute(sa.text(f'SELECT count(*) FROM "{n}"')).scalar_one() for n in names
-            }
-    finally:
-        engine.dispose()
 
 
 def snapshot(store_path: str, scratch: Path) -> tuple[str, dict[str, int]]:

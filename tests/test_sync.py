@@ -376,3 +376,21 @@ def test_tables_skipped_at_import_stay_the_files_own(store_url: str, tmp_path: P
         (table,) = store.fleet_at(history_len(store_url)).opaque
     assert table.records == (("one",),)  # the store keeps its own
     assert "1 unchanged" in ok(run("--db", store_url, "sync", b))
+
+
+def test_a_file_table_named_like_a_robots_own_table_fails_in_one_line(
+    store_url: str, tmp_path: Path
+) -> None:
+    own = LegacyTable("A:log", ("f",), (("a",),))
+    ok(run("--db", store_url, "import", rpd_file(tmp_path / "a.db", ["A"], extra=[own])))
+    b = rpd_file(tmp_path / "b.db", ["B"], params={"B": [("k", "1")]})
+    ok(run("--db", store_url, "import", b))
+    clash = LegacyTable("A:log", ("f",), (("from b",),))  # unbound here: A is not in b
+    rpd_file(b, ["B"], params={"B": [("k", "1")]}, extra=[clash])
+    before = history_len(store_url)
+    r = run("--db", store_url, "sync", b)
+    assert r.exit_code == 1
+    assert one_line_error(r).endswith(
+        "table 'A:log' is kept in the store with a robot of that name"
+    )
+    assert history_len(store_url) == before
