@@ -89,3 +89,7 @@ class ShapeError(RpdstoreError):
 
 class EditError(RpdstoreError):
     """An edit the legacy format (or the store) cannot take: nothing was changed."""
+
+
+class UsageError(RpdstoreError):
+    """A request that cannot be answered as asked (an ambiguous key, a bad joint...)."""

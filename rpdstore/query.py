@@ -11,22 +11,28 @@ are diagnosed with ordinary, slower queries only after the fast one found nothin
 from __future__ import annotations
 
 import re
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from typing import Any, cast
 
 from sqlalchemy import Dialect, Select, Table, bindparam, func, select
 from sqlalchemy.engine import Engine
 
+from rpdstore import ini
 from rpdstore.db import schema
 from rpdstore.db.engine import ascii_lower, text_codec
 from rpdstore.db.load import robot_listing
-from rpdstore.errors import NotFoundError, ShapeError
+from rpdstore.devices import LogicalDevice
+from rpdstore.errors import NotFoundError, ShapeError, UsageError
 from rpdstore.model import Shape2D
+from rpdstore.pose import Pose3D, chain_pose
 
 robot_t = cast(Table, schema.Robot.__table__)
 selection_t = cast(Table, schema.Selection.__table__)
 param_t = cast(Table, schema.GlobalParam.__table__)
 settings_t = cast(Table, schema.ModuleSettings.__table__)
+device_t = cast(Table, schema.LogicalDevice.__table__)
+dparam_t = cast(Table, schema.DeviceParam.__table__)
 
 #: The meta-parameters RPD_Server computes instead of storing.
 ROBOT_NAME = "robot_name"
@@ -80,6 +86,77 @@ def _alias_count(named: bool) -> Select[Any]:
     return _for_robot(stmt, settings_t.c.robot_id, named)
 
 
+_DEVICE_COLUMNS = (
+    device_t.c.device_id,
+    device_t.c.type,
+    device_t.c.x,
+    device_t.c.y,
+    device_t.c.z,
+    device_t.c.yaw,
+    device_t.c.pitch,
+    device_t.c.roll,
+    device_t.c.base_id,
+    device_t.c.chaining,
+    device_t.c.joint,
+    device_t.c.module,
+    device_t.c.alias,
+    device_t.c.inferred,
+)
+
+
+def _robot_key(named: bool) -> Any:
+    return _robot_id.scalar_subquery() if named else _selected_robot
+
+
+def _devices(named: bool) -> Select[Any]:
+    return (
+        select(*_DEVICE_COLUMNS)
+        .where(device_t.c.robot_id == _robot_key(named))
+        .order_by(device_t.c.position)
+    )
+
+
+def _device_params(named: bool) -> Select[Any]:
+    return (
+        select(dparam_t.c.device_id, dparam_t.c.name, dparam_t.c.value)
+        .where(dparam_t.c.robot_id == _robot_key(named))
+        .order_by(dparam_t.c.device_id, dparam_t.c.name)
+    )
+
+
+def _chain(named: bool) -> Select[Any]:
+    """The device and its bases out to the robot frame, one recursive query."""
+    rid = _robot_key(named)
+    cols = (device_t.c.device_id, device_t.c.base_id, device_t.c.joint, *_DEVICE_COLUMNS[2:8])
+    start = select(*cols).where(
+        device_t.c.robot_id == rid, device_t.c.device_id == bindparam("device")
+    )
+    links = start.cte("links", recursive=True)
+    step = select(*cols).join(links, device_t.c.device_id == links.c.base_id)
+    links = links.union_all(step.where(device_t.c.robot_id == rid))
+    return select(links)
+
+
+@dataclass(frozen=True, slots=True)
+class DevicePose:
+    """Where a device is in the robot frame, for given joint values."""
+
+    device: int
+    pose: Pose3D
+    static: bool  # no joint on the chain: the pose never changes
+    chain: tuple[int, ...]  # device ids from the robot frame out to the device
+    joints: dict[int, float]  # the joint values used (0 where not given)
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "device": self.device,
+            "pose": self.pose.to_json(),
+            "static": self.static,
+            "chain": list(self.chain),
+            "joints": {str(k): v for k, v in self.joints.items()},
+        }
+
+
 class _Prepared:
     """A statement compiled once for a dialect, run on a DBAPI connection.
 
@@ -94,6 +171,25 @@ class _Prepared:
         self.order: Sequence[str] | None = compiled.positiontup if dialect.positional else None
         # LIMIT may be rendered as a bound parameter with a fixed value.
         self.fixed = {k: v for k, v in compiled.params.items() if v is not None}
+
+    def all(self, raw: Any, **params: Any) -> list[tuple[Any, ...]]:
+        cur = raw.cursor()
+        try:
+            cur.execute(self.sql, self._args(params))
+            rows = cur.fetchall()
+        finally:
+            cur.close()
+        if self.codec is None:
+            return [tuple(r) for r in rows]
+        back = self.codec[1]
+        return [tuple(back(v) if isinstance(v, str) else v for v in r) for r in rows]
+
+    def _args(self, params: dict[str, Any]) -> Any:
+        values = {**self.fixed, **params}
+        if self.codec is not None:
+            to_db = self.codec[0]
+            values = {k: to_db(v) if isinstance(v, str) else v for k, v in values.items()}
+        return tuple(values[k] for k in self.order) if self.order is not None else values
 
     def first(self, raw: Any, **params: Any) -> Any:
         values = {**self.fixed, **params}
@@ -127,6 +223,9 @@ class Queries:
         self._settings = {n: _Prepared(d, _settings(n)) for n in (True, False)}
         self._param = {n: _Prepared(d, _param(n)) for n in (True, False)}
         self._alias_count = {n: _Prepared(d, _alias_count(n)) for n in (True, False)}
+        self._devices = {n: _Prepared(d, _devices(n)) for n in (True, False)}
+        self._device_params = {n: _Prepared(d, _device_params(n)) for n in (True, False)}
+        self._chain = {n: _Prepared(d, _chain(n)) for n in (True, False)}
 
     # -- robots ------------------------------------------------------------------------
 
@@ -233,6 +332,136 @@ class Queries:
         who = self._check_robot(robot)
         text = self.get_param(SHAPE_PARAM, who)
         return parse_shape(text, who)
+
+    def setting(
+        self,
+        module: str,
+        alias: str,
+        key: str,
+        section: str | None = None,
+        robot: str | None = None,
+    ) -> ini.Entry:
+        """One key of a module's settings, read as MRPT's CConfigFile reads it (``ini``).
+
+        Without ``section`` the key must be in exactly one section.
+        """
+        config = self.settings_for_module(module, alias, robot)
+        found = ini.lookup(config, key, section)
+        where = f"{self._check_robot(robot)}:{module}:{normal_alias(alias)}"
+        if not found:
+            keys = sorted({e.key for e in ini.entries(config)}, key=ini.fold)
+            in_section = "" if section is None else f" in section [{section}]"
+            raise NotFoundError(
+                f"settings {where} have no key {key!r}{in_section}; "
+                + (f"its keys: {', '.join(keys)}" if keys else "they hold no keys")
+            )
+        if len(found) > 1:
+            sections = ", ".join(f"[{e.section}]" for e in found)
+            raise UsageError(
+                f"settings {where}: key {key!r} is in sections {sections}; "
+                "pass --section to pick one"
+            )
+        return found[0]
+
+    # -- logical devices ---------------------------------------------------------------
+
+    def _rkw(self, robot: str | None) -> dict[str, Any]:
+        return {"robot": robot} if robot is not None else {}
+
+    def all_logical_devices(self, robot: str | None = None) -> list[LogicalDevice]:
+        """The robot's devices, in table order (inferred from HAD_* modules if it has no table)."""
+        rows = self._devices[robot is not None].all(self.raw, **self._rkw(robot))
+        if not rows:
+            self._check_robot(robot)
+            return []
+        params: dict[int, list[tuple[str, str]]] = {}
+        for dev, name, value in self._device_params[robot is not None].all(
+            self.raw, **self._rkw(robot)
+        ):
+            params.setdefault(dev, []).append((name, value))
+        return [
+            LogicalDevice(
+                id=r[0],
+                type=r[1],
+                pose=Pose3D(*r[2:8]),
+                base=r[8],
+                chaining=bool(r[9]),
+                joint=r[10],
+                module=r[11],
+                alias=r[12],
+                params=tuple(params.get(r[0], ())),
+                inferred=bool(r[13]),
+            )
+            for r in rows
+        ]
+
+    def find_logical_devices_by_type(
+        self, kind: str, robot: str | None = None
+    ) -> list[LogicalDevice]:
+        """The robot's devices of type ``kind`` (ASCII-case-insensitive)."""
+        want = ini.fold(kind.strip())
+        return [d for d in self.all_logical_devices(robot) if ini.fold(d.type) == want]
+
+    def logical_device_pose(
+        self,
+        device: int,
+        joints: Mapping[int, float] | None = None,
+        robot: str | None = None,
+    ) -> DevicePose:
+        """The device's pose in the robot frame: its chain of bases composed.
+
+        ``joints`` gives the variable part of joint devices by id (degrees for
+        yaw/pitch/roll joints, metres for x/y/z); a joint on the chain that is
+        not given is at 0.  Naming a device that is no joint is an error.
+        """
+        rows = self._chain[robot is not None].all(self.raw, device=device, **self._rkw(robot))
+        joints = dict(joints or {})
+        if not rows or (joints and any(j not in {r[0] for r in rows} for j in joints)):
+            return self._pose_error(device, joints, robot)
+        rows.reverse()  # robot frame outwards
+        used: dict[int, float] = {}
+        links = []
+        for dev, _base, joint, *pose in rows:
+            if joint is not None:
+                used[dev] = value = float(joints.get(dev, 0.0))
+            else:
+                if dev in joints:
+                    return self._pose_error(device, joints, robot)
+                value = 0.0
+            links.append((Pose3D(*pose), joint, value))
+        return DevicePose(
+            device=device,
+            pose=chain_pose(links),
+            static=not used,
+            chain=tuple(r[0] for r in rows),
+            joints=used,
+        )
+
+    def _pose_error(
+        self, device: int, joints: Mapping[int, float], robot: str | None
+    ) -> DevicePose:
+        """Raise the one-line error for a pose query that found nothing or misnamed joints."""
+        who = self._check_robot(robot)
+        found = {d.id: d for d in self.all_logical_devices(who)}
+        if device not in found:
+            ids = ", ".join(str(i) for i in sorted(found)) or "none"
+            raise NotFoundError(f"robot {who!r} has no device {device}; its devices: {ids}")
+        for j in joints:
+            d = found.get(j)
+            if d is None or d.joint is None:
+                what = "no device" if d is None else f"device {j} ({d.type}) is no joint"
+                joint_ids = [str(i) for i, x in sorted(found.items()) if x.joint is not None]
+                raise UsageError(
+                    f"robot {who!r}: --joint {j}: {what}; its joints: "
+                    + (", ".join(joint_ids) or "none")
+                )
+        # A joint of the robot, but not on this device's chain: its value changes nothing.
+        return self.logical_device_pose(
+            device, {j: v for j, v in joints.items() if j in self._chain_ids(device, who)}, who
+        )
+
+    def _chain_ids(self, device: int, robot: str) -> set[int]:
+        return {r[0] for r in self._chain[True].all(self.raw, device=device, robot=robot)}
 
     # -- diagnosis helpers (slow path) ----------------------------------------------------
 

@@ -4,21 +4,22 @@ from __future__ import annotations
 
 import contextlib
 import os
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from types import TracebackType
 
 from sqlalchemy import Connection, Engine
 
-from rpdstore import bulk, diff, edit, pipeline, sync
+from rpdstore import bulk, diff, edit, ini, pipeline, sync
 from rpdstore import history as changes
 from rpdstore.db import engine as db_engine
 from rpdstore.db import history as db_history
 from rpdstore.db import migrate
 from rpdstore.db.load import load_fleet, robot_id
+from rpdstore.devices import LogicalDevice
 from rpdstore.errors import EditError
 from rpdstore.model import Fleet, Shape2D
-from rpdstore.query import Queries
+from rpdstore.query import DevicePose, Queries
 
 PathOrUrl = str | os.PathLike[str] | None
 
@@ -113,6 +114,32 @@ class Store:
 
     def shape_2d(self, robot: str | None = None) -> Shape2D:
         return self.queries.shape_2d(robot)
+
+    def setting(
+        self,
+        module: str,
+        alias: str,
+        key: str,
+        section: str | None = None,
+        robot: str | None = None,
+    ) -> ini.Entry:
+        """One key of a module's settings, as MRPT's CConfigFile reads it."""
+        return self.queries.setting(module, alias, key, section, robot)
+
+    # -- logical devices ---------------------------------------------------------------
+
+    def all_logical_devices(self, robot: str | None = None) -> list[LogicalDevice]:
+        return self.queries.all_logical_devices(robot)
+
+    def find_logical_devices_by_type(
+        self, kind: str, robot: str | None = None
+    ) -> list[LogicalDevice]:
+        return self.queries.find_logical_devices_by_type(kind, robot)
+
+    def logical_device_pose(
+        self, device: int, joints: Mapping[int, float] | None = None, robot: str | None = None
+    ) -> DevicePose:
+        return self.queries.logical_device_pose(device, joints, robot)
 
     def select(self, robot: str, *, actor: str | None = None, message: str | None = None) -> Edited:
         """Make ``robot`` the selected one (``selected_RPD``), as one changeset."""

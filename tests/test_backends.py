@@ -217,6 +217,28 @@ def test_unreachable_server_is_one_line(tmp_path: Path) -> None:
     assert "127.0.0.1:1/test" in lines[0]
 
 
+def _until_the_import_waits(engine: sa.Engine, backend: str) -> None:
+    """Return once the import is blocked on the other writer (PostgreSQL: seen in pg_locks).
+
+    On SQLite the import waits at BEGIN IMMEDIATE, and finds SENA whether it
+    got there before the commit or after: no timing matters.
+    """
+    if backend == "sqlite":
+        time.sleep(0.5)
+        return
+    deadline = time.monotonic() + 60
+    with engine.connect() as watch:
+        while time.monotonic() < deadline:
+            waiting = watch.execute(
+                sa.text("SELECT count(*) FROM pg_locks WHERE NOT granted")
+            ).scalar()
+            watch.rollback()
+            if waiting:
+                return
+            time.sleep(0.05)
+    raise AssertionError("the import never waited on the other writer's row")
+
+
 def test_a_writer_racing_outside_rpdstore_is_a_one_line_error(
     tmp_path: Path, store_url: str, backend: str
 ) -> None:
@@ -244,7 +266,7 @@ def test_a_writer_racing_outside_rpdstore_is_a_one_line_error(
                 text=True,
                 env=env,
             )
-            time.sleep(1.5)  # the import is waiting on the other writer's row or lock
+            _until_the_import_waits(other, backend)
             conn.commit()
         code = worker.wait(timeout=60)
         _out, err = worker.communicate()

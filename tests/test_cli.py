@@ -416,10 +416,11 @@ def test_every_command_has_help_with_an_example() -> None:
     names = {" ".join(p) for p, _ in found}
     assert names == {
         "import", "export", "diff", "robots", "selected", "select", "aliases", "shape",
-        "history", "show", "revert", "sync",
+        "history", "show", "revert", "sync", "devices", "pose",
         "robot", "robot add", "robot remove", "robot rename", "robot copy",
         "param", "param get", "param set", "param unset",
         "settings", "settings show", "settings set", "settings remove", "settings set-key",
+        "settings get",
         "db", "db upgrade", "db current", "db check", "db copy", "legacy", "legacy dump",
         "legacy sample",
     }  # fmt: skip

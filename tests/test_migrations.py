@@ -33,6 +33,9 @@ TABLES = {
     "changeset",
     "change",
     "sync_link",
+    "settings_entry",
+    "logical_device",
+    "device_param",
 }
 
 
@@ -110,7 +113,7 @@ def test_upgrade_empty_file_reaches_head(store_url: str) -> None:
     assert migrate.current_revision(engine) is None
     assert not migrate.is_current(engine)
     migrate.upgrade(engine)
-    assert migrate.current_revision(engine) == migrate.head_revision() == "0002"
+    assert migrate.current_revision(engine) == migrate.head_revision() == "0003"
     assert migrate.is_current(engine)
     assert table_names(engine) == TABLES | {"alembic_version"}
     assert set(metadata.tables) == TABLES
@@ -255,7 +258,7 @@ def test_open_for_write_refuses_old_store(store_url: str) -> None:
 def test_open_for_read_refuses_old_store(store_url: str) -> None:
     path = store_url
     old_store(path)
-    with pytest.raises(StoreVersionError, match="is at 0000, code expects 0002"):
+    with pytest.raises(StoreVersionError, match="is at 0000, code expects 0003"):
         migrate.open_for_read(path)
 
 
@@ -293,7 +296,7 @@ def test_upgrade_from_0001_keeps_robots_without_history(store_url: str) -> None:
     with write_transaction(engine) as conn:
         conn.execute(insert(Robot).values(id=1, name="Sancho", position=0))
     migrate.upgrade(engine)
-    assert migrate.current_revision(engine) == "0002"
+    assert migrate.current_revision(engine) == migrate.head_revision()
     with read_connection(engine) as conn:
         assert conn.execute(select(Robot.name)).scalars().all() == ["Sancho"]
         assert conn.exec_driver_sql("SELECT count(*) FROM changeset").scalar() == 0

@@ -30,6 +30,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Callable, Iterable, Iterator
 
+from rpdstore import devices
 from rpdstore.model import Fleet, GlobalParam, ModuleSettings, OpaqueTable, Robot
 
 from .document import (
@@ -256,7 +257,7 @@ class FleetBuilder:
                 opaque_raw.append(_why_opaque(t, robot_set))
         opaque_raw.sort(key=lambda o: map_order_key(o[0].name))
         warnings = tuple(
-            f"table {t.name!r} kept verbatim as an opaque table: {why}" for t, _o, why in opaque_raw
+            w for w in (_opaque_warning(t, owner, why) for t, owner, why in opaque_raw) if w
         )
         if self.utf8:
             codec_of: dict[str, str] = {}
@@ -327,6 +328,21 @@ class FleetBuilder:
             settings=tuple(ModuleSettings(dec(m), dec(a), dec(c)) for (m, a), c in own.items()),
             encoding=codec,
         )
+
+
+def _opaque_warning(t: LegacyTable, owner: str | None, why: str) -> str | None:
+    """The import warning for a table kept verbatim (None: a table we understand).
+
+    A robot's ``RPD_logical_devices`` table is kept verbatim too, and read as
+    its device list (``rpdstore.devices``): it warns only if it cannot be read.
+    """
+    if owner is not None and t.name == devices.table_name(owner):
+        try:
+            devices.parse_table(OpaqueTable(t.name, t.fields, t.records))
+        except devices.DeviceTableError as e:
+            return f"table {t.name!r}: {e}; its devices are inferred from the HAD_* modules"
+        return None
+    return f"table {t.name!r} kept verbatim as an opaque table: {why}"
 
 
 def _why_opaque(t: LegacyTable, robots: set[str]) -> _Opaque:

@@ -6,7 +6,7 @@ from typing import Annotated
 
 import typer
 
-from rpdstore.cli import compare, db, edit, history, legacy, services, sync, transfer
+from rpdstore.cli import compare, db, devices, edit, history, legacy, services, sync, transfer
 from rpdstore.cli._context import Options
 
 app = typer.Typer(
@@ -51,6 +51,8 @@ for _cmd in (
     services.select,
     services.aliases,
     services.shape,
+    devices.devices,
+    devices.pose,
     history.history,
     history.show,
     history.revert,

@@ -39,6 +39,7 @@ settings_app = typer.Typer(
 
 param_app.command("get")(services.param)
 settings_app.command("show")(services.settings)
+settings_app.command("get")(services.settings_get)
 
 Name = Annotated[str, typer.Argument(help="A robot name.")]
 Module = Annotated[str, typer.Argument(help="A module, e.g. HAD_GPS.")]

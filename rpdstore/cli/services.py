@@ -122,6 +122,41 @@ def settings(
             emit_text(config)
 
 
+def settings_get(
+    ctx: typer.Context,
+    module: Annotated[str, typer.Argument(help="A module, e.g. HAD_GPS.")],
+    alias: Annotated[str, typer.Argument(help="The alias (blank means 0).")],
+    key: Annotated[str, typer.Argument(help="A key of the settings block (any case).")],
+    section: Annotated[
+        str | None,
+        typer.Option("--section", "-s", help="The [section]; needed if several hold the key."),
+    ] = None,
+    robot: RobotOption = None,
+    json: JsonFlag = False,
+) -> None:
+    """Print one key of a settings block, read as MRPT's CConfigFile reads it.
+
+    Example: rpdstore settings get HAD_GPS 0 baud_rate --robot Picasso
+    """
+    with cli_errors(), store_of(ctx) as store:
+        e = store.setting(module, alias, key, section, robot)
+        if json:
+            emit_json(
+                {
+                    "robot": _answering(store, robot),
+                    "module": module,
+                    "alias": normal_alias(alias),
+                    "section": e.section,
+                    "key": e.key,
+                    "value": e.value,
+                    "number": e.number,
+                    "line": e.line,
+                }
+            )
+        else:
+            emit_text(e.value)
+
+
 def aliases(
     ctx: typer.Context,
     module: Annotated[str, typer.Argument(help="A module, e.g. HAD_SONAR.")],

@@ -475,6 +475,11 @@ def migration_transaction(engine: Engine) -> Iterator[Connection]:
         raw = conn.connection.dbapi_connection
         assert raw is not None
         raw.cursor().execute("PRAGMA foreign_keys = OFF")
+        # A batch rebuild drops the table and renames the copy into place; by
+        # default SQLite then checks every view and fails on those naming the
+        # dropped table (the views of 0003).  The legacy rename leaves views
+        # alone: they name the table again once the copy is renamed.
+        raw.cursor().execute("PRAGMA legacy_alter_table = ON")
         try:
             conn.execution_options(**{_WRITE: True})
             with conn.begin():
@@ -486,6 +491,7 @@ def migration_transaction(engine: Engine) -> Iterator[Connection]:
                         f"first in table {broken[0][0]!r}; nothing was changed"
                     )
         finally:
+            raw.cursor().execute("PRAGMA legacy_alter_table = OFF")
             raw.cursor().execute("PRAGMA foreign_keys = ON")
 
 

@@ -38,11 +38,12 @@ from rpdstore.db.load import (
     selection_t,
     set_selection,
     settings_t,
+    write_settings,
 )
 from rpdstore.errors import NotFoundError
 from rpdstore.model import Fleet, GlobalParam, ModuleSettings, OpaqueTable, Robot
 
-from . import schema
+from . import derived, schema
 
 changeset_t = cast(Table, schema.Changeset.__table__)
 change_t = cast(Table, schema.Change.__table__)
@@ -345,6 +346,7 @@ def put_robots(conn: Connection, states: Mapping[str, RobotState | None], rec: R
     for chunk in _chunks(old):
         for t in (param_t, settings_t, opaque_t):
             conn.execute(delete(t).where(t.c.robot_id.in_(chunk)))
+        derived.clear(conn, chunk)
     next_id = _next(conn, robot_t.c.id, start=1)
     next_pos = _next(conn, robot_t.c.position)
     next_opos = _next(conn, opaque_t.c.position)
@@ -381,12 +383,7 @@ def put_robots(conn: Connection, states: Mapping[str, RobotState | None], rec: R
             for i, p in enumerate(s.robot.params)
         ),
     )
-    _bulk_insert(
-        conn,
-        settings_t,
-        ("robot_id", "module", "alias", "config"),
-        ((ids[n], x.module, x.alias, x.config) for n, s in kept.items() for x in s.robot.settings),
-    )
+    write_settings(conn, ((ids[n], s.robot, s.opaque) for n, s in kept.items()))
     rows = []
     for n, s in kept.items():
         for table, pos in s.tables:

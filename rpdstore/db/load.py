@@ -18,7 +18,7 @@ from rpdstore.db.engine import text_codec
 from rpdstore.errors import ConflictError, NotFoundError
 from rpdstore.model import Fleet, GlobalParam, ModuleSettings, OpaqueTable, Robot
 
-from . import schema
+from . import derived, schema
 
 if TYPE_CHECKING:
     from rpdstore.db.history import Recorder
@@ -102,6 +102,29 @@ def _bulk_insert(
             batch = []
     if batch:
         conn.exec_driver_sql(sql, batch)
+
+
+def write_settings(
+    conn: Connection, robots: Iterable[tuple[int, Robot, Sequence[OpaqueTable]]]
+) -> None:
+    """Insert the robots' settings rows and every row derived from them (``derived``).
+
+    The settings ids are assigned here, so the derived entries can name them
+    without a RETURNING per row.
+    """
+    next_sid = _next(conn, settings_t.c.id, start=1)
+    rows: list[tuple[Any, ...]] = []
+    out = derived.Derived()
+    for rid, robot, tables in robots:
+        ids = range(next_sid, next_sid + len(robot.settings))
+        next_sid += len(robot.settings)
+        rows.extend(
+            (sid, rid, s.module, s.alias, s.config)
+            for sid, s in zip(ids, robot.settings, strict=True)
+        )
+        out.add(rid, robot, tables, ids)
+    _bulk_insert(conn, settings_t, ("id", "robot_id", "module", "alias", "config"), rows)
+    out.write(conn, _bulk_insert)
 
 
 def _selected_name(conn: Connection) -> str | None:
@@ -249,12 +272,12 @@ def save_fleet(
     next_id = 1 if top_id is None else int(top_id) + 1
     next_pos = 0 if top_pos is None else int(top_pos) + 1
     next_opos = _next(conn, opaque_t.c.position) if fleet.opaque else 0
+    # A clashing table may travel with a robot this file does not bring: it
+    # changes that robot (recorded as its image, its devices derived again).
+    owners = _table_owners(conn, list(opaque_clash)) if opaque_clash else {}
     if rec is not None:
         rec.robots(conn, clash)  # before the deletes: their images
         rec.new_robots(r.name for r in fleet.robots if r.name not in existing)
-        # A clashing table may travel with a robot this file does not bring: it
-        # changes that robot, so that robot's image is what to record.
-        owners = _table_owners(conn, list(opaque_clash))
         rec.robots(conn, sorted(set(owners.values())))
         rec.tables(conn, [n for n in opaque_clash if n not in owners])
         rec.new_tables(o.name for o in fleet.opaque if o.robot is None)
@@ -293,12 +316,9 @@ def save_fleet(
         ("robot_id", "position", "name", "value"),
         ((ids[r.name], i, p.name, p.value) for r in fleet.robots for i, p in enumerate(r.params)),
     )
-    _bulk_insert(
-        conn,
-        settings_t,
-        ("robot_id", "module", "alias", "config"),
-        ((ids[r.name], s.module, s.alias, s.config) for r in fleet.robots for s in r.settings),
-    )
+    bound = fleet.bound()
+    # A device table that cannot be read was a warning of the mapping already.
+    write_settings(conn, ((ids[r.name], r, bound.get(r.name, ())) for r in fleet.robots))
     opaque_rows = [
         {
             "name": o.name,
@@ -313,6 +333,8 @@ def save_fleet(
     ]
     if opaque_rows:
         conn.execute(insert(opaque_t), opaque_rows)
+    if owners:
+        derived.refresh_devices(conn, sorted(set(owners.values()) - set(ids)), _bulk_insert)
 
     # Only deleting a robot can have cleared the selection (ON DELETE CASCADE).
     current = _selected_name(conn) if replaced_ids else previously_selected

@@ -13,6 +13,7 @@ from sqlalchemy import (
     CheckConstraint,
     DateTime,
     Dialect,
+    Float,
     ForeignKey,
     Index,
     MetaData,
@@ -161,6 +162,70 @@ class ModuleSettings(Base):
     module: Mapped[str] = mapped_column(FileText())
     alias: Mapped[str] = mapped_column(FileText())
     config: Mapped[str] = mapped_column(FileText())
+
+
+class SettingsEntry(Base):
+    """One key of a ``config`` text as MRPT reads it (``rpdstore.ini``).
+
+    Derived: rebuilt whenever the ``config`` changes, never the source of truth
+    (not in history, not exported).  ``value_num`` is the value when it is
+    exactly a number.
+    """
+
+    __tablename__ = "settings_entry"
+    # The reports look keys up across the fleet: "every robot's baud_rate".
+    __table_args__ = (Index(None, "key"),)
+
+    settings_id: Mapped[int] = mapped_column(
+        ForeignKey("module_settings.id", ondelete="CASCADE"), primary_key=True
+    )
+    line: Mapped[int] = mapped_column(primary_key=True, autoincrement=False)
+    section: Mapped[str] = mapped_column(FileText())
+    key: Mapped[str] = mapped_column(FileText())
+    value: Mapped[str] = mapped_column(FileText())
+    value_num: Mapped[float | None] = mapped_column(Float())
+
+
+class LogicalDevice(Base):
+    """A robot's logical device (``rpdstore.devices``): derived like settings_entry.
+
+    From the robot's ``<robot>:RPD_logical_devices`` table, else inferred from
+    its ``HAD_*`` modules (``inferred``).  Angles in degrees (CPose3D order).
+    """
+
+    __tablename__ = "logical_device"
+
+    robot_id: Mapped[int] = mapped_column(
+        ForeignKey("robot.id", ondelete="CASCADE"), primary_key=True
+    )
+    device_id: Mapped[int] = mapped_column(primary_key=True, autoincrement=False)
+    position: Mapped[int]
+    type: Mapped[str] = mapped_column(FileText())
+    base_id: Mapped[int | None]
+    chaining: Mapped[bool]
+    x: Mapped[float] = mapped_column(Float())
+    y: Mapped[float] = mapped_column(Float())
+    z: Mapped[float] = mapped_column(Float())
+    yaw: Mapped[float] = mapped_column(Float())
+    pitch: Mapped[float] = mapped_column(Float())
+    roll: Mapped[float] = mapped_column(Float())
+    joint: Mapped[str | None] = mapped_column(String(SHORT))
+    module: Mapped[str | None] = mapped_column(FileText())
+    alias: Mapped[str | None] = mapped_column(FileText())
+    inferred: Mapped[bool]
+
+
+class DeviceParam(Base):
+    """A free parameter of a logical device (a field of its table beyond the known ones)."""
+
+    __tablename__ = "device_param"
+
+    robot_id: Mapped[int] = mapped_column(
+        ForeignKey("robot.id", ondelete="CASCADE"), primary_key=True
+    )
+    device_id: Mapped[int] = mapped_column(primary_key=True, autoincrement=False)
+    name: Mapped[str] = mapped_column(FileText(), primary_key=True)
+    value: Mapped[str] = mapped_column(FileText())
 
 
 class OpaqueTable(Base):

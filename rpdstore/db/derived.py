@@ -1,0 +1,155 @@
+"""Rows derived from a robot's state: ``settings_entry``, ``logical_device``, ``device_param``.
+
+Every write that sets a robot's settings or tables (an import, an edit, a
+revert, a sync) writes the robot whole (``load.save_fleet``,
+``history.put_robots``) and calls :func:`write` for it in the same
+transaction, so the derived rows can never disagree with the source.  They are
+not history (``rpdstore.db.history`` snapshots the sources only) and never
+exported.  :func:`rebuild` recomputes them from the stored sources, for the
+migration that introduced them and for any later change of how they are read.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable, Sequence
+from typing import Any, cast
+
+from sqlalchemy import Connection, Table, delete, select
+
+from rpdstore import devices, ini
+from rpdstore.model import OpaqueTable, Robot
+
+from . import schema
+
+entry_t = cast(Table, schema.SettingsEntry.__table__)
+device_t = cast(Table, schema.LogicalDevice.__table__)
+param_t = cast(Table, schema.DeviceParam.__table__)
+settings_t = cast(Table, schema.ModuleSettings.__table__)
+
+ENTRY_COLUMNS = ("settings_id", "line", "section", "key", "value", "value_num")
+DEVICE_COLUMNS = (
+    "robot_id",
+    "device_id",
+    "position",
+    "type",
+    "base_id",
+    "chaining",
+    "x",
+    "y",
+    "z",
+    "yaw",
+    "pitch",
+    "roll",
+    "joint",
+    "module",
+    "alias",
+    "inferred",
+)
+PARAM_COLUMNS = ("robot_id", "device_id", "name", "value")
+
+#: One robot to derive rows for: its id, its state, its bound tables, the ids
+#: its settings rows were given (in ``robot.settings`` order).
+Item = tuple[int, Robot, Sequence[OpaqueTable], Sequence[int]]
+Insert = Callable[[Connection, Table, tuple[str, ...], Iterable[tuple[Any, ...]]], None]
+
+
+class Derived:
+    """The derived rows of a batch of robots, and the problems found on the way."""
+
+    def __init__(self) -> None:
+        self.entries: list[tuple[Any, ...]] = []
+        self.devices: list[tuple[Any, ...]] = []
+        self.params: list[tuple[Any, ...]] = []
+        self.problems: list[str] = []
+
+    def add(
+        self, robot_id: int, robot: Robot, tables: Sequence[OpaqueTable], ids: Sequence[int]
+    ) -> None:
+        parsed = [ini.rows(s.config) for s in robot.settings]
+        entries = self.entries
+        for sid, rows in zip(ids, parsed, strict=True):
+            entries.extend((sid, *row) for row in rows)
+        found, problem = devices.robot_devices(robot, tables, parsed)
+        if problem is not None:
+            self.problems.append(problem)
+        self.add_devices(robot_id, found)
+
+    def add_devices(self, robot_id: int, found: Sequence[devices.LogicalDevice]) -> None:
+        for pos, d in enumerate(found):
+            p = d.pose
+            self.devices.append(
+                (
+                    robot_id,
+                    d.id,
+                    pos,
+                    d.type,
+                    d.base,
+                    d.chaining,
+                    p.x,
+                    p.y,
+                    p.z,
+                    p.yaw,
+                    p.pitch,
+                    p.roll,
+                    d.joint,
+                    d.module,
+                    d.alias,
+                    d.inferred,
+                )
+            )
+            self.params.extend((robot_id, d.id, name, value) for name, value in d.params)
+
+    def write(self, conn: Connection, insert: Insert) -> None:
+        insert(conn, entry_t, ENTRY_COLUMNS, self.entries)
+        insert(conn, device_t, DEVICE_COLUMNS, self.devices)
+        insert(conn, param_t, PARAM_COLUMNS, self.params)
+
+
+def clear(conn: Connection, robot_ids: Sequence[int]) -> None:
+    """Delete the derived device rows of these robots (entries go with their settings)."""
+    for table in (param_t, device_t):
+        conn.execute(delete(table).where(table.c.robot_id.in_(robot_ids)))
+
+
+def refresh_devices(conn: Connection, names: Sequence[str], insert: Insert) -> None:
+    """Derive again the devices of robots whose bound tables changed without them."""
+    if not names:
+        return
+    from .load import load_fleet, robot_ids
+
+    fleet = load_fleet(conn, names)
+    ids = robot_ids(conn, names)
+    clear(conn, list(ids.values()))
+    bound = fleet.bound()
+    out = Derived()
+    for robot in fleet.robots:
+        parsed = [ini.rows(s.config) for s in robot.settings]
+        found, _problem = devices.robot_devices(robot, bound.get(robot.name, ()), parsed)
+        out.add_devices(ids[robot.name], found)
+    insert(conn, device_t, DEVICE_COLUMNS, out.devices)
+    insert(conn, param_t, PARAM_COLUMNS, out.params)
+
+
+def rebuild(conn: Connection, insert: Insert) -> list[str]:
+    """Recompute every derived row from the stored settings and tables."""
+    from .load import load_fleet  # load imports this module
+
+    conn.execute(delete(entry_t))
+    conn.execute(delete(param_t))
+    conn.execute(delete(device_t))
+    fleet = load_fleet(conn)
+    ids: dict[str, int] = dict(
+        conn.execute(select(schema.Robot.__table__.c.name, schema.Robot.__table__.c.id)).all()
+    )
+    settings: dict[int, list[int]] = {}
+    for sid, rid in conn.execute(
+        select(settings_t.c.id, settings_t.c.robot_id).order_by(settings_t.c.id)
+    ):
+        settings.setdefault(rid, []).append(sid)
+    bound = fleet.bound()
+    out = Derived()
+    for robot in fleet.robots:
+        rid = ids[robot.name]
+        out.add(rid, robot, bound.get(robot.name, ()), settings.get(rid, []))
+    out.write(conn, insert)
+    return out.problems
