@@ -45,7 +45,7 @@ from typing import Any
 HERE = Path(__file__).resolve().parent
 RATIO_TARGET = 1.5
 RSS_TARGET_MB = 250.0
-ROW_TABLES = ("robot", "global_param", "module_settings")
+ROW_TABLES = ("robot", "global_param", "module_settings", "settings_entry", "logical_device")
 
 
 # -- child side: the measured work -------------------------------------------------
@@ -71,7 +71,48 @@ BASELINE_DDL = (
         alias TEXT NOT NULL,
         config TEXT NOT NULL,
         UNIQUE (robot_id, module, alias))""",
+    """CREATE TABLE settings_entry (
+        settings_id INTEGER NOT NULL REFERENCES module_settings (id) ON DELETE CASCADE,
+        line INTEGER NOT NULL,
+        section TEXT NOT NULL,
+        key TEXT NOT NULL,
+        value TEXT NOT NULL,
+        value_num FLOAT,
+        PRIMARY KEY (settings_id, line))""",
+    "CREATE INDEX ix_settings_entry_key ON settings_entry (key)",
+    """CREATE TABLE logical_device (
+        robot_id INTEGER NOT NULL REFERENCES robot (id) ON DELETE CASCADE,
+        device_id INTEGER NOT NULL,
+        position INTEGER NOT NULL,
+        type TEXT NOT NULL,
+        x FLOAT NOT NULL, y FLOAT NOT NULL, z FLOAT NOT NULL,
+        yaw FLOAT NOT NULL, pitch FLOAT NOT NULL, roll FLOAT NOT NULL,
+        module TEXT, alias TEXT,
+        inferred BOOLEAN NOT NULL,
+        PRIMARY KEY (robot_id, device_id))""",
 )
+
+_POSE = {"pose_x": 0, "pose_y": 1, "pose_z": 2, "pose_yaw": 3, "pose_pitch": 4, "pose_roll": 5}
+
+
+def _naive_entries(config: str) -> list[tuple[int, str, str, str, float | None]]:
+    """The plainest reading of an .ini block: what a raw script would write."""
+    out = []
+    section = ""
+    for n, line in enumerate(config.split("\n"), 1):
+        s = line.strip()
+        if s.startswith("["):
+            section = s[1 : s.find("]")]
+            continue
+        key, eq, value = s.partition("=")
+        if eq and key and s[0] not in ";#":
+            value = value.strip()
+            try:
+                num: float | None = float(value)
+            except ValueError:
+                num = None
+            out.append((n, section, key.strip(), value, num))
+    return out
 
 
 def baseline_import(xml: Path, db: Path) -> dict[str, Any]:
@@ -96,14 +137,30 @@ def baseline_import(xml: Path, db: Path) -> dict[str, Any]:
     robot_ids = {r[0]: i + 1 for i, r in enumerate(by_name["RPD_list"])}
     robot_rows = [(rid, name, rid - 1) for name, rid in robot_ids.items()]
     param_rows: list[tuple[int, int, str, str]] = []
-    settings_rows: list[tuple[int, str, str, str]] = []
+    settings_rows: list[tuple[int, int, str, str, str]] = []
+    entry_rows: list[tuple[Any, ...]] = []
+    device_rows: list[tuple[Any, ...]] = []
+    devices_of: dict[int, int] = {}
     for name, _fields, rows in tables:
         parts = name.split(":")
         if len(parts) == 2 and parts[1] == "global_params":
             rid = robot_ids[parts[0]]
             param_rows += [(rid, i, k, v) for i, (k, v) in enumerate(rows)]
         elif len(parts) == 3:
-            settings_rows.append((robot_ids[parts[0]], parts[1], parts[2], rows[0][0]))
+            rid = robot_ids[parts[0]]
+            sid = len(settings_rows) + 1
+            settings_rows.append((sid, rid, parts[1], parts[2], rows[0][0]))
+            entries = _naive_entries(rows[0][0])
+            entry_rows += [(sid, *e) for e in entries]
+            if parts[1].startswith("HAD_"):
+                pose = [0.0] * 6
+                for _n, _sect, key, _value, num in entries:
+                    if key in _POSE and num is not None:
+                        pose[_POSE[key]] = num
+                n = devices_of[rid] = devices_of.get(rid, 0) + 1
+                device_rows.append(
+                    (rid, n, n - 1, parts[1][4:].lower(), *pose, parts[1], parts[2], True)
+                )
     del tables, by_name
     t_rows = time.perf_counter()
 
@@ -120,8 +177,18 @@ def baseline_import(xml: Path, db: Path) -> dict[str, Any]:
         param_rows,
     )
     conn.executemany(
-        "INSERT INTO module_settings (robot_id, module, alias, config) VALUES (?, ?, ?, ?)",
+        "INSERT INTO module_settings (id, robot_id, module, alias, config) VALUES (?, ?, ?, ?, ?)",
         settings_rows,
+    )
+    conn.executemany(
+        "INSERT INTO settings_entry (settings_id, line, section, key, value, value_num) "
+        "VALUES (?, ?, ?, ?, ?, ?)",
+        entry_rows,
+    )
+    conn.executemany(
+        "INSERT INTO logical_device (robot_id, device_id, position, type, x, y, z, yaw, pitch,"
+        " roll, module, alias, inferred) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+        device_rows,
     )
     conn.execute("COMMIT")
     conn.close()

@@ -16,6 +16,7 @@ from pathlib import Path
 
 from sqlalchemy import Connection, select, update
 
+from rpdstore import ini
 from rpdstore.db import history as h
 from rpdstore.db.links import links, put_link
 from rpdstore.db.load import (
@@ -196,13 +197,6 @@ def set_key(
     return edit
 
 
-def _key_of(line: str) -> str | None:
-    body = line.split("//", 1)[0].split("#", 1)[0].split(";", 1)[0]
-    if "=" not in body:
-        return None
-    return _ascii_lower(body.split("=", 1)[0].strip())
-
-
 _TAIL = re.compile(r"(\s+//.*|\s*)$", re.S)
 
 
@@ -218,11 +212,28 @@ def _replace_value(line: str, value: str) -> str:
     return f"{before}={lead}{value}{tail.group(0)}{ending}"
 
 
+_LINE_END = re.compile(r"(\r\n|\r|\n)")
+
+
 def set_ini_value(text: str, section: str | None, key: str, value: str) -> str:
-    """``text`` with ``key`` set to ``value`` (``section`` as for :func:`set_key`)."""
+    """``text`` with ``key`` set to ``value`` (``section`` as for :func:`set_key`).
+
+    An existing key is changed on the line MRPT reads it from (``rpdstore.ini``:
+    of a repeated key, the last), so the edit is what the module then sees.
+    """
+    hits = ini.lookup(text, key, section)
+    if hits:
+        parts = _LINE_END.split(text)  # line, end, line, end, ..., line
+        i = 2 * (hits[0].line - 1)
+        if parts[i].endswith("\\") and i + 1 < len(parts):
+            raise EditError(
+                f"the value of {key!r} continues on the next line (a trailing backslash); "
+                "edit the whole text with 'settings set'"
+            )
+        parts[i] = _replace_value(parts[i], value)
+        return "".join(parts)
     newline = "\r\n" if "\r\n" in text else "\n"
     lines = text.splitlines(keepends=True)
-    want_key = _ascii_lower(key.strip())
     want_section = None if section is None else _ascii_lower(section.strip())
     current = ""
     end_of_section: int | None = 0 if not want_section else None
@@ -237,9 +248,6 @@ def set_ini_value(text: str, section: str | None, key: str, value: str) -> str:
             continue
         if want_section is not None or current == "":
             end_of_section = i + 1
-        if _key_of(line) == want_key:
-            lines[i] = _replace_value(line, value)
-            return "".join(lines)
     new_line = f"{key} = {value}{newline}"
     if end_of_section is None:  # no such section: add it at the end
         if lines and not lines[-1].endswith(("\n", "\r")):

@@ -14,6 +14,9 @@ What that gives, and what :func:`entries` follows:
   at this level, and a ``//`` line is a comment only because it has no ``=``.
 * ``[name]`` starts a section; spaces around the name are dropped, anything
   after ``]`` is ignored, ``[]`` is the section of keys before any header.
+  After the ``[`` SimpleIni skips line ends as well as blanks (``IsSpace``), so
+  a ``[`` with nothing after it takes its name from the next non-blank line,
+  whatever that line starts with (``;``, ``#`` or ``[`` included).
 * ``key = value``: the key is everything before the first ``=`` with trailing
   whitespace dropped; the value everything after it, trimmed.  A line without
   ``=``, or with nothing before it, is ignored.
@@ -24,8 +27,12 @@ What that gives, and what :func:`entries` follows:
   the last value wins, under the first spelling of the key and section.
 * ``readString`` cuts the value at the first ``//`` if a whitespace character
   precedes it (``"9600 // bps"``; ``"http://x"`` stays whole).
-* SimpleIni reads C strings: nothing after a NUL exists; a leading UTF-8 BOM
-  is skipped.
+* SimpleIni reads C strings: nothing after a NUL exists.  A leading UTF-8 BOM
+  is *not* skipped: MRPT 2's copy of ``CSimpleIniTempl::Load`` has no BOM
+  handling, and 1.x's skips it only in UTF-8 mode, which the default-built
+  ``MRPT_CSimpleIni()`` of ``CConfigFileMemory`` never sets.  The BOM is then
+  the first character of the first line: a ``[header]`` there is no header
+  (no ``=``: ignored) and a key there is named with it.
 
 Where we differ, on purpose:
 
@@ -37,7 +44,8 @@ Where we differ, on purpose:
   machine the module runs on, and the raw text is what a fleet report compares.
 * A ``[`` line without ``]`` makes SimpleIni file the keys after it under a
   section whose name runs on into the next key (a pointer bug): no read can
-  name it, so we leave those keys out until the next valid header.
+  name it (it holds a line end), so we leave those keys out until the next
+  valid header.
 * ``number`` is set only when the whole value is a decimal number; MRPT's
   ``atof`` would also read the prefix of ``"9600 baud"``.
 """
@@ -62,6 +70,7 @@ class Entry(NamedTuple):
 
 _NEWLINE = re.compile(r"\r\n|\r|\n")
 _NUMBER_START = frozenset("0123456789+-.")
+_NUMBER_END = frozenset("0123456789.")
 _ASCII_LOWER = str.maketrans("ABCDEFGHIJKLMNOPQRSTUVWXYZ", "abcdefghijklmnopqrstuvwxyz")
 #: C's isspace(): the characters before a ``//`` that make it a comment.
 _C_SPACE = " \t\n\v\f\r"
@@ -74,8 +83,15 @@ def fold(name: str) -> str:
 
 def number(value: str) -> float | None:
     """``value`` as a float if it is exactly a (finite) decimal number, else None."""
-    # float() alone would also take "inf", "nan", "1_000" and non-ASCII digits.
-    if not value or value[0] not in _NUMBER_START or not value.isascii() or "_" in value:
+    # float() alone would also take "inf", "nan", "1_000", non-ASCII digits, and
+    # trailing whitespace the value keeps ("1\v": only spaces and tabs are trimmed).
+    if (
+        not value
+        or value[0] not in _NUMBER_START
+        or value[-1] not in _NUMBER_END
+        or not value.isascii()
+        or "_" in value
+    ):
         return None
     try:
         n = float(value)
@@ -89,8 +105,6 @@ def _lines(config: str) -> Iterable[tuple[int, str]]:
     nul = config.find("\0")
     if nul >= 0:
         config = config[:nul]
-    if config.startswith("\ufeff"):
-        config = config[1:]
     raw = _NEWLINE.split(config) if "\r" in config else config.split("\n")
     if "\\" not in config:
         return enumerate(raw, 1)
@@ -121,23 +135,31 @@ def rows(config: str) -> list[Row]:
     sections: dict[str, str] = {}  # folded -> first spelling
     section, folded = "", ""
     lost = False  # after a "[" line without "]": keys no read can reach
-    starts, isfinite = _NUMBER_START, math.isfinite
+    pending = False  # after a "[" alone on its line: the name is on the next non-blank one
+    starts, ends, isfinite = _NUMBER_START, _NUMBER_END, math.isfinite
     for n, line in _lines(config):
         s = line.lstrip(" \t")
         if not s:
             continue
         first = s[0]
-        if first == ";" or first == "#":
-            continue
-        if first == "[":
-            end = s.find("]")
+        if pending or first == "[":
+            # SimpleIni skips blanks and line ends after "[" (IsSpace), then reads the
+            # name up to "]" on that line; a line it reads so is never a comment or a key.
+            body = s if pending else s[1:].lstrip(" \t")
+            if not body:
+                pending = True
+                continue
+            pending = False
+            end = body.find("]")
             if end < 0:
                 lost = True
                 continue
             lost = False
-            name = s[1:end].strip(" \t")
+            name = body[:end].rstrip(" \t")
             folded = fold(name)
             section = sections.setdefault(folded, name)
+            continue
+        if first == ";" or first == "#":
             continue
         key, eq, value = s.partition("=")
         if not eq or lost:
@@ -158,7 +180,9 @@ def rows(config: str) -> list[Row]:
             except ValueError:
                 pass
             else:
-                if not (isfinite(num) and value.isascii() and "_" not in value):
+                if not (
+                    isfinite(num) and value[-1] in ends and value.isascii() and "_" not in value
+                ):
                     num = None
         old = found.get(slot)
         found[slot] = (n, section, key if old is None else old[2], value, num)

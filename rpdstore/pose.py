@@ -19,7 +19,16 @@ import math
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 
-__all__ = ["JOINTS", "Pose3D", "chain_pose", "compose", "heading", "joint_motion"]
+__all__ = [
+    "JOINTS",
+    "Pose3D",
+    "chain_pose",
+    "compose",
+    "compose_steps",
+    "heading",
+    "joint_motion",
+    "motion_step",
+]
 
 _RAD = math.pi / 180.0
 
@@ -110,6 +119,16 @@ def chain_pose(links: Iterable[tuple[Pose3D, str | None, float]]) -> Pose3D:
         if joint is not None:
             steps.append(_motion(joint)(value))
     return _compose_all(steps)
+
+
+def compose_steps(steps: Iterable[tuple[float, float, float, float, float, float]]) -> Pose3D:
+    """``s1 ⊕ s2 ⊕ ...`` for poses given as ``(x, y, z, yaw, pitch, roll)`` tuples."""
+    return _compose_all(steps)
+
+
+def motion_step(joint: str, value: float) -> tuple[float, float, float, float, float, float]:
+    """:func:`joint_motion` as a plain tuple, for :func:`compose_steps`."""
+    return _motion(joint)(float(value))
 
 
 def heading(p: Pose3D) -> tuple[float, float, float]:

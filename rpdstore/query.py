@@ -25,7 +25,7 @@ from rpdstore.db.load import robot_listing
 from rpdstore.devices import LogicalDevice
 from rpdstore.errors import NotFoundError, ShapeError, UsageError
 from rpdstore.model import Shape2D
-from rpdstore.pose import Pose3D, chain_pose
+from rpdstore.pose import Pose3D, compose_steps, motion_step
 
 robot_t = cast(Table, schema.Robot.__table__)
 selection_t = cast(Table, schema.Selection.__table__)
@@ -124,17 +124,15 @@ def _device_params(named: bool) -> Select[Any]:
     )
 
 
-def _chain(named: bool) -> Select[Any]:
-    """The device and its bases out to the robot frame, one recursive query."""
-    rid = _robot_key(named)
-    cols = (device_t.c.device_id, device_t.c.base_id, device_t.c.joint, *_DEVICE_COLUMNS[2:8])
-    start = select(*cols).where(
-        device_t.c.robot_id == rid, device_t.c.device_id == bindparam("device")
-    )
-    links = start.cte("links", recursive=True)
-    step = select(*cols).join(links, device_t.c.device_id == links.c.base_id)
-    links = links.union_all(step.where(device_t.c.robot_id == rid))
-    return select(links)
+def _links(named: bool) -> Select[Any]:
+    """What a pose needs of each of the robot's devices: id, base, joint, fixed pose."""
+    return select(
+        device_t.c.device_id, device_t.c.base_id, device_t.c.joint, *_DEVICE_COLUMNS[2:8]
+    ).where(device_t.c.robot_id == _robot_key(named))
+
+
+#: device id -> (base id, joint, fixed pose as a (x, y, z, yaw, pitch, roll) tuple)
+_Links = dict[int, tuple[int | None, str | None, tuple[float, float, float, float, float, float]]]
 
 
 @dataclass(frozen=True, slots=True)
@@ -225,7 +223,12 @@ class Queries:
         self._alias_count = {n: _Prepared(d, _alias_count(n)) for n in (True, False)}
         self._devices = {n: _Prepared(d, _devices(n)) for n in (True, False)}
         self._device_params = {n: _Prepared(d, _device_params(n)) for n in (True, False)}
-        self._chain = {n: _Prepared(d, _chain(n)) for n in (True, False)}
+        self._links = {n: _Prepared(d, _links(n)) for n in (True, False)}
+        # SQLite counts commits by other connections (PRAGMA data_version): while
+        # it stands still, a robot's device links can be reused between calls.
+        self._sqlite = d.name == "sqlite"
+        self._links_cache: dict[str | None, _Links] = {}
+        self._links_version: int | None = None
 
     # -- robots ------------------------------------------------------------------------
 
@@ -402,6 +405,21 @@ class Queries:
         want = ini.fold(kind.strip())
         return [d for d in self.all_logical_devices(robot) if ini.fold(d.type) == want]
 
+    def _device_links(self, robot: str | None) -> _Links:
+        if self._sqlite:
+            version = self.raw.execute("PRAGMA data_version").fetchone()[0]
+            if version != self._links_version:
+                self._links_cache.clear()
+                self._links_version = version
+            cached = self._links_cache.get(robot)
+            if cached is not None:
+                return cached
+        rows = self._links[robot is not None].all(self.raw, **self._rkw(robot))
+        links: _Links = {r[0]: (r[1], r[2], (r[3], r[4], r[5], r[6], r[7], r[8])) for r in rows}
+        if self._sqlite and links:
+            self._links_cache[robot] = links
+        return links
+
     def logical_device_pose(
         self,
         device: int,
@@ -412,34 +430,36 @@ class Queries:
 
         ``joints`` gives the variable part of joint devices by id (degrees for
         yaw/pitch/roll joints, metres for x/y/z); a joint on the chain that is
-        not given is at 0.  Naming a device that is no joint is an error.
+        not given is at 0.  Naming a device that is no joint of the robot is an
+        error; a joint of the robot that is not on the chain changes nothing.
         """
-        rows = self._chain[robot is not None].all(self.raw, device=device, **self._rkw(robot))
-        joints = dict(joints or {})
-        if not rows or (joints and any(j not in {r[0] for r in rows} for j in joints)):
-            return self._pose_error(device, joints, robot)
-        rows.reverse()  # robot frame outwards
+        links = self._device_links(robot)
+        joints = joints or {}
+        chain: list[int] = []
+        at: int | None = device
+        while at is not None and at in links and len(chain) <= len(links):
+            chain.append(at)
+            at = links[at][0]
+        if not chain or at is not None or any(links.get(j, (0, None))[1] is None for j in joints):
+            self._pose_error(device, joints, robot)
+        chain.reverse()  # robot frame outwards
         used: dict[int, float] = {}
-        links = []
-        for dev, _base, joint, *pose in rows:
+        steps = []
+        for dev in chain:
+            _base, joint, fixed = links[dev]
+            steps.append(fixed)
             if joint is not None:
                 used[dev] = value = float(joints.get(dev, 0.0))
-            else:
-                if dev in joints:
-                    return self._pose_error(device, joints, robot)
-                value = 0.0
-            links.append((Pose3D(*pose), joint, value))
+                steps.append(motion_step(joint, value))
         return DevicePose(
             device=device,
-            pose=chain_pose(links),
+            pose=compose_steps(steps),
             static=not used,
-            chain=tuple(r[0] for r in rows),
+            chain=tuple(chain),
             joints=used,
         )
 
-    def _pose_error(
-        self, device: int, joints: Mapping[int, float], robot: str | None
-    ) -> DevicePose:
+    def _pose_error(self, device: int, joints: Mapping[int, float], robot: str | None) -> None:
         """Raise the one-line error for a pose query that found nothing or misnamed joints."""
         who = self._check_robot(robot)
         found = {d.id: d for d in self.all_logical_devices(who)}
@@ -455,13 +475,7 @@ class Queries:
                     f"robot {who!r}: --joint {j}: {what}; its joints: "
                     + (", ".join(joint_ids) or "none")
                 )
-        # A joint of the robot, but not on this device's chain: its value changes nothing.
-        return self.logical_device_pose(
-            device, {j: v for j, v in joints.items() if j in self._chain_ids(device, who)}, who
-        )
-
-    def _chain_ids(self, device: int, robot: str) -> set[int]:
-        return {r[0] for r in self._chain[True].all(self.raw, device=device, robot=robot)}
+        raise NotFoundError(f"robot {who!r}: device {device}'s chain of bases is broken")
 
     # -- diagnosis helpers (slow path) ----------------------------------------------------
 

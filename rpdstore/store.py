@@ -7,15 +7,17 @@ import os
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from types import TracebackType
+from typing import Any
 
 from sqlalchemy import Connection, Engine
 
-from rpdstore import bulk, diff, edit, ini, pipeline, sync
+from rpdstore import bulk, diff, edit, ini, pipeline, reports, sync
 from rpdstore import history as changes
 from rpdstore.db import engine as db_engine
 from rpdstore.db import history as db_history
 from rpdstore.db import migrate
 from rpdstore.db.load import load_fleet, robot_id
+from rpdstore.db.readonly import ResultTable, run_readonly
 from rpdstore.devices import LogicalDevice
 from rpdstore.errors import EditError
 from rpdstore.model import Fleet, Shape2D
@@ -125,6 +127,18 @@ class Store:
     ) -> ini.Entry:
         """One key of a module's settings, as MRPT's CConfigFile reads it."""
         return self.queries.setting(module, alias, key, section, robot)
+
+    # -- reporting ---------------------------------------------------------------------
+
+    def sql(self, text: str, params: Mapping[str, Any] | None = None) -> ResultTable:
+        """Run one query on a read-only connection: any write is refused, nothing changes."""
+        self.engine()  # a missing store or one behind the code's revision: one clear error
+        return run_readonly(self.url, text, params)
+
+    def report(self, name: str, params: Mapping[str, str] | None = None) -> reports.Ran:
+        """Run a built-in report (``rpdstore.reports``), read-only."""
+        self.engine()
+        return reports.run(self.url, name, params)
 
     # -- logical devices ---------------------------------------------------------------
 

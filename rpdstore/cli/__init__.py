@@ -6,7 +6,18 @@ from typing import Annotated
 
 import typer
 
-from rpdstore.cli import compare, db, devices, edit, history, legacy, services, sync, transfer
+from rpdstore.cli import (
+    compare,
+    db,
+    devices,
+    edit,
+    history,
+    legacy,
+    reports,
+    services,
+    sync,
+    transfer,
+)
 from rpdstore.cli._context import Options
 
 app = typer.Typer(
@@ -45,6 +56,9 @@ app.command("sync")(sync.sync)
 app.add_typer(edit.robot_app, name="robot")
 app.add_typer(edit.param_app, name="param")
 app.add_typer(edit.settings_app, name="settings")
+app.add_typer(reports.app, name="report")
+app.command("sql")(reports.sql)
+app.command("plot")(reports.plot)
 for _cmd in (
     services.robots,
     services.selected,

@@ -99,6 +99,11 @@ class Derived:
             )
             self.params.extend((robot_id, d.id, name, value) for name, value in d.params)
 
+    def clear(self) -> None:
+        self.entries.clear()
+        self.devices.clear()
+        self.params.clear()
+
     def write(self, conn: Connection, insert: Insert) -> None:
         insert(conn, entry_t, ENTRY_COLUMNS, self.entries)
         insert(conn, device_t, DEVICE_COLUMNS, self.devices)

@@ -1,0 +1,201 @@
+"""Reports, read-only SQL and pictures on the command line."""
+
+from __future__ import annotations
+
+import csv
+import sys
+from decimal import Decimal
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+
+from rpdstore import plot as pictures
+from rpdstore.cli._context import store_of
+from rpdstore.cli._errors import cli_errors
+from rpdstore.cli._output import emit_json, emit_table
+from rpdstore.db.readonly import ResultTable
+from rpdstore.errors import NotFoundError, ShapeError, UsageError
+
+app = typer.Typer(no_args_is_help=True, help="Built-in SQL reports on the fleet.")
+
+CsvFlag = Annotated[bool, typer.Option("--csv", help="Print CSV (with a header row).")]
+JsonRowsFlag = Annotated[bool, typer.Option("--json", help="Print JSON: a list of objects.")]
+ParamOption = Annotated[
+    list[str] | None,
+    typer.Option("--param", "-p", help="K=V: a value for the report's :K placeholder."),
+]
+
+
+def _params(given: list[str] | None) -> dict[str, str]:
+    out: dict[str, str] = {}
+    for item in given or []:
+        key, eq, value = item.partition("=")
+        if not eq or not key.strip():
+            raise UsageError(f"--param {item!r}: expected NAME=VALUE, e.g. --param key=baud_rate")
+        out[key.strip()] = value
+    return out
+
+
+def _cell(v: Any) -> Any:
+    """A value JSON can hold: PostgreSQL's numerics become int or float."""
+    if v is None or isinstance(v, int | float | str):
+        return v
+    if isinstance(v, Decimal):
+        return int(v) if v == v.to_integral_value() else float(v)
+    return str(v)
+
+
+def _emit(result: ResultTable, *, as_csv: bool, as_json: bool, title: str | None = None) -> None:
+    if as_csv and as_json:
+        raise UsageError("choose one of --csv and --json")
+    if as_json:
+        emit_json([dict(zip(result.columns, map(_cell, r), strict=True)) for r in result.rows])
+    elif as_csv:
+        out = csv.writer(sys.stdout, lineterminator="\n")
+        out.writerow(result.columns)
+        out.writerows(["" if v is None else v for v in r] for r in result.rows)
+    else:
+        rows = [["" if v is None else v for v in r] for r in result.rows]
+        emit_table(list(result.columns), rows, title=title)
+
+
+@app.command("list")
+def list_(
+    ctx: typer.Context,
+    json: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
+) -> None:
+    """List the built-in reports and their parameters.
+
+    Example: rpdstore report list
+    """
+    from rpdstore import reports
+
+    with cli_errors():
+        found = reports.catalog()
+        if json:
+            emit_json(
+                [
+                    {
+                        "name": r.name,
+                        "title": r.title,
+                        "description": r.description,
+                        "params": [
+                            {"name": p.name, "default": p.default, "help": p.help} for p in r.params
+                        ],
+                    }
+                    for r in found
+                ]
+            )
+            return
+        emit_table(
+            ["report", "what", "parameters"],
+            [
+                (
+                    r.name,
+                    r.title,
+                    " ".join(p.name if p.default is None else f"[{p.name}]" for p in r.params),
+                )
+                for r in found
+            ],
+        )
+
+
+@app.command()
+def run(
+    ctx: typer.Context,
+    name: Annotated[str, typer.Argument(help="A report from 'rpdstore report list'.")],
+    param: ParamOption = None,
+    as_csv: CsvFlag = False,
+    as_json: JsonRowsFlag = False,
+    chart: Annotated[
+        Path | None,
+        typer.Option("--chart", help="Also draw the report's chart to this .png or .svg."),
+    ] = None,
+) -> None:
+    """Run a built-in report, read-only; a table by default.
+
+    Example: rpdstore report run settings-key --param module=HAD_GPS --param key=baud_rate
+    """
+    with cli_errors(), store_of(ctx) as store:
+        ran = store.report(name, _params(param))
+        if chart is not None:
+            from rpdstore import reports
+
+            if ran.report.chart is None:
+                raise UsageError(f"report {name!r} has no chart")
+            counts = reports.chart_counts(ran.raw, ran.report.chart)
+            pictures.plot_counts(f"{store.display}: {ran.report.title}", counts, chart)
+        _emit(ran.table, as_csv=as_csv, as_json=as_json, title=ran.report.title)
+
+
+def sql(
+    ctx: typer.Context,
+    query: Annotated[str, typer.Argument(help="One SELECT (or WITH ... SELECT) statement.")],
+    param: ParamOption = None,
+    as_csv: CsvFlag = False,
+    as_json: JsonRowsFlag = False,
+) -> None:
+    """Run your own SQL on a read-only connection: any write is refused, nothing changes.
+
+    The views v_params, v_settings, v_devices and v_device_inventory are the
+    store's SQL face; the tables are readable too.
+
+    Example: rpdstore sql "SELECT robot, value FROM v_settings WHERE key = 'baud_rate'" --csv
+    """
+    with cli_errors(), store_of(ctx) as store:
+        _emit(store.sql(query, _params(param)), as_csv=as_csv, as_json=as_json)
+
+
+def plot(
+    ctx: typer.Context,
+    robot: Annotated[
+        str | None, typer.Argument(help="A robot [default: the selected one].")
+    ] = None,
+    out: Annotated[
+        Path, typer.Option("--output", "-o", help="The picture to write: .png or .svg.")
+    ] = Path("robot.png"),
+    joint: Annotated[
+        list[str] | None,
+        typer.Option("--joint", "-j", help="ID=VALUE: draw with this joint position."),
+    ] = None,
+) -> None:
+    """Draw a top view of ROBOT: its 2D shape and every device at its pose, with labels.
+
+    Example: rpdstore plot Guide -o guide.svg --joint 3=45
+    """
+    from rpdstore.cli.devices import _joint
+
+    with cli_errors(), store_of(ctx) as store:
+        who = robot if robot is not None else store.robot_name()
+        joints = dict(_joint(j) for j in joint or [])
+        found = store.all_logical_devices(who)
+        try:
+            shape = store.shape_2d(who)
+        except (NotFoundError, ShapeError) as e:
+            shape = None
+            typer.echo(f"warning: {e}; drawn without a footprint", err=True)
+        placed = []
+        for d in found:
+            on_chain = {j: v for j, v in joints.items() if j in _chain(store, d.id, who)}
+            where = store.logical_device_pose(d.id, on_chain, who).pose
+            module = "" if d.module is None else f" ({d.module}:{d.alias})"
+            placed.append(
+                pictures.PlacedDevice(
+                    label=f"{d.id} {d.type}{module}",
+                    type=d.type,
+                    x=where.x,
+                    y=where.y,
+                    yaw=where.yaw,
+                    inferred=d.inferred,
+                )
+            )
+        unknown = [j for j in joints if j not in {d.id for d in found if d.joint}]
+        if unknown:
+            raise UsageError(f"robot {who!r}: --joint {unknown[0]}: no joint device of that id")
+        pictures.plot_robot(who, shape, placed, out)
+        typer.echo(f"{out}: {who}, {len(placed)} device{'s' if len(placed) != 1 else ''}")
+
+
+def _chain(store: Any, device: int, robot: str) -> set[int]:
+    return set(store.logical_device_pose(device, None, robot).chain)
