@@ -148,7 +148,8 @@ class DevicePose:
     def to_json(self) -> dict[str, Any]:
         return {
             "device": self.device,
-            "pose": self.pose.to_json(),
+            # Rounded to a nanometre / nano-degree: 30.0, not 29.999999999999996.
+            "pose": {k: round(v, 9) + 0.0 for k, v in self.pose.to_json().items()},
             "static": self.static,
             "chain": list(self.chain),
             "joints": {str(k): v for k, v in self.joints.items()},

@@ -12,6 +12,7 @@ import pytest
 from typer.testing import CliRunner
 
 from rpdstore.cli import app
+from rpdstore.data import devices_sample_path
 
 README = Path(__file__).parent.parent / "README.md"
 SAMPLE = Path(__file__).parent / "fixtures" / "legacy" / "seed_example.db"
@@ -71,6 +72,20 @@ def test_readme_history_session(
     assert (tmp_path / "deploy" / "Picasso-2.db").is_file()
 
 
+def test_readme_inventory_session(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, store_url: str
+) -> None:
+    """The device inventory and reports session, as shown, on each backend."""
+    shutil.copy(devices_sample_path(), tmp_path / "devices.db")
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.delenv("RPDSTORE_DB", raising=False)
+    steps = _session(2)
+    assert any(c.startswith("rpdstore report run drift") for c, _ in steps)
+    _run_session(steps, monkeypatch, store_url)
+    for picture in ("inventory.png", "guide.svg"):
+        assert (tmp_path / picture).stat().st_size > 1000, picture
+
+
 def test_readme_session(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, store_url: str) -> None:
     """The session as shown, its store ``fleet.sqlite`` replaced by each backend's store."""
     shutil.copy(SAMPLE, tmp_path / "roboticPlatformDescriptors.db")
@@ -96,7 +111,7 @@ def test_readme_postgresql_section(
     monkeypatch.chdir(tmp_path)
     monkeypatch.delenv("RPDSTORE_DB", raising=False)
     runner = CliRunner()
-    steps = _session(2)
+    steps = _session(3)
     assert any("db copy" in command and PG_STORE in command for command, _ in steps)
     for command, expected in steps:
         if command.startswith("export "):
@@ -118,15 +133,17 @@ def test_readme_main_command_runs(tmp_path: Path, monkeypatch: pytest.MonkeyPatc
     """
     monkeypatch.chdir(tmp_path)
     runner = CliRunner()
-    sample = runner.invoke(app, ["legacy", "sample"])
-    assert sample.exit_code == 0
-    path = sample.stdout.strip()
-    assert Path(path).is_file()
+    paths = []
+    for flags in ([], ["--devices"]):
+        sample = runner.invoke(app, ["legacy", "sample", *flags])
+        assert sample.exit_code == 0
+        paths.append(sample.stdout.strip())
+        assert Path(paths[-1]).is_file()
     for argv in (
-        ["--db", "demo.sqlite", "import", path],
-        ["--db", "demo.sqlite", "robots"],
-        ["--db", "demo.sqlite", "settings", "HAD_GPS"],
+        ["--db", "demo.sqlite", "import", *paths],
+        ["--db", "demo.sqlite", "report", "run", "device-inventory"],
     ):
         result = runner.invoke(app, argv)
         assert result.exit_code == 0, (argv, result.output)
-    assert "baud_rate = 9600" in result.stdout
+    for robot in ("Picasso", "Sancho", "Guide", "Porter"):
+        assert robot in result.stdout

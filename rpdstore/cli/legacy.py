@@ -29,11 +29,21 @@ def dump(
 
 
 @app.command()
-def sample() -> None:
-    """Print the path of the bundled sample RPD database (4 robots, Picasso selected).
+def sample(
+    devices: Annotated[
+        bool,
+        typer.Option(
+            "--devices", help="The device sample instead: device tables, poses, joints, models."
+        ),
+    ] = False,
+) -> None:
+    """Print the path of a bundled sample RPD database.
+
+    The default is MRPT's own output, 4 robots with Picasso selected; --devices gives
+    4 robots (Guide, Porter, Scout, Scout2) with RPD_logical_devices tables and models.
 
     Example: rpdstore import "$(rpdstore legacy sample)"
     """
-    from rpdstore.data import sample_path
+    from rpdstore.data import devices_sample_path, sample_path
 
-    typer.echo(str(sample_path()))
+    typer.echo(str(devices_sample_path() if devices else sample_path()))
