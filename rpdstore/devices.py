@@ -13,7 +13,7 @@ Source of truth, in this order:
    Fields (names compare ASCII-case-insensitively, in any order):
 
    ========== ===========================================================
-   id         required; a non-negative integer, unique in the table
+   id         required; an integer from 0 to 2^31 - 1, unique in the table
    type       required; free text, compared case-insensitively
    chaining   1/0, true/false, yes/no (empty: 0): devices may sit on it
    base       id of the device it is mounted on; empty: the robot frame
@@ -79,6 +79,9 @@ MODULE_TYPES: dict[str, str] = {
 #: Inferred devices of these types are chaining points (things get mounted on them).
 CHAINING_TYPES = frozenset({"ptu", "arm", "mobile_base"})
 JOINTS = ("yaw", "pitch", "roll", "x", "y", "z")
+#: The largest device id: ``logical_device.device_id`` is a 32-bit INTEGER, and
+#: PostgreSQL would refuse a larger one, failing the whole import with it.
+MAX_ID = 2**31 - 1
 
 _KNOWN = ("id", "type", "chaining", "base", "x", "y", "z", "yaw", "pitch", "roll")
 _TEXT = ("joint", "module", "alias")
@@ -159,6 +162,8 @@ def parse_table(table: OpaqueTable) -> tuple[LogicalDevice, ...]:
         if not raw_id.isascii() or not raw_id.isdigit():
             raise DeviceTableError(f"record {n}: id {raw_id!r} is not a non-negative integer")
         dev_id = int(raw_id)
+        if dev_id > MAX_ID:
+            raise DeviceTableError(f"record {n}: id {dev_id} is above {MAX_ID}")
         if dev_id in seen:
             raise DeviceTableError(f"record {n}: id {dev_id} repeated")
         seen.add(dev_id)

@@ -117,8 +117,11 @@ def _lines(config: str) -> Iterable[tuple[int, str]]:
             start, pending = i + 1, line
         else:
             pending += line
-        # A backslash joins only when a line end follows it (not at the end of text).
-        if pending.endswith("\\") and i < last:
+        # A backslash joins only when a line end follows it (not at the end of text),
+        # so it must end this physical line, not what was joined so far: of two
+        # backslashes before a line end only the second joins the next line, and the
+        # first stays, even when that next line is empty (MRPT reads the text once).
+        if line.endswith("\\") and i < last:
             pending = pending[:-1]
             continue
         out.append((start, pending))

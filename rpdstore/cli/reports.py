@@ -46,9 +46,14 @@ def _cell(v: Any) -> Any:
     return str(v)
 
 
-def _emit(result: ResultTable, *, as_csv: bool, as_json: bool, title: str | None = None) -> None:
+def _one_format(as_csv: bool, as_json: bool) -> None:
+    # Checked before anything runs or is drawn: a usage error must leave no chart behind.
     if as_csv and as_json:
         raise UsageError("choose one of --csv and --json")
+
+
+def _emit(result: ResultTable, *, as_csv: bool, as_json: bool, title: str | None = None) -> None:
+    _one_format(as_csv, as_json)
     if as_json:
         emit_json([dict(zip(result.columns, map(_cell, r), strict=True)) for r in result.rows])
     elif as_csv:
@@ -118,6 +123,7 @@ def run(
     Example: rpdstore report run settings-key --param module=HAD_GPS --param key=baud_rate
     """
     with cli_errors(), store_of(ctx) as store:
+        _one_format(as_csv, as_json)
         ran = store.report(name, _params(param))
         if chart is not None:
             from rpdstore import reports

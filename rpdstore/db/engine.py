@@ -234,6 +234,41 @@ def _install_sqlite_hooks(engine: Engine, path: Path | None, *, create: bool) ->
 _LOCK_CLASS = 0x72706473
 
 
+def postgresql_error(error: BaseException, shown: str) -> StoreError | None:
+    """The one-line error for a psycopg error we know (None: not one of those).
+
+    Used by the engine's error hook, and by the COPY path, which runs on the
+    driver connection where the hook does not see its errors.
+    """
+    # psycopg errors carry the SQLSTATE; psycopg itself is not imported
+    # here, so SQLite-only installs need not have it.
+    state = getattr(error, "sqlstate", None)
+    if state == "55P03":  # lock_not_available: lock_timeout expired
+        return StoreError(
+            f"store {shown} is busy: another process is writing it; retry or pass --wait SECONDS"
+        )
+    if state in ("40001", "40P01"):  # serialization_failure, deadlock_detected
+        return StoreError(
+            f"store {shown} was changed by another process during this write; "
+            "nothing was written: retry"
+        )
+    if state == "23505":  # unique_violation
+        # Our writers serialise on the advisory lock, so this is a writer
+        # that does not take it (an older rpdstore, a hand-made INSERT)
+        # racing ours: the transaction rolled back whole.
+        constraint = getattr(getattr(error, "diag", None), "constraint_name", None)
+        return StoreError(
+            f"store {shown}: another process wrote the same rows at the same time "
+            f"(unique constraint {constraint or '?'}); nothing was written: retry"
+        )
+    if state == "3F000":  # invalid_schema_name: nothing on the search_path exists
+        return StoreError(
+            f"store {shown}: no schema of its search_path exists; create it first "
+            "(CREATE SCHEMA ...)"
+        )
+    return None
+
+
 def _install_postgresql_hooks(engine: Engine, wait: float) -> None:
     timeout_ms = max(1, round(wait * 1000))
 
@@ -261,33 +296,9 @@ def _install_postgresql_hooks(engine: Engine, wait: float) -> None:
     @event.listens_for(engine, "handle_error")
     def _translate(context: ExceptionContext) -> None:
         error = context.original_exception
-        # psycopg errors carry the SQLSTATE; psycopg itself is not imported
-        # here, so SQLite-only installs need not have it.
-        state = getattr(error, "sqlstate", None)
-        if state == "55P03":  # lock_not_available: lock_timeout expired
-            raise StoreError(
-                f"store {shown} is busy: another process is writing it; "
-                "retry or pass --wait SECONDS"
-            ) from error
-        if state in ("40001", "40P01"):  # serialization_failure, deadlock_detected
-            raise StoreError(
-                f"store {shown} was changed by another process during this write; "
-                "nothing was written: retry"
-            ) from error
-        if state == "23505":  # unique_violation
-            # Our writers serialise on the advisory lock, so this is a writer
-            # that does not take it (an older rpdstore, a hand-made INSERT)
-            # racing ours: the transaction rolled back whole.
-            constraint = getattr(getattr(error, "diag", None), "constraint_name", None)
-            raise StoreError(
-                f"store {shown}: another process wrote the same rows at the same time "
-                f"(unique constraint {constraint or '?'}); nothing was written: retry"
-            ) from error
-        if state == "3F000":  # invalid_schema_name: nothing on the search_path exists
-            raise StoreError(
-                f"store {shown}: no schema of its search_path exists; create it first "
-                "(CREATE SCHEMA ...)"
-            ) from error
+        known = postgresql_error(error, shown)
+        if known is not None:
+            raise known from error
         if context.connection is None and isinstance(
             context.sqlalchemy_exception, OperationalError
         ):

@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING, Any, cast
 
 from sqlalchemy import Connection, Dialect, Table, bindparam, delete, func, insert, select
 
-from rpdstore.db.engine import text_codec
+from rpdstore.db.engine import display_name, postgresql_error, text_codec
 from rpdstore.errors import ConflictError, NotFoundError
 from rpdstore.model import Fleet, GlobalParam, ModuleSettings, OpaqueTable, Robot
 
@@ -88,12 +88,15 @@ def _bulk_insert(
     for ints and text; text gets the dialect's text codec here (the NUL escape on
     PostgreSQL), which type processing would otherwise have applied.
     """
-    sql = _insert_sql(conn.dialect, table, columns)
-    positional = conn.dialect.positional
     codec = text_codec(conn.dialect)
     if codec is not None:
         to_db = codec[0]
         rows = (tuple(to_db(v) if isinstance(v, str) else v for v in row) for row in rows)
+    if conn.dialect.name == "postgresql":
+        _copy_rows(conn, table, columns, rows)
+        return
+    sql = _insert_sql(conn.dialect, table, columns)
+    positional = conn.dialect.positional
     batch: list[Any] = []
     for row in rows:
         batch.append(row if positional else dict(zip(columns, row, strict=True)))
@@ -102,6 +105,32 @@ def _bulk_insert(
             batch = []
     if batch:
         conn.exec_driver_sql(sql, batch)
+
+
+def _copy_rows(
+    conn: Connection, table: Table, columns: tuple[str, ...], rows: Iterable[tuple[Any, ...]]
+) -> None:
+    """PostgreSQL: the rows through ``COPY ... FROM STDIN`` (psycopg 3's row writer).
+
+    Per-row INSERTs through psycopg dominated a PostgreSQL import (3.65x SQLite
+    before settings entries tripled the row count); COPY streams the rows in
+    the same transaction.  The names are our own tables' and columns'.
+    """
+    raw = conn.connection.dbapi_connection
+    assert raw is not None
+    names = ", ".join(columns)
+    cur = raw.cursor()
+    try:
+        with cur.copy(f"COPY {table.name} ({names}) FROM STDIN") as copy:
+            for row in rows:
+                copy.write_row(row)
+    except Exception as e:  # psycopg's errors; SQLAlchemy's error hook does not see them
+        known = postgresql_error(e, display_name(conn.engine.url.render_as_string(False)))
+        if known is not None:
+            raise known from e
+        raise
+    finally:
+        cur.close()
 
 
 def write_settings(

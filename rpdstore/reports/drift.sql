@@ -41,7 +41,7 @@ counts AS (
     FROM val GROUP BY model, alias, value
 ),
 majority AS (
-    SELECT model, alias, value, n, total FROM counts WHERE 2 * n > total
+    SELECT model, alias, value, n, total FROM counts WHERE 2 * n >= total
 ),
 groups AS (
     SELECT DISTINCT model, alias, total FROM counts
