@@ -1,4 +1,4 @@
-"""The CLI's error boundary: our errors become one line on stderr and exit 1."""
+"""The CLI's error boundary: our errors become one line on stderr and exit 1 (2: usage)."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ from contextlib import contextmanager
 
 import typer
 
-from rpdstore.errors import RpdstoreError
+from rpdstore.errors import RpdstoreError, UsageError
 
 
 def fail(message: str, code: int = 1) -> typer.Exit:
@@ -24,5 +24,7 @@ def cli_errors() -> Iterator[None]:
     """
     try:
         yield
+    except UsageError as e:  # asked wrongly (exit 2, like a bad option)
+        raise fail(str(e), 2) from None
     except RpdstoreError as e:
         raise fail(str(e)) from None

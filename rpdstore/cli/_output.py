@@ -10,6 +10,7 @@ from typing import Annotated, Any
 import typer
 from rich.console import Console
 from rich.table import Table
+from rich.text import Text
 
 JsonFlag = Annotated[bool, typer.Option("--json", help="Print JSON instead of text.")]
 RobotOption = Annotated[
@@ -48,7 +49,10 @@ def emit_text(text: str) -> None:
 def emit_table(
     columns: Sequence[str], rows: Sequence[Sequence[Any]], title: str | None = None
 ) -> None:
-    table = Table(*columns, title=title)
+    # Text, not markup: data such as "[gps]" would otherwise be read as a style tag.
+    table = Table(title=None if title is None else Text(title))
+    for c in columns:
+        table.add_column(Text(c))
     for row in rows:
-        table.add_row(*(str(v) for v in row))
+        table.add_row(*(Text(str(v)) for v in row))
     Console(soft_wrap=True).print(table)

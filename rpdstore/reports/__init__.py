@@ -110,14 +110,19 @@ def get(name: str) -> Report:
 
 
 def pivoted(result: ResultTable, pivot: tuple[str, str, str]) -> ResultTable:
-    """One row per distinct leading columns, one column per ``pivot[1]`` value (0 if absent)."""
+    """One row per distinct leading columns, one column per ``pivot[1]`` value (0 if absent).
+
+    A row whose ``pivot[1]`` is NULL still makes its row (of zeros), no column.
+    """
     _row, col, val = pivot
     ci, vi = result.columns.index(col), result.columns.index(val)
     keep = [i for i in range(len(result.columns)) if i not in (ci, vi)]
-    kinds = sorted({r[ci] for r in result.rows}, key=str)
+    kinds = sorted({r[ci] for r in result.rows if r[ci] is not None}, key=str)
     table: dict[tuple[Any, ...], dict[Any, Any]] = {}
     for r in result.rows:
-        table.setdefault(tuple(r[i] for i in keep), {})[r[ci]] = r[vi]
+        cells = table.setdefault(tuple(r[i] for i in keep), {})
+        if r[ci] is not None:  # a row with no column value (a robot with no devices)
+            cells[r[ci]] = r[vi]
     columns = tuple(result.columns[i] for i in keep) + tuple(str(k) for k in kinds)
     rows = [key + tuple(cells.get(k, 0) for k in kinds) for key, cells in table.items()]
     return ResultTable(columns, rows)
@@ -128,7 +133,8 @@ def chart_counts(result: ResultTable, chart: tuple[str, str]) -> dict[str, int]:
     li, vi = result.columns.index(chart[0]), result.columns.index(chart[1])
     out: dict[str, int] = {}
     for r in result.rows:
-        out[str(r[li])] = out.get(str(r[li]), 0) + int(r[vi] or 0)
+        if r[li] is not None:
+            out[str(r[li])] = out.get(str(r[li]), 0) + int(r[vi] or 0)
     return out
 
 

@@ -1,9 +1,11 @@
 -- title: Devices per robot, one column per device type
 -- pivot: robot type count
 -- chart: type count
--- Robots whose inventory was inferred from their HAD_* modules (no
--- RPD_logical_devices table) have inferred = 1.
-SELECT i.robot AS robot, i.inferred AS inferred, i.type AS type, i.count AS count
-FROM v_device_inventory i
-JOIN robot r ON r.name = i.robot
+-- Robots whose inventory was inferred from their HAD_* modules (no readable
+-- RPD_logical_devices table) have inferred = 1; a robot with no device at all is a
+-- row of zeros.
+SELECT r.name AS robot, coalesce(i.inferred, 1) AS inferred, i.type AS type,
+       coalesce(i.count, 0) AS count
+FROM robot r
+LEFT JOIN v_device_inventory i ON i.robot = r.name
 ORDER BY r.position, i.type

@@ -1,12 +1,13 @@
 -- title: Drift: robots whose value of a key differs from the majority of their model
 -- param: module   the module, e.g. HAD_GPS
 -- param: key   the key, compared ASCII-case-insensitively as MRPT does
--- param: section =   only this [section] (any case); empty: the key's first section
+-- param: section =   only this [section] (any case); empty: any (the entry on the lowest line)
 -- param: model_param = model   the global parameter that names a robot's model
 -- Robots are compared with the robots of the same model, alias by alias: the
 -- majority value is the one more than half of them hold (a missing key counts as
--- a value).  A robot without the module is not compared; where no value has a
--- majority, every robot of that model and alias is listed as "no majority".
+-- a value).  A robot without the module, or without the model parameter, is not
+-- compared; where no value has a majority, every robot of that model and alias is
+-- listed as "no majority".
 WITH model AS (
     SELECT robot_id, value AS model
     FROM (
@@ -41,7 +42,7 @@ counts AS (
     FROM val GROUP BY model, alias, value
 ),
 majority AS (
-    SELECT model, alias, value, n, total FROM counts WHERE 2 * n >= total
+    SELECT model, alias, value, n, total FROM counts WHERE 2 * n > total
 ),
 groups AS (
     SELECT DISTINCT model, alias, total FROM counts
