@@ -120,7 +120,7 @@ def _device_params(named: bool) -> Select[Any]:
     return (
         select(dparam_t.c.device_id, dparam_t.c.name, dparam_t.c.value)
         .where(dparam_t.c.robot_id == _robot_key(named))
-        .order_by(dparam_t.c.device_id, dparam_t.c.name)
+        .order_by(dparam_t.c.device_id, dparam_t.c.position)
     )
 
 

@@ -45,11 +45,12 @@ DEVICE_COLUMNS = (
     "alias",
     "inferred",
 )
-PARAM_COLUMNS = ("robot_id", "device_id", "name", "value")
+PARAM_COLUMNS = ("robot_id", "device_id", "name", "value", "position")
 
 #: One robot to derive rows for: its id, its state, its bound tables, the ids
 #: its settings rows were given (in ``robot.settings`` order).
 Item = tuple[int, Robot, Sequence[OpaqueTable], Sequence[int]]
+Item3 = tuple[int, Robot, Sequence[OpaqueTable]]
 Insert = Callable[[Connection, Table, tuple[str, ...], Iterable[tuple[Any, ...]]], None]
 
 
@@ -97,7 +98,9 @@ class Derived:
                     d.inferred,
                 )
             )
-            self.params.extend((robot_id, d.id, name, value) for name, value in d.params)
+            self.params.extend(
+                (robot_id, d.id, name, value, i) for i, (name, value) in enumerate(d.params)
+            )
 
     def clear(self) -> None:
         self.entries.clear()
@@ -116,23 +119,53 @@ def clear(conn: Connection, robot_ids: Sequence[int]) -> None:
         conn.execute(delete(table).where(table.c.robot_id.in_(robot_ids)))
 
 
-def refresh_devices(conn: Connection, names: Sequence[str], insert: Insert) -> None:
-    """Derive again the devices of robots whose bound tables changed without them."""
-    if not names:
-        return
+def with_unbound(conn: Connection, items: list[Item3]) -> list[Item3]:
+    """The items, each robot's device table added where it is stored bound to no robot.
+
+    A table ``R:RPD_logical_devices`` that came from a file not listing R is kept
+    unbound; it is still R's device table (an export writes it for R).
+    """
+    from .load import load_opaque  # load imports this module
+
+    wanted = [
+        devices.table_name(r.name)
+        for _rid, r, tables in items
+        if devices.device_table(r.name, tables) is None
+    ]
+    found = {t.name: t for t in load_opaque(conn, wanted)} if wanted else {}
+    if not found:
+        return items
+    out: list[Item3] = []
+    for rid, r, tables in items:
+        extra = found.get(devices.table_name(r.name))
+        out.append((rid, r, (*tables, extra) if extra is not None else tables))
+    return out
+
+
+def refresh_devices(conn: Connection, names: Iterable[str], insert: Insert) -> None:
+    """Derive again the devices of robots whose device table changed without them."""
     from .load import load_fleet, robot_ids
 
-    fleet = load_fleet(conn, names)
-    ids = robot_ids(conn, names)
+    ids = robot_ids(conn, sorted(set(names)))
+    if not ids:
+        return
+    fleet = load_fleet(conn, list(ids))
     clear(conn, list(ids.values()))
     bound = fleet.bound()
+    items = with_unbound(conn, [(ids[r.name], r, bound.get(r.name, ())) for r in fleet.robots])
     out = Derived()
-    for robot in fleet.robots:
+    for rid, robot, tables in items:
         parsed = [ini.rows(s.config) for s in robot.settings]
-        found, _problem = devices.robot_devices(robot, bound.get(robot.name, ()), parsed)
-        out.add_devices(ids[robot.name], found)
+        found, _problem = devices.robot_devices(robot, tables, parsed)
+        out.add_devices(rid, found)
     insert(conn, device_t, DEVICE_COLUMNS, out.devices)
     insert(conn, param_t, PARAM_COLUMNS, out.params)
+
+
+def device_table_robots(table_names: Iterable[str]) -> set[str]:
+    """The robots whose device table is among ``table_names`` (by name)."""
+    suffix = ":" + devices.TABLE
+    return {n[: -len(suffix)] for n in table_names if n.endswith(suffix)}
 
 
 def rebuild(conn: Connection, insert: Insert) -> list[str]:

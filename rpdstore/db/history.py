@@ -425,6 +425,8 @@ def put_tables(conn: Connection, states: Mapping[str, TableState | None], rec: R
         rows.append(_opaque_row(s.table, pos, None))
     if rows:
         conn.execute(insert(opaque_t), rows)
+    # An unbound table may be a stored robot's device table (by its name).
+    derived.refresh_devices(conn, derived.device_table_robots(states), _bulk_insert)
 
 
 def put_selection(conn: Connection, name: str | None, rec: Recorder) -> None:

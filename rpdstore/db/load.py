@@ -151,7 +151,7 @@ def write_settings(
         rows.clear()
         out.clear()
 
-    for rid, robot, tables in robots:
+    for rid, robot, tables in derived.with_unbound(conn, list(robots)):
         ids = range(next_sid, next_sid + len(robot.settings))
         next_sid += len(robot.settings)
         rows.extend(
@@ -372,8 +372,12 @@ def save_fleet(
     ]
     if opaque_rows:
         conn.execute(insert(opaque_t), opaque_rows)
-    if owners:
-        derived.refresh_devices(conn, sorted(set(owners.values()) - set(ids)), _bulk_insert)
+    # Robots this file does not bring whose device table it took or gave (unbound).
+    others = set(owners.values()) | derived.device_table_robots(
+        o.name for o in fleet.opaque if o.robot is None
+    )
+    if others - set(ids):
+        derived.refresh_devices(conn, others - set(ids), _bulk_insert)
 
     # Only deleting a robot can have cleared the selection (ON DELETE CASCADE).
     current = _selected_name(conn) if replaced_ids else previously_selected

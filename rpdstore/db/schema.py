@@ -226,6 +226,7 @@ class DeviceParam(Base):
     device_id: Mapped[int] = mapped_column(primary_key=True, autoincrement=False)
     name: Mapped[str] = mapped_column(FileText(), primary_key=True)
     value: Mapped[str] = mapped_column(FileText())
+    position: Mapped[int]  # the field's place in the table: parameters come back in order
 
 
 class OpaqueTable(Base):
