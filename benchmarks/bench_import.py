@@ -78,8 +78,7 @@ BASELINE_DDL = (
         key TEXT NOT NULL,
         value TEXT NOT NULL,
         value_num FLOAT,
-        PRIMARY KEY (settings_id, line))""",
-    "CREATE INDEX ix_settings_entry_key ON settings_entry (key)",
+        PRIMARY KEY (settings_id, line)) WITHOUT ROWID""",
     """CREATE TABLE logical_device (
         robot_id INTEGER NOT NULL REFERENCES robot (id) ON DELETE CASCADE,
         device_id INTEGER NOT NULL,
@@ -89,7 +88,7 @@ BASELINE_DDL = (
         yaw FLOAT NOT NULL, pitch FLOAT NOT NULL, roll FLOAT NOT NULL,
         module TEXT, alias TEXT,
         inferred BOOLEAN NOT NULL,
-        PRIMARY KEY (robot_id, device_id))""",
+        PRIMARY KEY (robot_id, device_id)) WITHOUT ROWID""",
 )
 
 _POSE = {"pose_x": 0, "pose_y": 1, "pose_z": 2, "pose_yaw": 3, "pose_pitch": 4, "pose_roll": 5}

@@ -248,6 +248,9 @@ def pose_from_entries(rows: Iterable[ini.Row]) -> Pose3D:
     values = [0.0] * 6
     section: str | None = None
     for _line, sect, key, _value, num in rows:
+        # Most keys are not pose keys: a cheap look at the shape first (hot at import).
+        if len(key) < 6 or key[4] != "_":
+            continue
         slot = _POSE_KEYS.get(key.lower())
         if slot is None:
             continue
@@ -293,13 +296,3 @@ def robot_devices(
             problem = f"table {table.name!r}: {e}; inventory inferred from its HAD_* modules"
             return infer(robot, parsed), problem
     return infer(robot, parsed), None
-
-
-def chain(devices: Sequence[LogicalDevice], device_id: int) -> list[LogicalDevice]:
-    """The devices from the robot frame out to ``device_id`` (KeyError if none)."""
-    by_id = {d.id: d for d in devices}
-    out = [by_id[device_id]]
-    while (base := out[-1].base) is not None and len(out) <= len(by_id):
-        out.append(by_id[base])
-    out.reverse()
-    return out

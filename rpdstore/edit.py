@@ -18,8 +18,10 @@ from sqlalchemy import Connection, select, update
 
 from rpdstore import ini
 from rpdstore.db import history as h
+from rpdstore.db.derived import refresh_devices
 from rpdstore.db.links import links, put_link
 from rpdstore.db.load import (
+    _bulk_insert,
     opaque_owners,
     opaque_t,
     robot_listing,
@@ -389,6 +391,8 @@ def rename_robot(conn: Connection, old: str, new: str, rec: h.Recorder) -> None:
             .where(opaque_t.c.robot_id == rid, opaque_t.c.name == t_old.name)
             .values(name=t_new.name)
         )
+    # Under its new name the robot may have a device table stored unbound.
+    refresh_devices(conn, [new], _bulk_insert)
 
 
 def _refuse_table_names(conn: Connection, state: h.RobotState) -> None:

@@ -10,6 +10,7 @@ are diagnosed with ordinary, slower queries only after the fast one found nothin
 
 from __future__ import annotations
 
+import math
 import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -20,7 +21,7 @@ from sqlalchemy.engine import Engine
 
 from rpdstore import ini
 from rpdstore.db import schema
-from rpdstore.db.engine import ascii_lower, text_codec
+from rpdstore.db.engine import ascii_lower, sqlite_path, text_codec
 from rpdstore.db.load import robot_listing
 from rpdstore.devices import LogicalDevice
 from rpdstore.errors import NotFoundError, ShapeError, UsageError
@@ -227,7 +228,9 @@ class Queries:
         self._links = {n: _Prepared(d, _links(n)) for n in (True, False)}
         # SQLite counts commits by other connections (PRAGMA data_version): while
         # it stands still, a robot's device links can be reused between calls.
-        self._sqlite = d.name == "sqlite"
+        # Not for an in-memory database: its one connection is also the writer's,
+        # and a connection's own commits do not move its data_version.
+        self._sqlite = d.name == "sqlite" and sqlite_path(str(engine.url)) is not None
         self._links_cache: dict[str | None, _Links] = {}
         self._links_version: int | None = None
 
@@ -434,8 +437,11 @@ class Queries:
         not given is at 0.  Naming a device that is no joint of the robot is an
         error; a joint of the robot that is not on the chain changes nothing.
         """
-        links = self._device_links(robot)
         joints = joints or {}
+        bad = next((j for j, v in joints.items() if not math.isfinite(v)), None)
+        if bad is not None:
+            raise UsageError(f"--joint {bad}: {joints[bad]} is not a finite number")
+        links = self._device_links(robot)
         chain: list[int] = []
         at: int | None = device
         while at is not None and at in links and len(chain) <= len(links):

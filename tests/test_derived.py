@@ -328,3 +328,26 @@ def test_upgrade_from_0002_derives_the_rows(store_url: str) -> None:
         assert store.all_logical_devices("S") == [
             LogicalDevice(1, "sonar", Pose3D(yaw=9.0), module="HAD_SONAR", alias="0", inferred=True)
         ]
+
+
+def test_a_rename_takes_up_the_device_table_of_the_new_name(store_url: str, tmp_path: Path) -> None:
+    # NEW:RPD_logical_devices came from a file that did not list NEW: once OLD is
+    # renamed NEW it is NEW's device table, on every path (rename, edit, rebuild).
+    with open_store(store_url) as store:
+        new_table = LegacyTable("NEW:RPD_logical_devices", ("id", "type"), (("1", "lidar"),))
+        store.import_file(rpd_file(tmp_path / "a.db", ["Other"], extra=[new_table]))
+        store.import_file(rpd_file(tmp_path / "b.db", ["OLD"], settings={"OLD": LASER_X["X"]}))
+        assert [d.type for d in store.all_logical_devices("OLD")] == ["laser"]
+        store.rename_robot("OLD", "NEW")
+        assert store.all_logical_devices("NEW") == [LogicalDevice(1, "lidar", Pose3D())]
+        store.set_param("foo", "1", robots=["NEW"])
+        assert store.all_logical_devices("NEW") == [LogicalDevice(1, "lidar", Pose3D())]
+
+
+def test_an_in_memory_store_answers_poses_after_its_own_writes(tmp_path: Path) -> None:
+    # One connection reads and writes: its data_version never moves, so no cache.
+    with open_store("sqlite://") as store:
+        for x in ("1", "2"):
+            table = LegacyTable("R:RPD_logical_devices", ("id", "type", "x"), (("1", "laser", x),))
+            store.import_file(rpd_file(tmp_path / f"{x}.db", ["R"], extra=[table]), replace=True)
+            assert store.logical_device_pose(1, robot="R").pose.x == float(x)

@@ -481,3 +481,9 @@ def test_cli_settings_get(db: str) -> None:
 )
 def test_cli_errors_are_one_line(db: str, args: tuple[str, ...], code: int, message: str) -> None:
     assert message in one_error(invoke("--db", db, *args), code)
+
+
+@pytest.mark.parametrize("bad", [float("nan"), float("inf")])
+def test_a_joint_value_must_be_finite(sample: Store, bad: float) -> None:
+    with pytest.raises(UsageError, match="not a finite number"):
+        sample.logical_device_pose(5, {3: bad}, "Guide")

@@ -10,6 +10,7 @@ a store fills them; they are never history.  The views are the SQL face of the
 store for reports and ``rpdstore sql``; both backends run the same SQL.
 """
 
+import json
 from collections.abc import Sequence
 
 import sqlalchemy as sa
@@ -68,8 +69,8 @@ def upgrade() -> None:
             ondelete="CASCADE",
         ),
         sa.PrimaryKeyConstraint("settings_id", "line", name=op.f("pk_settings_entry")),
+        sqlite_with_rowid=False,
     )
-    op.create_index(op.f("ix_settings_entry_key"), "settings_entry", ["key"], unique=False)
     op.create_table(
         "logical_device",
         sa.Column("robot_id", sa.Integer(), nullable=False),
@@ -95,6 +96,7 @@ def upgrade() -> None:
             ondelete="CASCADE",
         ),
         sa.PrimaryKeyConstraint("robot_id", "device_id", name=op.f("pk_logical_device")),
+        sqlite_with_rowid=False,
     )
     op.create_table(
         "device_param",
@@ -110,15 +112,91 @@ def upgrade() -> None:
             ondelete="CASCADE",
         ),
         sa.PrimaryKeyConstraint("robot_id", "device_id", "name", name=op.f("pk_device_param")),
+        sqlite_with_rowid=False,
     )
     for name, sql in VIEWS.items():
         op.execute(f"CREATE VIEW {name} AS {sql}")
-    # Fill the derived rows of the robots already stored.  Imported here, not at
-    # the top: Alembic loads every revision to build its graph.
-    from rpdstore.db.derived import rebuild
-    from rpdstore.db.load import _bulk_insert
+    _fill_derived()
 
-    rebuild(op.get_bind(), _bulk_insert)
+
+def _fill_derived() -> None:
+    """Derive the rows of the robots already stored, with this revision's columns.
+
+    The reading rules (``rpdstore.ini``, ``rpdstore.devices``) are today's code;
+    the tables are spelled out here as they are at 0003, so a later revision
+    that changes them cannot break this one.  Imported here, not at the top:
+    Alembic loads every revision to build its graph.
+    """
+    from rpdstore import devices, ini
+    from rpdstore.db.engine import text_codec
+    from rpdstore.model import ModuleSettings, OpaqueTable, Robot
+
+    bind = op.get_bind()
+    codec = text_codec(bind.dialect)
+
+    def text(v: str) -> str:
+        return v if codec is None else codec[1](v)
+
+    def store(v: object) -> object:
+        return codec[0](v) if codec is not None and isinstance(v, str) else v
+
+    names = {rid: text(name) for rid, name in bind.execute(sa.text("SELECT id, name FROM robot"))}
+    settings: dict[int, list[tuple[int, ModuleSettings]]] = {}
+    for sid, rid, module, alias, config in bind.execute(
+        sa.text("SELECT id, robot_id, module, alias, config FROM module_settings ORDER BY id")
+    ):
+        settings.setdefault(rid, []).append(
+            (sid, ModuleSettings(text(module), text(alias), text(config)))
+        )
+    by_name: dict[str, OpaqueTable] = {}
+    for name, fields, records in bind.execute(
+        sa.text("SELECT name, fields, records FROM opaque_table")
+    ):
+        name = text(name)
+        if name.endswith(":" + devices.TABLE):
+            fields = json.loads(fields) if isinstance(fields, str) else fields
+            records = json.loads(records) if isinstance(records, str) else records
+            by_name[name] = OpaqueTable(name, tuple(fields), tuple(tuple(r) for r in records))
+    entry_t = sa.table(
+        "settings_entry",
+        *(sa.column(c) for c in ("settings_id", "line", "section", "key", "value", "value_num")),
+    )
+    device_cols = (
+        "robot_id", "device_id", "position", "type", "base_id", "chaining",
+        "x", "y", "z", "yaw", "pitch", "roll", "joint", "module", "alias", "inferred",
+    )  # fmt: skip
+    device_t = sa.table("logical_device", *(sa.column(c) for c in device_cols))
+    param_t = sa.table(
+        "device_param",
+        *(sa.column(c) for c in ("robot_id", "device_id", "name", "value", "position")),
+    )
+    entries: list[dict[str, object]] = []
+    found_devices: list[dict[str, object]] = []
+    params: list[dict[str, object]] = []
+    for rid, name in names.items():
+        own = settings.get(rid, [])
+        parsed = [ini.rows(s.config) for _sid, s in own]
+        for (sid, _s), rows in zip(own, parsed, strict=True):
+            for line, section, key, value, num in rows:
+                entries.append(dict(settings_id=sid, line=line, section=section, key=key,
+                                    value=value, value_num=num))  # fmt: skip
+        robot = Robot(name, settings=tuple(s for _sid, s in own))
+        table = by_name.get(devices.table_name(name))
+        found, _problem = devices.robot_devices(robot, () if table is None else (table,), parsed)
+        for pos, d in enumerate(found):
+            p = d.pose
+            found_devices.append(dict(
+                robot_id=rid, device_id=d.id, position=pos, type=d.type, base_id=d.base,
+                chaining=d.chaining, x=p.x, y=p.y, z=p.z, yaw=p.yaw, pitch=p.pitch,
+                roll=p.roll, joint=d.joint, module=d.module, alias=d.alias, inferred=d.inferred,
+            ))  # fmt: skip
+            params += [
+                dict(robot_id=rid, device_id=d.id, name=k, value=v, position=i)
+                for i, (k, v) in enumerate(d.params)
+            ]
+    for table_, rows_ in ((entry_t, entries), (device_t, found_devices), (param_t, params)):
+        if rows_:
+            bind.execute(table_.insert(), [{k: store(v) for k, v in r.items()} for r in rows_])
 
 
 def downgrade() -> None:
@@ -126,5 +204,4 @@ def downgrade() -> None:
         op.execute(f"DROP VIEW {name}")
     op.drop_table("device_param")
     op.drop_table("logical_device")
-    op.drop_index(op.f("ix_settings_entry_key"), table_name="settings_entry")
     op.drop_table("settings_entry")

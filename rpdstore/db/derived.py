@@ -185,9 +185,9 @@ def rebuild(conn: Connection, insert: Insert) -> list[str]:
     ):
         settings.setdefault(rid, []).append(sid)
     bound = fleet.bound()
+    items = with_unbound(conn, [(ids[r.name], r, bound.get(r.name, ())) for r in fleet.robots])
     out = Derived()
-    for robot in fleet.robots:
-        rid = ids[robot.name]
-        out.add(rid, robot, bound.get(robot.name, ()), settings.get(rid, []))
+    for rid, robot, tables in items:
+        out.add(rid, robot, tables, settings.get(rid, []))
     out.write(conn, insert)
     return out.problems

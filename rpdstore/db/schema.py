@@ -173,8 +173,11 @@ class SettingsEntry(Base):
     """
 
     __tablename__ = "settings_entry"
-    # The reports look keys up across the fleet: "every robot's baud_rate".
-    __table_args__ = (Index(None, "key"),)
+    # ~10^6 rows at 20,000 robots, written by every import.  On SQLite the rows
+    # live in their primary key's B-tree (WITHOUT ROWID: one tree, not two), and
+    # there is no index on key: the reports compare keys case-insensitively,
+    # which a plain index cannot serve, and it cost a quarter of the insert time.
+    __table_args__ = ({"sqlite_with_rowid": False},)
 
     settings_id: Mapped[int] = mapped_column(
         ForeignKey("module_settings.id", ondelete="CASCADE"), primary_key=True
@@ -194,6 +197,7 @@ class LogicalDevice(Base):
     """
 
     __tablename__ = "logical_device"
+    __table_args__ = ({"sqlite_with_rowid": False},)
 
     robot_id: Mapped[int] = mapped_column(
         ForeignKey("robot.id", ondelete="CASCADE"), primary_key=True
@@ -219,6 +223,7 @@ class DeviceParam(Base):
     """A free parameter of a logical device (a field of its table beyond the known ones)."""
 
     __tablename__ = "device_param"
+    __table_args__ = ({"sqlite_with_rowid": False},)
 
     robot_id: Mapped[int] = mapped_column(
         ForeignKey("robot.id", ondelete="CASCADE"), primary_key=True
