@@ -6,6 +6,7 @@ plain SQLAlchemy after each kind of write, on every backend of ``conftest.py``.
 
 from __future__ import annotations
 
+import os
 from collections.abc import Iterator
 from importlib.resources import files
 from pathlib import Path
@@ -17,7 +18,7 @@ import sqlalchemy as sa
 from helpers import rpd_file
 
 from rpdstore import devices, ini
-from rpdstore.db import migrate
+from rpdstore.db import derived, migrate
 from rpdstore.db.copy import copy_store
 from rpdstore.db.engine import make_engine, resolve_url, write_transaction
 from rpdstore.db.schema import ModuleSettings, OpaqueTable, Robot
@@ -351,3 +352,51 @@ def test_an_in_memory_store_answers_poses_after_its_own_writes(tmp_path: Path) -
             table = LegacyTable("R:RPD_logical_devices", ("id", "type", "x"), (("1", "laser", x),))
             store.import_file(rpd_file(tmp_path / f"{x}.db", ["R"], extra=[table]), replace=True)
             assert store.logical_device_pose(1, robot="R").pose.x == float(x)
+
+
+def _all_device_rows(url: str) -> list[tuple[Any, ...]]:
+    return sorted(sql(url, "SELECT * FROM logical_device"))
+
+
+@pytest.mark.skipif(not hasattr(os, "fork"), reason="the forked deriver is for Linux")
+def test_a_large_import_derives_in_a_forked_process_the_same_rows(
+    store_url: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # The fork path starts at PARALLEL_FROM settings tables: lowered, fleet_200
+    # (2,000 tables) takes it; the rows must be those of the in-process path.
+    alone = str(tmp_path / "alone.sqlite")
+    with open_store(alone) as store:
+        store.import_file(LEGACY / "fleet_200.db")
+    monkeypatch.setattr(derived, "PARALLEL_FROM", 1)
+    forks: list[int] = []
+    real_fork = os.fork
+
+    def counting_fork() -> int:
+        pid = real_fork()
+        if pid:
+            forks.append(pid)
+        return pid
+
+    monkeypatch.setattr(os, "fork", counting_fork)
+    with open_store(store_url) as store:
+        store.import_file(LEGACY / "fleet_200.db")
+    assert forks, "the forked path ran"
+    assert entries(store_url) == entries(alone) == as_read(store_url)
+    assert _all_device_rows(store_url) == _all_device_rows(alone)
+
+
+@pytest.mark.skipif(not hasattr(os, "fork"), reason="the forked deriver is for Linux")
+def test_a_failing_forked_deriver_fails_the_import_whole(
+    store_url: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setattr(derived, "PARALLEL_FROM", 1)
+
+    def broken(*args: object) -> None:
+        raise MemoryError("as if the child ran out of memory")
+
+    monkeypatch.setattr(derived.Derived, "add", broken)  # the child inherits it
+    with open_store(store_url) as store:
+        store.engine(write=True)
+        with pytest.raises(RuntimeError, match="deriving settings entries failed"):
+            store.import_file(LEGACY / "fleet_200.db")
+        assert store.robots() == []

@@ -11,7 +11,11 @@ migration that introduced them and for any later change of how they are read.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterable, Sequence
+import os
+import pickle
+import sys
+import threading
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from typing import Any, cast
 
 from sqlalchemy import Connection, Table, delete, select
@@ -52,6 +56,69 @@ PARAM_COLUMNS = ("robot_id", "device_id", "name", "value", "position")
 Item = tuple[int, Robot, Sequence[OpaqueTable], Sequence[int]]
 Item3 = tuple[int, Robot, Sequence[OpaqueTable]]
 Insert = Callable[[Connection, Table, tuple[str, ...], Iterable[tuple[Any, ...]]], None]
+
+
+#: Settings tables from which the rows are derived in a forked helper process.
+PARALLEL_FROM = 20_000
+
+
+def batches(items: Sequence[Item], size: int) -> Iterator[Derived]:
+    """The items' derived rows, about ``size`` entries a batch.
+
+    Deriving (reading every config as MRPT does, inferring devices) is pure
+    Python, ~40 % of a large import; on Linux a large batch of robots is derived
+    by a forked child while this process writes what it already has, so both
+    cores work (measured at 20,000 robots: see benchmarks/bench_import.py).
+    The child shares the fleet through fork (nothing to send), touches no
+    database connection, sends pickled batches through a pipe and leaves with
+    ``os._exit``.  Not with other threads running (a forked child gets only
+    this one, and locks held by the others), nor where fork is not the norm.
+    """
+    settings = sum(len(robot.settings) for _rid, robot, _t, _ids in items)
+    if settings < PARALLEL_FROM or sys.platform != "linux" or threading.active_count() > 1:
+        yield from _derive(items, size)
+        return
+    yield from _forked(items, size)
+
+
+def _derive(items: Sequence[Item], size: int) -> Iterator[Derived]:
+    out = Derived()
+    for rid, robot, tables, ids in items:
+        out.add(rid, robot, tables, ids)
+        if len(out.entries) >= size:
+            yield out
+            out = Derived()
+    yield out
+
+
+def _forked(items: Sequence[Item], size: int) -> Iterator[Derived]:
+    read_end, write_end = os.pipe()
+    pid = os.fork()
+    if pid == 0:  # the child: derive, send, leave without any cleanup of the parent's
+        code = 0
+        try:
+            os.close(read_end)
+            with os.fdopen(write_end, "wb") as pipe:
+                for batch in _derive(items, size):
+                    pickle.dump((batch.entries, batch.devices, batch.params), pipe, protocol=5)
+        except BaseException:
+            code = 1
+        os._exit(code)
+    os.close(write_end)
+    try:
+        with os.fdopen(read_end, "rb") as pipe:
+            while True:
+                try:
+                    entries, found, params = pickle.load(pipe)
+                except EOFError:
+                    break
+                out = Derived()
+                out.entries, out.devices, out.params = entries, found, params
+                yield out
+    finally:
+        _pid, status = os.waitpid(pid, 0)
+    if status != 0:
+        raise RuntimeError(f"the process deriving settings entries failed (status {status})")
 
 
 class Derived:

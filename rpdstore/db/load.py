@@ -139,31 +139,28 @@ def write_settings(
     """Insert the robots' settings rows and every row derived from them (``derived``).
 
     The settings ids are assigned here, so the derived entries can name them
-    without a RETURNING per row.
+    without a RETURNING per row.  A large fleet's rows are derived by a forked
+    helper process while this one writes (``derived.batches``).
     """
     next_sid = _next(conn, settings_t.c.id, start=1)
-    rows: list[tuple[Any, ...]] = []
-    out = derived.Derived()
-
-    def flush() -> None:
-        _bulk_insert(conn, settings_t, ("id", "robot_id", "module", "alias", "config"), rows)
-        out.write(conn, _bulk_insert)  # after the settings: the entries refer to them
-        rows.clear()
-        out.clear()
-
+    items: list[derived.Item] = []
     for rid, robot, tables in derived.with_unbound(conn, list(robots)):
-        ids = range(next_sid, next_sid + len(robot.settings))
+        items.append((rid, robot, tables, range(next_sid, next_sid + len(robot.settings))))
         next_sid += len(robot.settings)
-        rows.extend(
+    _bulk_insert(
+        conn,
+        settings_t,
+        ("id", "robot_id", "module", "alias", "config"),
+        (
             (sid, rid, s.module, s.alias, s.config)
+            for rid, robot, _tables, ids in items
             for sid, s in zip(ids, robot.settings, strict=True)
-        )
-        out.add(rid, robot, tables, ids)
-        # In batches: a large fleet has ~10^6 entries, whose tuples would
-        # otherwise all be in memory at once (measured: +340 MB at 20,000 robots).
-        if len(out.entries) >= BATCH:
-            flush()
-    flush()
+        ),
+    )
+    # In batches: a large fleet has ~10^6 entries, whose tuples would otherwise
+    # all be in memory at once (measured: +340 MB at 20,000 robots).
+    for batch in derived.batches(items, BATCH):
+        batch.write(conn, _bulk_insert)
 
 
 def _selected_name(conn: Connection) -> str | None:
