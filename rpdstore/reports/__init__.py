@@ -21,6 +21,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from dataclasses import dataclass
 from importlib.resources import files
+from operator import itemgetter
 from typing import Any
 
 from rpdstore.db.readonly import ResultTable, run_readonly
@@ -118,14 +119,20 @@ def pivoted(result: ResultTable, pivot: tuple[str, str, str]) -> ResultTable:
     ci, vi = result.columns.index(col), result.columns.index(val)
     keep = [i for i in range(len(result.columns)) if i not in (ci, vi)]
     kinds = sorted({r[ci] for r in result.rows if r[ci] is not None}, key=str)
-    table: dict[tuple[Any, ...], dict[Any, Any]] = {}
+    place = {k: i for i, k in enumerate(kinds)}
+    row_key = itemgetter(*keep) if len(keep) > 1 else (lambda r: (r[keep[0]],))
+    table: dict[tuple[Any, ...], list[Any]] = {}
+    blank = [0] * len(kinds)
     for r in result.rows:
-        cells = table.setdefault(tuple(r[i] for i in keep), {})
-        if r[ci] is not None:  # a row with no column value (a robot with no devices)
-            cells[r[ci]] = r[vi]
+        key = row_key(r)
+        cells = table.get(key)
+        if cells is None:
+            cells = table[key] = blank.copy()
+        kind = r[ci]
+        if kind is not None:  # a row with no column value (a robot with no devices)
+            cells[place[kind]] = r[vi]
     columns = tuple(result.columns[i] for i in keep) + tuple(str(k) for k in kinds)
-    rows = [key + tuple(cells.get(k, 0) for k in kinds) for key, cells in table.items()]
-    return ResultTable(columns, rows)
+    return ResultTable(columns, [key + tuple(cells) for key, cells in table.items()])
 
 
 def chart_counts(result: ResultTable, chart: tuple[str, str]) -> dict[str, int]:
