@@ -6,6 +6,7 @@ import contextlib
 import os
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from types import TracebackType
 from typing import Any
 
@@ -19,11 +20,20 @@ from rpdstore.db import migrate
 from rpdstore.db.load import load_fleet, robot_id
 from rpdstore.db.readonly import ResultTable, run_readonly
 from rpdstore.devices import LogicalDevice
-from rpdstore.errors import EditError
+from rpdstore.errors import EditError, NotFoundError, ShapeError, UsageError
 from rpdstore.model import Fleet, Shape2D
 from rpdstore.query import DevicePose, Queries
 
 PathOrUrl = str | os.PathLike[str] | None
+
+
+@dataclass(frozen=True, slots=True)
+class Plotted:
+    """What :meth:`Store.plot` drew."""
+
+    robot: str
+    devices: int
+    problem: str | None  # why the footprint is missing, if it is
 
 
 @dataclass(frozen=True, slots=True)
@@ -139,6 +149,48 @@ class Store:
         """Run a built-in report (``rpdstore.reports``), read-only."""
         self.engine()
         return reports.run(self.url, name, params)
+
+    def plot(
+        self,
+        out: str | os.PathLike[str],
+        robot: str | None = None,
+        joints: Mapping[int, float] | None = None,
+    ) -> Plotted:
+        """Draw a top view of the robot (its shape_2D and every device at its pose) to ``out``.
+
+        ``joints`` as for :meth:`logical_device_pose`; a robot whose shape_2D is
+        missing or malformed is drawn without a footprint (``Plotted.problem``).
+        """
+        from rpdstore import plot as pictures  # matplotlib only when drawing
+
+        who = robot if robot is not None else self.robot_name()
+        joints = dict(joints or {})
+        found = self.all_logical_devices(who)
+        joint_ids = {d.id for d in found if d.joint is not None}
+        unknown = [j for j in joints if j not in joint_ids]
+        if unknown:
+            raise UsageError(f"robot {who!r}: --joint {unknown[0]}: no joint device of that id")
+        problem: str | None = None
+        try:
+            shape: Shape2D | None = self.shape_2d(who)
+        except (NotFoundError, ShapeError) as e:
+            shape, problem = None, str(e)
+        placed = []
+        for d in found:
+            where = self.logical_device_pose(d.id, joints, who).pose
+            module = "" if d.module is None else f" ({d.module}:{d.alias})"
+            placed.append(
+                pictures.PlacedDevice(
+                    label=f"{d.id} {d.type}{module}",
+                    type=d.type,
+                    x=where.x,
+                    y=where.y,
+                    yaw=where.yaw,
+                    inferred=d.inferred,
+                )
+            )
+        pictures.plot_robot(who, shape, placed, Path(out))
+        return Plotted(who, len(placed), problem)
 
     # -- logical devices ---------------------------------------------------------------
 

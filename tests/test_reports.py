@@ -28,7 +28,7 @@ from rpdstore import ini, open_store
 from rpdstore.cli import app
 from rpdstore.db import migrate
 from rpdstore.db.engine import make_engine, resolve_url
-from rpdstore.errors import NotFoundError
+from rpdstore.errors import NotFoundError, UsageError
 from rpdstore.store import Store
 
 SAMPLE = Path(__file__).resolve().parents[1] / "rpdstore" / "data" / "devices.db"
@@ -647,3 +647,14 @@ def test_device_inventory_lists_a_robot_without_devices(sample: str, tmp_path: P
     assert bare_row["inferred"] == 1
     assert all(v == 0 for k, v in bare_row.items() if k not in ("robot", "inferred"))
     assert set(bare_row) == set(rows[0])
+
+
+def test_the_api_draws_what_the_cli_draws(sample_store: Store, tmp_path: Path) -> None:
+    out = tmp_path / "guide.svg"
+    drawn = sample_store.plot(out, "Guide", {3: 90.0})
+    assert (drawn.robot, drawn.devices, drawn.problem) == ("Guide", 7, None)
+    text = out.read_text(encoding="utf-8")
+    for d in sample_store.all_logical_devices("Guide"):
+        assert f"{d.id} {d.type}" in text
+    with pytest.raises(UsageError, match="--joint 2"):
+        sample_store.plot(tmp_path / "x.svg", "Guide", {2: 5.0})

@@ -10,12 +10,11 @@ from typing import Annotated, Any
 
 import typer
 
-from rpdstore import plot as pictures
 from rpdstore.cli._context import store_of
 from rpdstore.cli._errors import cli_errors
 from rpdstore.cli._output import emit_json, emit_table
 from rpdstore.db.readonly import ResultTable
-from rpdstore.errors import NotFoundError, ShapeError, UsageError
+from rpdstore.errors import UsageError
 
 app = typer.Typer(no_args_is_help=True, help="Built-in SQL reports on the fleet.")
 
@@ -128,10 +127,7 @@ def run(
         if chart is not None:
             from rpdstore import reports
 
-            if ran.report.chart is None:
-                raise UsageError(f"report {name!r} has no chart")
-            counts = reports.chart_counts(ran.raw, ran.report.chart)
-            pictures.plot_counts(f"{store.display}: {ran.report.title}", counts, chart)
+            reports.draw_chart(ran, f"{store.display}: {ran.report.title}", chart)
         _emit(ran.table, as_csv=as_csv, as_json=as_json, title=ran.report.title)
 
 
@@ -173,35 +169,9 @@ def plot(
     from rpdstore.cli.devices import _joint
 
     with cli_errors(), store_of(ctx) as store:
-        who = robot if robot is not None else store.robot_name()
         joints = dict(_joint(j) for j in joint or [])
-        found = store.all_logical_devices(who)
-        try:
-            shape = store.shape_2d(who)
-        except (NotFoundError, ShapeError) as e:
-            shape = None
-            typer.echo(f"warning: {e}; drawn without a footprint", err=True)
-        placed = []
-        for d in found:
-            on_chain = {j: v for j, v in joints.items() if j in _chain(store, d.id, who)}
-            where = store.logical_device_pose(d.id, on_chain, who).pose
-            module = "" if d.module is None else f" ({d.module}:{d.alias})"
-            placed.append(
-                pictures.PlacedDevice(
-                    label=f"{d.id} {d.type}{module}",
-                    type=d.type,
-                    x=where.x,
-                    y=where.y,
-                    yaw=where.yaw,
-                    inferred=d.inferred,
-                )
-            )
-        unknown = [j for j in joints if j not in {d.id for d in found if d.joint}]
-        if unknown:
-            raise UsageError(f"robot {who!r}: --joint {unknown[0]}: no joint device of that id")
-        pictures.plot_robot(who, shape, placed, out)
-        typer.echo(f"{out}: {who}, {len(placed)} device{'s' if len(placed) != 1 else ''}")
-
-
-def _chain(store: Any, device: int, robot: str) -> set[int]:
-    return set(store.logical_device_pose(device, None, robot).chain)
+        drawn = store.plot(out, robot, joints)
+        if drawn.problem is not None:
+            typer.echo(f"warning: {drawn.problem}; drawn without a footprint", err=True)
+        n = drawn.devices
+        typer.echo(f"{out}: {drawn.robot}, {n} device{'s' if n != 1 else ''}")

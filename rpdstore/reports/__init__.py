@@ -22,6 +22,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from importlib.resources import files
 from operator import itemgetter
+from pathlib import Path
 from typing import Any
 
 from rpdstore.db.readonly import ResultTable, run_readonly
@@ -158,3 +159,12 @@ def run(url: str, name: str, params: Mapping[str, str] | None = None) -> Ran:
     raw = run_readonly(url, report.sql, report.bind(params or {}))
     table = pivoted(raw, report.pivot) if report.pivot else raw
     return Ran(report, raw, table)
+
+
+def draw_chart(ran: Ran, title: str, out: Path) -> None:
+    """Draw the report's bar chart (its ``-- chart:`` columns) of ``ran`` to ``out``."""
+    from rpdstore import plot  # matplotlib only when drawing
+
+    if ran.report.chart is None:
+        raise UsageError(f"report {ran.report.name!r} has no chart")
+    plot.plot_counts(title, chart_counts(ran.raw, ran.report.chart), out)
