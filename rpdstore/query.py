@@ -403,10 +403,10 @@ class Queries:
         ]
 
     def find_logical_devices_by_type(
-        self, kind: str, robot: str | None = None
+        self, type: str, robot: str | None = None
     ) -> list[LogicalDevice]:
-        """The robot's devices of type ``kind`` (ASCII-case-insensitive)."""
-        want = ini.fold(kind.strip())
+        """The robot's devices of ``type`` (ASCII-case-insensitive)."""
+        want = ini.fold(type.strip())
         return [d for d in self.all_logical_devices(robot) if ini.fold(d.type) == want]
 
     def _device_links(self, robot: str | None) -> _Links:
@@ -426,7 +426,7 @@ class Queries:
 
     def logical_device_pose(
         self,
-        device: int,
+        device_id: int,
         joints: Mapping[int, float] | None = None,
         robot: str | None = None,
     ) -> DevicePose:
@@ -437,6 +437,7 @@ class Queries:
         not given is at 0.  Naming a device that is no joint of the robot is an
         error; a joint of the robot that is not on the chain changes nothing.
         """
+        device = device_id
         joints = joints or {}
         bad = next((j for j, v in joints.items() if not math.isfinite(v)), None)
         if bad is not None:

@@ -198,14 +198,19 @@ class Store:
         return self.queries.all_logical_devices(robot)
 
     def find_logical_devices_by_type(
-        self, kind: str, robot: str | None = None
+        self, type: str, robot: str | None = None
     ) -> list[LogicalDevice]:
-        return self.queries.find_logical_devices_by_type(kind, robot)
+        """The robot's devices of ``type`` (sonar, laser, ...; any case)."""
+        return self.queries.find_logical_devices_by_type(type, robot)
 
     def logical_device_pose(
-        self, device: int, joints: Mapping[int, float] | None = None, robot: str | None = None
+        self,
+        device_id: int,
+        joints: Mapping[int, float] | None = None,
+        robot: str | None = None,
     ) -> DevicePose:
-        return self.queries.logical_device_pose(device, joints, robot)
+        """Device ``device_id``'s pose in the robot frame for the given joint values."""
+        return self.queries.logical_device_pose(device_id, joints, robot)
 
     def select(self, robot: str, *, actor: str | None = None, message: str | None = None) -> Edited:
         """Make ``robot`` the selected one (``selected_RPD``), as one changeset."""

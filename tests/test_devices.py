@@ -487,3 +487,12 @@ def test_cli_errors_are_one_line(db: str, args: tuple[str, ...], code: int, mess
 def test_a_joint_value_must_be_finite(sample: Store, bad: float) -> None:
     with pytest.raises(UsageError, match="not a finite number"):
         sample.logical_device_pose(5, {3: bad}, "Guide")
+
+
+def test_the_services_take_the_issue_s_keywords(sample: Store) -> None:
+    # all_logical_devices(robot=None), find_logical_devices_by_type(type, robot=None),
+    # logical_device_pose(device_id, joints={...}, robot=None), as RPD_Server named them.
+    assert [d.id for d in sample.find_logical_devices_by_type(type="CAMERA", robot="Guide")] == [5]
+    turned = sample.logical_device_pose(device_id=5, joints={3: 90.0}, robot="Guide")
+    assert turned.pose.yaw == pytest.approx(90.0) and not turned.static
+    assert len(sample.all_logical_devices(robot=None)) == 7  # Guide is selected
