@@ -33,6 +33,7 @@ selection_t = cast(Table, schema.Selection.__table__)
 param_t = cast(Table, schema.GlobalParam.__table__)
 settings_t = cast(Table, schema.ModuleSettings.__table__)
 device_t = cast(Table, schema.LogicalDevice.__table__)
+changeset_t = cast(Table, schema.Changeset.__table__)
 dparam_t = cast(Table, schema.DeviceParam.__table__)
 
 #: The meta-parameters RPD_Server computes instead of storing.
@@ -226,6 +227,7 @@ class Queries:
         self._devices = {n: _Prepared(d, _devices(n)) for n in (True, False)}
         self._device_params = {n: _Prepared(d, _device_params(n)) for n in (True, False)}
         self._links = {n: _Prepared(d, _links(n)) for n in (True, False)}
+        self._revision = _Prepared(d, select(func.coalesce(func.max(changeset_t.c.id), 0)))
         # SQLite counts commits by other connections (PRAGMA data_version): while
         # it stands still, a robot's device links can be reused between calls.
         # Not for an in-memory database: its one connection is also the writer's,
@@ -235,6 +237,10 @@ class Queries:
         self._links_version: int | None = None
 
     # -- robots ------------------------------------------------------------------------
+
+    def revision(self) -> int:
+        """The store's revision: its newest changeset (0 before any); every write moves it."""
+        return int(self._revision.first(self.raw) or 0)
 
     def robots(self) -> list[str]:
         cur = self.raw.cursor()

@@ -109,6 +109,10 @@ class Store:
     def robot_name(self) -> str:
         return self.queries.robot_name()
 
+    def revision(self) -> int:
+        """The newest changeset's id (0 before any): what the HTTP ETags are made of."""
+        return self.queries.revision()
+
     def robots(self) -> list[str]:
         return self.queries.robots()
 

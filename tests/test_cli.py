@@ -417,7 +417,7 @@ def test_every_command_has_help_with_an_example() -> None:
     assert names == {
         "import", "export", "diff", "robots", "selected", "select", "aliases", "shape",
         "history", "show", "revert", "sync", "devices", "pose",
-        "report", "report list", "report run", "sql", "plot",
+        "report", "report list", "report run", "sql", "plot", "serve",
         "robot", "robot add", "robot remove", "robot rename", "robot copy",
         "param", "param get", "param set", "param unset",
         "settings", "settings show", "settings set", "settings remove", "settings set-key",

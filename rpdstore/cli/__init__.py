@@ -14,6 +14,7 @@ from rpdstore.cli import (
     history,
     legacy,
     reports,
+    serve,
     services,
     sync,
     transfer,
@@ -59,6 +60,7 @@ app.add_typer(edit.settings_app, name="settings")
 app.add_typer(reports.app, name="report")
 app.command("sql")(reports.sql)
 app.command("plot")(reports.plot)
+app.command("serve")(serve.serve)
 for _cmd in (
     services.robots,
     services.selected,

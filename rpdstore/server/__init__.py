@@ -1,0 +1,252 @@
+"""RPD_Server over HTTP: the run-time services as a read API (``rpdstore serve``).
+
+One route per RPD_Server service, under ``/api/v1``; each takes ``?robot=NAME``
+and answers for the selected robot without it, as RPD_Server did.  Every answer
+carries an ``ETag`` made of the store's revision (its newest changeset), and a
+request whose ``If-None-Match`` names the current one gets ``304 Not
+Modified``.  ``GET /api/v1/changes?since=REV&wait=SECONDS`` returns as soon as
+the store moves past ``REV`` (or after ``wait``): robots refresh their settings
+without polling hard.
+
+Handlers are ``async def`` and run the store's prepared queries inline: each is
+tens of microseconds, less than a thread hop would cost.  The one middleware is
+pure ASGI (:class:`HostCheck`).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import time
+from collections.abc import Awaitable, Callable, Iterable, MutableMapping
+from typing import Any
+
+from fastapi import FastAPI, Query, Request
+from fastapi.responses import JSONResponse, PlainTextResponse, Response
+
+from rpdstore.errors import NotFoundError, RpdstoreError, ShapeError, StoreError, UsageError
+from rpdstore.query import normal_alias
+from rpdstore.store import Store
+
+API = "/api/v1"
+#: The longest a /changes long-poll may wait, seconds.
+MAX_WAIT = 60.0
+#: How often a waiting long-poll looks at the store's revision, seconds.
+POLL = 0.01
+
+Scope = MutableMapping[str, Any]
+Message = MutableMapping[str, Any]
+Receive = Callable[[], Awaitable[Message]]
+Send = Callable[[Message], Awaitable[None]]
+ASGIApp = Callable[[Scope, Receive, Send], Awaitable[None]]
+
+
+class HostCheck:
+    """Refuse requests whose ``Host`` is not a name the server is bound as (DNS rebinding).
+
+    Pure ASGI (no ``BaseHTTPMiddleware``): one header look-up per request.
+    """
+
+    def __init__(self, app: ASGIApp, hosts: Iterable[str]) -> None:
+        self.app = app
+        self.hosts = {h.lower().encode("latin-1") for h in hosts}
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] == "http":
+            host = next((v for k, v in scope["headers"] if k == b"host"), b"")
+            if host.lower() not in self.hosts:
+                body = b'{"error":"unexpected Host header (DNS rebinding is refused)"}'
+                await send(
+                    {
+                        "type": "http.response.start",
+                        "status": 421,
+                        "headers": [
+                            (b"content-type", b"application/json"),
+                            (b"content-length", str(len(body)).encode()),
+                        ],
+                    }
+                )
+                await send({"type": "http.response.body", "body": body})
+                return
+        await self.app(scope, receive, send)
+
+
+def allowed_hosts(host: str, port: int) -> list[str]:
+    """The ``Host`` values a server bound to ``host``:``port`` answers to."""
+    names = {host}
+    if host in ("127.0.0.1", "localhost", "::1"):
+        names |= {"127.0.0.1", "localhost", "[::1]"}
+    out = []
+    for n in names:
+        out.append(f"{n}:{port}")
+        if port == 80:
+            out.append(n)
+    return out
+
+
+def _status(e: RpdstoreError) -> int:
+    if isinstance(e, NotFoundError):
+        return 404
+    if isinstance(e, UsageError | ShapeError):
+        return 422 if isinstance(e, ShapeError) else 400
+    if isinstance(e, StoreError):
+        return 503
+    return 400
+
+
+def _joints(values: list[str]) -> dict[int, float]:
+    out: dict[int, float] = {}
+    for v in values:
+        dev, eq, value = v.partition("=")
+        try:
+            if not eq:
+                raise ValueError
+            out[int(dev)] = float(value)
+        except ValueError:
+            raise UsageError(f"joint {v!r}: expected DEVICE_ID=VALUE, e.g. joint=3=45") from None
+    return out
+
+
+def create_app(store: Store) -> FastAPI:
+    """The HTTP app over ``store`` (an open :class:`~rpdstore.store.Store`)."""
+    app = FastAPI(
+        title="rpdstore",
+        summary="RPD_Server over HTTP: robot descriptors from the fleet store",
+        version="1",
+        openapi_url=f"{API}/openapi.json",
+        docs_url=None,
+        redoc_url=None,
+    )
+
+    def tag() -> str:
+        return f'"r{store.revision()}"'
+
+    def answer(request: Request, make: Callable[[], Any], *, text: bool = False) -> Response:
+        etag = tag()
+        if request.headers.get("if-none-match") == etag:
+            return Response(status_code=304, headers={"ETag": etag})
+        try:
+            body = make()
+        except RpdstoreError as e:
+            return JSONResponse({"error": str(e)}, status_code=_status(e), headers={"ETag": etag})
+        if text:
+            return PlainTextResponse(body, headers={"ETag": etag})
+        return JSONResponse(body, headers={"ETag": etag})
+
+    Robot = Query(default=None, description="The robot; without it, the selected one.")
+
+    @app.get(f"{API}/robot-name", summary="The selected robot (getRobotName)")
+    async def robot_name(request: Request) -> Response:
+        return answer(request, lambda: {"robot": store.robot_name()})
+
+    @app.get(f"{API}/robots", summary="The robots, in RPD_list order")
+    async def robots(request: Request) -> Response:
+        return answer(request, lambda: {"robots": store.robots()})
+
+    @app.get(f"{API}/params/{{name}}", summary="A global parameter or meta-parameter (getParam)")
+    async def param(request: Request, name: str, robot: str | None = Robot) -> Response:
+        return answer(
+            request,
+            lambda: {
+                "robot": robot or store.robot_name(),
+                "name": name,
+                "value": store.get_param(name, robot),
+            },
+        )
+
+    @app.get(
+        f"{API}/settings/{{module}}/{{alias}}",
+        summary="A module's settings block (getSettingsForModule); text/plain gives the .ini",
+    )
+    async def settings(
+        request: Request, module: str, alias: str, robot: str | None = Robot
+    ) -> Response:
+        if "text/plain" in request.headers.get("accept", ""):
+            return answer(
+                request, lambda: store.settings_for_module(module, alias, robot), text=True
+            )
+        return answer(
+            request,
+            lambda: {
+                "robot": robot or store.robot_name(),
+                "module": module,
+                "alias": normal_alias(alias),
+                "config": store.settings_for_module(module, alias, robot),
+            },
+        )
+
+    @app.get(f"{API}/aliases/{{module}}", summary="A module's aliases (<module>:num_alias)")
+    async def aliases(request: Request, module: str, robot: str | None = Robot) -> Response:
+        def make() -> dict[str, Any]:
+            names = store.aliases(module, robot)
+            return {
+                "robot": robot or store.robot_name(),
+                "module": module,
+                "num_alias": len(names),
+                "aliases": names,
+            }
+
+        return answer(request, make)
+
+    @app.get(f"{API}/shape", summary="The robot's 2D footprint (shape_2D)")
+    async def shape(request: Request, robot: str | None = Robot) -> Response:
+        def make() -> dict[str, Any]:
+            s = store.shape_2d(robot)
+            return {"robot": robot or store.robot_name(), "x": list(s.x), "y": list(s.y)}
+
+        return answer(request, make)
+
+    @app.get(f"{API}/devices", summary="The robot's logical devices (all, or of one type)")
+    async def devices(
+        request: Request,
+        robot: str | None = Robot,
+        type: str | None = Query(default=None, description="Only devices of this type."),
+    ) -> Response:
+        def make() -> dict[str, Any]:
+            found = (
+                store.all_logical_devices(robot)
+                if type is None
+                else store.find_logical_devices_by_type(type, robot)
+            )
+            return {"robot": robot or store.robot_name(), "devices": [d.to_json() for d in found]}
+
+        return answer(request, make)
+
+    @app.get(
+        f"{API}/devices/{{device_id}}/pose",
+        summary="A device's pose in the robot frame, for joint values (joint=ID=VALUE)",
+    )
+    async def pose(
+        request: Request,
+        device_id: int,
+        robot: str | None = Robot,
+        joint: list[str] = Query(default=[], description="ID=VALUE, repeatable."),  # noqa: B008
+    ) -> Response:
+        def make() -> dict[str, Any]:
+            found = store.logical_device_pose(device_id, _joints(joint), robot)
+            return {"robot": robot or store.robot_name(), **found.to_json()}
+
+        return answer(request, make)
+
+    @app.get(
+        f"{API}/changes",
+        summary="Wait (at most `wait` seconds) until the store moves past revision `since`",
+    )
+    async def changes(
+        since: int = Query(default=0, ge=0),
+        wait: float = Query(default=0.0, ge=0.0, le=MAX_WAIT),
+    ) -> Response:
+        deadline = time.monotonic() + wait
+        rev = store.revision()
+        while rev <= since and time.monotonic() < deadline:
+            await asyncio.sleep(POLL)
+            rev = store.revision()
+        return JSONResponse(
+            {"revision": rev, "changed": rev > since}, headers={"ETag": f'"r{rev}"'}
+        )
+
+    return app
+
+
+def asgi(store: Store, host: str, port: int) -> ASGIApp:
+    """The app as served: wrapped in the Host check for ``host``:``port``."""
+    return HostCheck(create_app(store), allowed_hosts(host, port))

@@ -1,0 +1,144 @@
+"""RPD_Server over HTTP: every route against the store object, ETags, long-poll, Host check."""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Iterator
+from importlib.resources import files
+from pathlib import Path
+
+import pytest
+from fastapi.testclient import TestClient
+
+from rpdstore.client import RemoteStore
+from rpdstore.errors import NotFoundError, UsageError
+from rpdstore.server import asgi, create_app
+from rpdstore.store import Store, open_store
+
+SAMPLE = Path(str(files("rpdstore.data").joinpath("devices.db")))
+BASE = "http://127.0.0.1:8642"
+
+
+@pytest.fixture
+def store(store_url: str) -> Iterator[Store]:
+    with open_store(store_url) as s:
+        s.import_file(SAMPLE)
+        yield s
+
+
+@pytest.fixture
+def http(store: Store) -> Iterator[TestClient]:
+    with TestClient(asgi(store, "127.0.0.1", 8642), base_url=BASE) as client:
+        yield client
+
+
+def test_each_route_answers_what_the_store_answers(store: Store, http: TestClient) -> None:
+    assert http.get("/api/v1/robot-name").json() == {"robot": store.robot_name()}
+    assert http.get("/api/v1/robots").json() == {"robots": store.robots()}
+    got = http.get("/api/v1/params/HAD_SONAR:num_alias", params={"robot": "Scout"}).json()
+    assert got["value"] == store.get_param("HAD_SONAR:num_alias", "Scout") == "2"
+    got = http.get("/api/v1/settings/HAD_GPS/0", params={"robot": "Porter"}).json()
+    assert got["config"] == store.settings_for_module("HAD_GPS", "0", "Porter")
+    text = http.get("/api/v1/settings/HAD_GPS/0", headers={"Accept": "text/plain"})
+    assert text.headers["content-type"].startswith("text/plain")
+    assert text.text == store.settings_for_module("HAD_GPS")  # the selected robot's
+    got = http.get("/api/v1/aliases/HAD_SONAR", params={"robot": "Guide"}).json()
+    assert got["num_alias"] == store.alias_count("HAD_SONAR", "Guide") == 2
+    shape = store.shape_2d("Porter")
+    assert http.get("/api/v1/shape", params={"robot": "Porter"}).json()["x"] == list(shape.x)
+    devices = http.get("/api/v1/devices", params={"robot": "Guide"}).json()["devices"]
+    assert devices == [d.to_json() for d in store.all_logical_devices("Guide")]
+    sonars = http.get("/api/v1/devices", params={"type": "SONAR"}).json()["devices"]
+    assert [d["id"] for d in sonars] == [6, 7]
+    pose = http.get("/api/v1/devices/5/pose", params={"joint": ["3=90", "4=30"]}).json()
+    local = store.logical_device_pose(5, {3: 90.0, 4: 30.0})
+    assert pose["pose"] == pytest.approx(local.pose.to_json(), abs=1e-9)
+    assert pose["chain"] == [1, 3, 4, 5] and pose["static"] is False
+
+
+def test_errors_are_json_lines_with_their_status(http: TestClient) -> None:
+    r = http.get("/api/v1/params/nope", params={"robot": "Guide"})
+    assert r.status_code == 404 and "no parameter 'nope'" in r.json()["error"]
+    r = http.get("/api/v1/robots", params={})
+    assert r.status_code == 200
+    r = http.get("/api/v1/devices/5/pose", params={"joint": "3:90"})
+    assert r.status_code == 400 and "DEVICE_ID=VALUE" in r.json()["error"]
+    r = http.get("/api/v1/devices/99/pose")
+    assert r.status_code == 404 and "\n" not in r.json()["error"]
+
+
+def test_etag_and_304_follow_the_store_revision(store: Store, http: TestClient) -> None:
+    first = http.get("/api/v1/settings/HAD_GPS/0")
+    etag = first.headers["etag"]
+    assert etag == f'"r{store.revision()}"'
+    again = http.get("/api/v1/settings/HAD_GPS/0", headers={"If-None-Match": etag})
+    assert again.status_code == 304 and again.content == b""
+    store.set_key("HAD_GPS", "0", "baud_rate", "9600", robots=["Guide"])
+    moved = http.get("/api/v1/settings/HAD_GPS/0", headers={"If-None-Match": etag})
+    assert moved.status_code == 200 and moved.headers["etag"] != etag
+    assert "baud_rate = 9600" in moved.json()["config"]
+
+
+def test_changes_long_poll_wakes_up_on_a_commit(store: Store, http: TestClient) -> None:
+    since = store.revision()
+    t0 = time.monotonic()
+    idle = http.get("/api/v1/changes", params={"since": since, "wait": 0.2}).json()
+    assert idle == {"revision": since, "changed": False}
+    assert time.monotonic() - t0 >= 0.2
+    committed: list[float] = []
+
+    def edit() -> None:
+        time.sleep(0.3)
+        with open_store(store.url) as other:
+            other.set_param("max_v", "1.0", robots=["Guide"])
+        committed.append(time.monotonic())
+
+    writer = threading.Thread(target=edit)
+    writer.start()
+    got = http.get("/api/v1/changes", params={"since": since, "wait": 10}).json()
+    woke = time.monotonic()
+    writer.join()
+    assert got == {"revision": since + 1, "changed": True}
+    assert woke - committed[0] < 0.5  # polled every 10 ms, not at the 10 s deadline
+
+
+def test_a_foreign_host_header_is_refused(store: Store) -> None:
+    with TestClient(asgi(store, "127.0.0.1", 8642), base_url="http://evil.example:8642") as c:
+        r = c.get("/api/v1/robots")
+    assert r.status_code == 421 and "DNS rebinding" in r.json()["error"]
+    with TestClient(asgi(store, "127.0.0.1", 8642), base_url="http://localhost:8642") as c:
+        assert c.get("/api/v1/robots").status_code == 200
+
+
+def test_the_openapi_spec_lists_every_route(store: Store) -> None:
+    with TestClient(create_app(store)) as c:
+        spec = c.get("/api/v1/openapi.json").json()
+    assert spec["openapi"].startswith("3.1")
+    for path in ("/robot-name", "/robots", "/params/{name}", "/settings/{module}/{alias}",
+                 "/aliases/{module}", "/shape", "/devices", "/devices/{device_id}/pose",
+                 "/changes"):  # fmt: skip
+        assert f"/api/v1{path}" in spec["paths"], path
+
+
+def test_the_client_answers_like_the_store(store: Store, http: TestClient) -> None:
+    remote = RemoteStore(http=http)
+    assert remote.robot_name() == store.robot_name()
+    assert remote.robots() == store.robots()
+    for robot in store.robots():
+        assert remote.get_param("model", robot) == store.get_param("model", robot)
+        assert remote.shape_2d(robot) == store.shape_2d(robot)
+        assert remote.all_logical_devices(robot) == store.all_logical_devices(robot)
+        assert remote.aliases("HAD_GPS", robot) == store.aliases("HAD_GPS", robot)
+        assert remote.alias_count("HAD_GPS", robot) == store.alias_count("HAD_GPS", robot)
+    assert remote.settings_for_module("HAD_LASER") == store.settings_for_module("HAD_LASER")
+    assert remote.find_logical_devices_by_type("ptu") == store.find_logical_devices_by_type("ptu")
+    far = remote.logical_device_pose(4, {1: 30.0, 2: -20.0, 3: 45.0}, "Porter")
+    near = store.logical_device_pose(4, {1: 30.0, 2: -20.0, 3: 45.0}, "Porter")
+    assert far.pose.to_json() == pytest.approx(near.pose.to_json(), abs=1e-9)
+    assert (far.chain, far.static, far.joints) == (near.chain, near.static, near.joints)
+    assert remote.revision() == store.revision()
+    with pytest.raises(NotFoundError, match="unknown robot 'Nobody'"):
+        remote.get_param("model", "Nobody")
+    with pytest.raises(UsageError, match="no joint"):
+        remote.logical_device_pose(5, {2: 1.0}, "Guide")
