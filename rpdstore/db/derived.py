@@ -2,11 +2,13 @@
 
 Every write that sets a robot's settings or tables (an import, an edit, a
 revert, a sync) writes the robot whole (``load.save_fleet``,
-``history.put_robots``) and calls :func:`write` for it in the same
-transaction, so the derived rows can never disagree with the source.  They are
-not history (``rpdstore.db.history`` snapshots the sources only) and never
-exported.  :func:`rebuild` recomputes them from the stored sources, for the
-migration that introduced them and for any later change of how they are read.
+``history.put_robots``, through ``load.write_settings``) and derives its rows in
+the same transaction; a rename or a change to an unbound device table calls
+:func:`refresh_devices`.  So the derived rows can never disagree with the
+source.  They are not history (``rpdstore.db.history`` snapshots the sources
+only) and never exported.  Migration 0003 filled them for stores that had
+robots already; a later change of how they are read needs a migration that
+derives them again.
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ import threading
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from typing import Any, cast
 
-from sqlalchemy import Connection, Table, delete, select
+from sqlalchemy import Connection, Table, delete
 
 from rpdstore import devices, ini
 from rpdstore.model import OpaqueTable, Robot
@@ -122,13 +124,12 @@ def _forked(items: Sequence[Item], size: int) -> Iterator[Derived]:
 
 
 class Derived:
-    """The derived rows of a batch of robots, and the problems found on the way."""
+    """The derived rows of a batch of robots."""
 
     def __init__(self) -> None:
         self.entries: list[tuple[Any, ...]] = []
         self.devices: list[tuple[Any, ...]] = []
         self.params: list[tuple[Any, ...]] = []
-        self.problems: list[str] = []
 
     def add(
         self, robot_id: int, robot: Robot, tables: Sequence[OpaqueTable], ids: Sequence[int]
@@ -137,9 +138,8 @@ class Derived:
         entries = self.entries
         for sid, rows in zip(ids, parsed, strict=True):
             entries.extend((sid, *row) for row in rows)
-        found, problem = devices.robot_devices(robot, tables, parsed)
-        if problem is not None:
-            self.problems.append(problem)
+        # An unreadable device table was a warning of the import's mapping already.
+        found, _problem = devices.robot_devices(robot, tables, parsed)
         self.add_devices(robot_id, found)
 
     def add_devices(self, robot_id: int, found: Sequence[devices.LogicalDevice]) -> None:
@@ -233,28 +233,3 @@ def device_table_robots(table_names: Iterable[str]) -> set[str]:
     """The robots whose device table is among ``table_names`` (by name)."""
     suffix = ":" + devices.TABLE
     return {n[: -len(suffix)] for n in table_names if n.endswith(suffix)}
-
-
-def rebuild(conn: Connection, insert: Insert) -> list[str]:
-    """Recompute every derived row from the stored settings and tables."""
-    from .load import load_fleet  # load imports this module
-
-    conn.execute(delete(entry_t))
-    conn.execute(delete(param_t))
-    conn.execute(delete(device_t))
-    fleet = load_fleet(conn)
-    ids: dict[str, int] = dict(
-        conn.execute(select(schema.Robot.__table__.c.name, schema.Robot.__table__.c.id)).all()
-    )
-    settings: dict[int, list[int]] = {}
-    for sid, rid in conn.execute(
-        select(settings_t.c.id, settings_t.c.robot_id).order_by(settings_t.c.id)
-    ):
-        settings.setdefault(rid, []).append(sid)
-    bound = fleet.bound()
-    items = with_unbound(conn, [(ids[r.name], r, bound.get(r.name, ())) for r in fleet.robots])
-    out = Derived()
-    for rid, robot, tables in items:
-        out.add(rid, robot, tables, settings.get(rid, []))
-    out.write(conn, insert)
-    return out.problems
