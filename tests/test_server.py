@@ -142,3 +142,15 @@ def test_the_client_answers_like_the_store(store: Store, http: TestClient) -> No
         remote.get_param("model", "Nobody")
     with pytest.raises(UsageError, match="no joint"):
         remote.logical_device_pose(5, {2: 1.0}, "Guide")
+
+
+def test_serve_on_a_missing_store_is_one_line_before_binding(tmp_path: Path) -> None:
+    from typer.testing import CliRunner
+
+    from rpdstore.cli import app
+
+    result = CliRunner().invoke(app, ["--db", str(tmp_path / "none.sqlite"), "serve"])
+    assert result.exit_code == 1, result.output
+    lines = result.stderr.splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: no store at"), lines
+    assert not (tmp_path / "none.sqlite").exists()
