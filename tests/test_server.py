@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import socket
 import threading
 import time
 from collections.abc import Iterator
@@ -154,3 +155,15 @@ def test_serve_on_a_missing_store_is_one_line_before_binding(tmp_path: Path) -> 
     lines = result.stderr.splitlines()
     assert len(lines) == 1 and lines[0].startswith("error: no store at"), lines
     assert not (tmp_path / "none.sqlite").exists()
+
+
+def test_the_client_says_in_one_line_when_no_server_answers() -> None:
+    from rpdstore.errors import StoreError
+
+    with socket.socket() as s:  # a port nobody listens on
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    with RemoteStore(f"http://127.0.0.1:{port}") as remote:
+        with pytest.raises(StoreError, match="cannot reach the rpdstore server") as caught:
+            remote.robots()
+    assert "\n" not in str(caught.value)
