@@ -163,7 +163,9 @@ def test_the_client_says_in_one_line_when_no_server_answers() -> None:
     with socket.socket() as s:  # a port nobody listens on
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
-    with RemoteStore(f"http://127.0.0.1:{port}") as remote:
-        with pytest.raises(StoreError, match="cannot reach the rpdstore server") as caught:
-            remote.robots()
+    with (
+        RemoteStore(f"http://127.0.0.1:{port}") as remote,
+        pytest.raises(StoreError, match="cannot reach the rpdstore server") as caught,
+    ):
+        remote.robots()
     assert "\n" not in str(caught.value)
