@@ -9,14 +9,16 @@ from __future__ import annotations
 
 import dataclasses
 import fnmatch
+import math
 import re
 import sys
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 from sqlalchemy import Connection, select, update
 
-from rpdstore import ini
+from rpdstore import devices, ini
 from rpdstore.db import history as h
 from rpdstore.db.derived import refresh_devices
 from rpdstore.db.links import links, put_link
@@ -31,7 +33,7 @@ from rpdstore.db.load import (
 )
 from rpdstore.errors import ConflictError, EditError, InputError, NotFoundError, RpdstoreError
 from rpdstore.importers.csimpledb.mapping import GLOBAL_PARAMS
-from rpdstore.model import GlobalParam, ModuleSettings, Robot
+from rpdstore.model import GlobalParam, ModuleSettings, OpaqueTable, Robot
 from rpdstore.query import SHAPE_PARAM, parse_shape
 
 Edit = Callable[[h.RobotState], h.RobotState]
@@ -260,6 +262,186 @@ def set_ini_value(text: str, section: str | None, key: str, value: str) -> str:
             lines[end_of_section - 1] += newline
         lines.insert(end_of_section, new_line)
     return "".join(lines)
+
+
+# -- devices ---------------------------------------------------------------------------
+
+#: The fields of a device table rpdstore writes (``rpdstore.devices``).
+DEVICE_FIELDS = (
+    "id",
+    "type",
+    "chaining",
+    "base",
+    "x",
+    "y",
+    "z",
+    "yaw",
+    "pitch",
+    "roll",
+    "joint",
+    "module",
+    "alias",
+)
+
+
+@dataclass(frozen=True, slots=True)
+class NewDevice:
+    """A logical device to add: ``id`` None takes the next free id."""
+
+    type: str
+    x: float = 0.0
+    y: float = 0.0
+    z: float = 0.0
+    yaw: float = 0.0
+    pitch: float = 0.0
+    roll: float = 0.0
+    base: int | None = None
+    chaining: bool = False
+    joint: str | None = None
+    module: str | None = None
+    alias: str | None = None
+    id: int | None = None
+
+
+def _number(x: float) -> str:
+    """A float as a device table holds it: ``1`` not ``1.0``; full precision."""
+    if not math.isfinite(x):
+        raise EditError(f"device pose value {x!r} is not a finite number")
+    return str(int(x)) if x == int(x) and abs(x) < 1e15 else repr(x)
+
+
+def _device_record(fields: Sequence[str], values: dict[str, str]) -> tuple[str, ...]:
+    return tuple(values.get(ini.fold(f.strip(" \t")), "") for f in fields)
+
+
+def _as_values(d: devices.LogicalDevice | NewDevice, dev_id: int) -> dict[str, str]:
+    pose = (
+        d.pose.as_tuple()
+        if isinstance(d, devices.LogicalDevice)
+        else (d.x, d.y, d.z, d.yaw, d.pitch, d.roll)
+    )
+    out = {
+        "id": str(dev_id),
+        "type": d.type,
+        "chaining": "1" if d.chaining else "0",
+        "base": "" if d.base is None else str(d.base),
+        "joint": d.joint or "",
+        "module": d.module or "",
+        "alias": d.alias or "",
+    }
+    out.update(zip(("x", "y", "z", "yaw", "pitch", "roll"), map(_number, pose), strict=True))
+    return out
+
+
+def _device_table(state: h.RobotState) -> tuple[OpaqueTable, int | None] | None:
+    want = devices.table_name(state.robot.name)
+    return next(((t, pos) for t, pos in state.tables if t.name == want), None)
+
+
+def _with_device_table(state: h.RobotState, table: OpaqueTable) -> h.RobotState:
+    try:
+        devices.parse_table(table)
+    except devices.DeviceTableError as e:
+        raise EditError(f"robot {state.robot.name!r}: table {table.name!r}: {e}") from None
+    _encodable(
+        state,
+        f"table {table.name!r}",
+        "".join(table.fields) + "".join(v for r in table.records for v in r),
+    )
+    old = _device_table(state)
+    rest = tuple(item for item in state.tables if old is None or item[0].name != old[0].name)
+    pos = None if old is None else old[1]
+    return dataclasses.replace(state, tables=(*rest, (table, pos)))
+
+
+def add_device(device: NewDevice) -> Edit:
+    """Add a logical device to the robot's ``RPD_logical_devices`` table.
+
+    A robot without one gets it, holding first the devices inferred from its
+    ``HAD_*`` modules (so none of them disappears) and then the new one.
+    """
+    check_text("device type", device.type, empty=False)
+    for what, text in (("module", device.module), ("alias", device.alias)):
+        if text is not None:
+            check_text(f"device {what}", text)
+    if device.joint is not None and ini.fold(device.joint) not in devices.JOINTS:
+        raise EditError(f"device joint {device.joint!r} is not one of {', '.join(devices.JOINTS)}")
+
+    def edit(state: h.RobotState) -> h.RobotState:
+        robot = state.robot
+        found = _device_table(state)
+        if found is None:
+            parsed = [ini.rows(s.config) for s in robot.settings]
+            current = devices.infer(robot, parsed)
+            table = OpaqueTable(
+                devices.table_name(robot.name),
+                DEVICE_FIELDS,
+                tuple(_device_record(DEVICE_FIELDS, _as_values(d, d.id)) for d in current),
+                robot.encoding,
+                robot.name,
+            )
+        else:
+            table = found[0]
+            try:
+                current = devices.parse_table(table)
+            except devices.DeviceTableError as e:
+                raise EditError(
+                    f"robot {robot.name!r}: table {table.name!r} cannot be read ({e}); "
+                    "fix it before adding devices"
+                ) from None
+        taken = {d.id for d in current}
+        dev_id = device.id if device.id is not None else max(taken, default=0) + 1
+        if dev_id in taken:
+            raise EditError(f"robot {robot.name!r} already has a device {dev_id}")
+        fields = table.fields
+        known = {ini.fold(f.strip(" \t")) for f in fields}
+        extra = tuple(f for f in DEVICE_FIELDS if f not in known)
+        fields = (*fields, *extra)
+        records = tuple((*r, *("" for _ in extra)) for r in table.records)
+        record = _device_record(fields, _as_values(device, dev_id))
+        new = dataclasses.replace(table, fields=fields, records=(*records, record))
+        return _with_device_table(state, new)
+
+    return edit
+
+
+def remove_device(dev_id: int) -> Edit:
+    """Remove device ``dev_id`` from the robot's device table (not one others sit on)."""
+
+    def edit(state: h.RobotState) -> h.RobotState:
+        name = state.robot.name
+        found = _device_table(state)
+        if found is None:
+            raise EditError(
+                f"robot {name!r} has no device table: its devices are inferred from its "
+                "HAD_* modules (remove the module's settings instead)"
+            )
+        table = found[0]
+        try:
+            current = devices.parse_table(table)
+        except devices.DeviceTableError as e:
+            raise EditError(f"robot {name!r}: table {table.name!r} cannot be read ({e})") from None
+        ids = [d.id for d in current]
+        if dev_id not in ids:
+            raise NotFoundError(f"robot {name!r} has no device {dev_id}")
+        users = [d.id for d in current if d.base == dev_id]
+        if users:
+            raise EditError(f"robot {name!r}: device {users[0]} is mounted on device {dev_id}")
+        records = tuple(r for r, i in zip(table.records, ids, strict=True) if i != dev_id)
+        return _with_device_table(state, dataclasses.replace(table, records=records))
+
+    return edit
+
+
+def compose(*edits: Edit) -> Edit:
+    """The edits one after the other, as one edit (one changeset)."""
+
+    def edit(state: h.RobotState) -> h.RobotState:
+        for e in edits:
+            state = e(state)
+        return state
+
+    return edit
 
 
 # -- choosing robots --------------------------------------------------------------------

@@ -93,3 +93,21 @@ class EditError(RpdstoreError):
 
 class UsageError(RpdstoreError):
     """A request that cannot be answered as asked (an ambiguous key, a bad joint...)."""
+
+
+class StaleError(ConflictError):
+    """A write based on an older revision than the store's: somebody else saved first.
+
+    ``robot`` names the robot whose revision moved (None: the store's own);
+    ``expected`` is the revision the writer had seen, ``current`` the one now.
+    """
+
+    def __init__(self, robot: str | None, expected: int, current: int) -> None:
+        self.robot = robot
+        self.expected = expected
+        self.current = current
+        what = f"robot {robot!r}" if robot is not None else "the store"
+        super().__init__(
+            f"{what} changed since revision {expected} (now {current}): "
+            "reload it and apply your change again"
+        )

@@ -12,17 +12,19 @@ from typing import Any
 
 from sqlalchemy import Connection, Engine
 
-from rpdstore import bulk, diff, edit, ini, pipeline, reports, sync
+from rpdstore import bulk, devices, diff, edit, ini, pipeline, reports, sync
 from rpdstore import history as changes
 from rpdstore.db import engine as db_engine
 from rpdstore.db import history as db_history
 from rpdstore.db import migrate
+from rpdstore.db.history import Expect
 from rpdstore.db.load import load_fleet, robot_id
 from rpdstore.db.readonly import ResultTable, run_readonly
 from rpdstore.devices import LogicalDevice
-from rpdstore.errors import EditError, NotFoundError, ShapeError, UsageError
+from rpdstore.errors import ConflictError, EditError, NotFoundError, ShapeError, UsageError
 from rpdstore.model import Fleet, Shape2D
 from rpdstore.query import DevicePose, Queries
+from rpdstore.view import RobotView, robot_view
 
 PathOrUrl = str | os.PathLike[str] | None
 
@@ -216,7 +218,14 @@ class Store:
         """Device ``device_id``'s pose in the robot frame for the given joint values."""
         return self.queries.logical_device_pose(device_id, joints, robot)
 
-    def select(self, robot: str, *, actor: str | None = None, message: str | None = None) -> Edited:
+    def select(
+        self,
+        robot: str,
+        *,
+        actor: str | None = None,
+        message: str | None = None,
+        expect: Expect | None = None,
+    ) -> Edited:
         """Make ``robot`` the selected one (``selected_RPD``), as one changeset."""
 
         def run(conn: Connection, rec: db_history.Recorder) -> list[str]:
@@ -224,7 +233,7 @@ class Store:
             db_history.put_selection(conn, robot, rec)
             return []
 
-        return self._edit("select", actor, message or f"select {robot}", run)
+        return self._edit("select", actor, message or f"select {robot}", run, expect=expect)
 
     # -- history -----------------------------------------------------------------------
 
@@ -245,10 +254,13 @@ class Store:
         force: bool = False,
         actor: str | None = None,
         message: str | None = None,
+        expect: Expect | None = None,
     ) -> changes.Reverted:
         """Undo ``changeset`` as a new changeset (refused if later ones touched the same rows)."""
         self.engine()
         with db_engine.write_transaction(self.engine(write=True)) as conn:
+            if expect is not None:
+                expect.check(conn)
             return changes.revert(conn, changeset, force=force, actor=actor, message=message)
 
     def fleet_at(self, changeset: int) -> Fleet:
@@ -266,6 +278,7 @@ class Store:
         run: Callable[[Connection, db_history.Recorder], list[str]],
         *,
         create: bool = False,
+        expect: Expect | None = None,
     ) -> Edited:
         if not create:
             self.engine()  # an existing store: an edit must not create an empty one
@@ -273,6 +286,8 @@ class Store:
             self._removed_if_new_and_failing(),
             db_engine.write_transaction(self.engine(write=True)) as conn,
         ):
+            if expect is not None:
+                expect.check(conn)
             rec = db_history.Recorder()
             robots = run(conn, rec)
             cs = rec.commit(conn, command=command, actor=actor, message=message)
@@ -287,12 +302,13 @@ class Store:
         with_module: str | None,
         actor: str | None,
         message: str | None,
+        expect: Expect | None,
     ) -> Edited:
         def run(conn: Connection, rec: db_history.Recorder) -> list[str]:
             chosen = edit.choose(conn, robots, all_robots=all_robots, with_module=with_module)
             return edit.apply(conn, chosen, change, rec)
 
-        return self._edit("edit", actor, message or what, run)
+        return self._edit("edit", actor, message or what, run, expect=expect)
 
     def set_param(
         self,
@@ -304,6 +320,7 @@ class Store:
         with_module: str | None = None,
         actor: str | None = None,
         message: str | None = None,
+        expect: Expect | None = None,
     ) -> Edited:
         """Set a global parameter on the robots named (globs allowed) or all."""
         return self._bulk_edit(
@@ -314,6 +331,7 @@ class Store:
             with_module,
             actor,
             message,
+            expect,
         )
 
     def unset_param(
@@ -325,6 +343,7 @@ class Store:
         with_module: str | None = None,
         actor: str | None = None,
         message: str | None = None,
+        expect: Expect | None = None,
     ) -> Edited:
         return self._bulk_edit(
             edit.unset_param(name),
@@ -334,6 +353,7 @@ class Store:
             with_module,
             actor,
             message,
+            expect,
         )
 
     def set_settings(
@@ -348,6 +368,7 @@ class Store:
         allow_named_alias: bool = False,
         actor: str | None = None,
         message: str | None = None,
+        expect: Expect | None = None,
     ) -> Edited:
         """Set (or add) the settings table MODULE:ALIAS's text on the robots named."""
         return self._bulk_edit(
@@ -358,6 +379,7 @@ class Store:
             with_module,
             actor,
             message,
+            expect,
         )
 
     def remove_settings(
@@ -370,6 +392,7 @@ class Store:
         with_module: str | None = None,
         actor: str | None = None,
         message: str | None = None,
+        expect: Expect | None = None,
     ) -> Edited:
         return self._bulk_edit(
             edit.remove_settings(module, alias),
@@ -379,6 +402,7 @@ class Store:
             with_module,
             actor,
             message,
+            expect,
         )
 
     def set_key(
@@ -393,6 +417,7 @@ class Store:
         all_robots: bool = False,
         actor: str | None = None,
         message: str | None = None,
+        expect: Expect | None = None,
     ) -> Edited:
         """Set one key in the text of MODULE:ALIAS (ALIAS may be a glob) on robots having it."""
         where = f"[{section}] " if section is not None else ""
@@ -404,10 +429,16 @@ class Store:
             module,
             actor,
             message,
+            expect,
         )
 
     def add_robot(
-        self, name: str, *, actor: str | None = None, message: str | None = None
+        self,
+        name: str,
+        *,
+        actor: str | None = None,
+        message: str | None = None,
+        expect: Expect | None = None,
     ) -> Edited:
         """A new robot with no parameters or settings (the store is created if missing)."""
 
@@ -415,7 +446,9 @@ class Store:
             edit.add_robot(conn, name, rec)
             return [name]
 
-        return self._edit("edit", actor, message or f"robot add {name}", run, create=True)
+        return self._edit(
+            "edit", actor, message or f"robot add {name}", run, create=True, expect=expect
+        )
 
     def remove_robots(
         self,
@@ -424,6 +457,7 @@ class Store:
         all_robots: bool = False,
         actor: str | None = None,
         message: str | None = None,
+        expect: Expect | None = None,
     ) -> Edited:
         def run(conn: Connection, rec: db_history.Recorder) -> list[str]:
             if not robots and not all_robots:  # choose()'s hint names --robot, not arguments
@@ -433,25 +467,103 @@ class Store:
             return chosen
 
         what = "all robots" if all_robots else " ".join(robots)
-        return self._edit("edit", actor, message or f"robot remove {what}", run)
+        return self._edit("edit", actor, message or f"robot remove {what}", run, expect=expect)
 
     def rename_robot(
-        self, old: str, new: str, *, actor: str | None = None, message: str | None = None
+        self,
+        old: str,
+        new: str,
+        *,
+        actor: str | None = None,
+        message: str | None = None,
+        expect: Expect | None = None,
     ) -> Edited:
         def run(conn: Connection, rec: db_history.Recorder) -> list[str]:
             edit.rename_robot(conn, old, new, rec)
             return [new]
 
-        return self._edit("edit", actor, message or f"robot rename {old} {new}", run)
+        return self._edit("edit", actor, message or f"robot rename {old} {new}", run, expect=expect)
 
     def copy_robot(
-        self, source: str, new: str, *, actor: str | None = None, message: str | None = None
+        self,
+        source: str,
+        new: str,
+        *,
+        actor: str | None = None,
+        message: str | None = None,
+        expect: Expect | None = None,
     ) -> Edited:
         def run(conn: Connection, rec: db_history.Recorder) -> list[str]:
             edit.copy_robot(conn, source, new, rec)
             return [new]
 
-        return self._edit("edit", actor, message or f"robot copy {source} {new}", run)
+        return self._edit(
+            "edit", actor, message or f"robot copy {source} {new}", run, expect=expect
+        )
+
+    def add_device(
+        self,
+        robot: str,
+        device: edit.NewDevice,
+        *,
+        settings: tuple[str, str, str] | None = None,
+        allow_named_alias: bool = False,
+        actor: str | None = None,
+        message: str | None = None,
+        expect: Expect | None = None,
+    ) -> Edited:
+        """Add a logical device to ``robot`` ("add sensor"), with its module's settings
+        (``(module, alias, config)``) if given: one changeset."""
+        # The device first: a robot without a device table gets one holding the
+        # devices inferred from its modules as they were, not with the new one.
+        steps = [edit.add_device(device)]
+        if settings is not None:
+            module, alias, config = settings
+            steps.append(
+                edit.set_settings(module, alias, config, allow_named_alias=allow_named_alias)
+            )
+
+        def run(conn: Connection, rec: db_history.Recorder) -> list[str]:
+            robot_id(conn, robot)
+            name = devices.table_name(robot)
+            if db_history.table_states(conn, [name]):
+                raise ConflictError(
+                    f"the store keeps table {name!r} unbound (from a file that did not list "
+                    f"robot {robot!r}); re-import that file with the robot to edit its devices"
+                )
+            return edit.apply(conn, [robot], edit.compose(*steps), rec)
+
+        what = f"device add {device.type} to {robot}"
+        return self._edit("edit", actor, message or what, run, expect=expect)
+
+    def remove_device(
+        self,
+        robot: str,
+        device_id: int,
+        *,
+        actor: str | None = None,
+        message: str | None = None,
+        expect: Expect | None = None,
+    ) -> Edited:
+        """Remove logical device ``device_id`` from ``robot``'s device table."""
+
+        def run(conn: Connection, rec: db_history.Recorder) -> list[str]:
+            robot_id(conn, robot)
+            return edit.apply(conn, [robot], edit.remove_device(device_id), rec)
+
+        what = f"device remove {device_id} from {robot}"
+        return self._edit("edit", actor, message or what, run, expect=expect)
+
+    def robot_revision(self, robot: str) -> int:
+        """``robot``'s revision: the newest changeset that touched it (its HTTP ETag)."""
+        with db_engine.read_connection(self.engine()) as conn:
+            robot_id(conn, robot)
+            return db_history.robot_revisions(conn, [robot])[robot]
+
+    def robot_view(self, robot: str) -> RobotView:
+        """Everything about ``robot`` in one snapshot (see ``rpdstore.view``)."""
+        with db_engine.read_connection(self.engine()) as conn:
+            return robot_view(conn, robot)
 
     # -- import / export ---------------------------------------------------------------
 

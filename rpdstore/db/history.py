@@ -19,7 +19,7 @@ from __future__ import annotations
 import getpass
 import json
 from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from typing import Any, Literal, cast
 
@@ -40,7 +40,7 @@ from rpdstore.db.load import (
     settings_t,
     write_settings,
 )
-from rpdstore.errors import NotFoundError
+from rpdstore.errors import NotFoundError, StaleError
 from rpdstore.model import Fleet, GlobalParam, ModuleSettings, OpaqueTable, Robot
 
 from . import derived, schema
@@ -601,6 +601,47 @@ def _first_after(conn: Connection, cs: int, keys: Sequence[Key] | None) -> dict[
     for scope, key, before in rows:
         out[(scope, key)] = before
     return {k: load_state(k[0], k[1], cast(str | None, b)) for k, b in out.items()}
+
+
+def robot_revisions(conn: Connection, names: Sequence[str]) -> dict[str, int]:
+    """Each named robot's revision: the newest changeset that touched it (0: none yet).
+
+    A name that is no robot now still gets one (its removal, if it had any):
+    so a stale writer who removes a robot another editor removed first is told.
+    """
+    c = change_t.c
+    out = dict.fromkeys(names, 0)
+    for chunk in _chunks(list(out)):
+        q = (
+            select(c.key, func.max(c.changeset_id))
+            .where(c.scope == "robot", c.key.in_(chunk))
+            .group_by(c.key)
+        )
+        out.update({key: int(cs) for key, cs in conn.execute(q)})
+    return out
+
+
+@dataclass(frozen=True, slots=True)
+class Expect:
+    """What a guarded write was based on: robot revisions, and/or the store's revision.
+
+    Checked inside the write's transaction (after its lock), so two writers
+    based on the same revision cannot both pass: the second gets StaleError.
+    """
+
+    robots: Mapping[str, int] = field(default_factory=dict)
+    store: int | None = None
+
+    def check(self, conn: Connection) -> None:
+        if self.store is not None:
+            now = latest(conn)
+            if now != self.store:
+                raise StaleError(None, self.store, now)
+        if self.robots:
+            now_robots = robot_revisions(conn, list(self.robots))
+            for name, rev in self.robots.items():
+                if now_robots[name] != rev:
+                    raise StaleError(name, rev, now_robots[name])
 
 
 def last_changes(conn: Connection, since: int) -> dict[Key, int]:
