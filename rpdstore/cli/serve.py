@@ -1,7 +1,8 @@
-"""``rpdstore serve``: RPD_Server over HTTP."""
+"""``rpdstore serve``: RPD_Server over HTTP, the write API and the editor."""
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Annotated
 
 import typer
@@ -16,18 +17,42 @@ def serve(
         "127.0.0.1"
     ),
     port: Annotated[int, typer.Option(help="The TCP port.")] = 8642,
+    token_file: Annotated[
+        Path | None,
+        typer.Option(
+            help="The write token's file (created 0600 if missing; default "
+            "$RPDSTORE_TOKEN_FILE, else ~/.config/rpdstore/token).",
+        ),
+    ] = None,
+    read_only: Annotated[
+        bool, typer.Option("--read-only", help="Serve reads only: every write answers 403.")
+    ] = False,
 ) -> None:
-    """Serve the RPD_Server services over HTTP (/api/v1/...; spec at /api/v1/openapi.json).
+    """Serve the RPD_Server services over HTTP (/api/v1/...), the write API and the editor (/).
 
-    Requests whose Host header is not the bound name are refused (DNS rebinding).
+    Writes need the token: 'Authorization: Bearer TOKEN' for the API; the editor
+    logs in once through the link printed at start.  Requests whose Host header
+    is not the bound name are refused (DNS rebinding).
 
     Example: rpdstore serve --port 8642  (then: curl localhost:8642/api/v1/robots)
     """
     import uvicorn
 
     from rpdstore.server import asgi
+    from rpdstore.server.auth import default_token_file, load_or_create_token
 
     with cli_errors(), store_of(ctx) as store:
         store.robots()  # a missing or old store: one clear line before binding
-        typer.echo(f"serving {store.display} on http://{host}:{port}/api/v1 (Ctrl-C stops)")
-        uvicorn.run(asgi(store, host, port), host=host, port=port, log_level="warning")
+        token: str | None = None
+        path = token_file or default_token_file()
+        if not read_only:
+            token, created = load_or_create_token(path)
+        shown = f"[{host}]" if ":" in host else host
+        url = f"http://{shown}:{port}"
+        typer.echo(f"serving {store.display} on {url}/api/v1 (Ctrl-C stops)")
+        if token is None:
+            typer.echo("read-only: writes are refused")
+        else:
+            typer.echo(f"write token in {path}{' (new)' if created else ''}")
+            typer.echo(f"editor: {url}/login (paste the token; or {url}/login?token=...)")
+        uvicorn.run(asgi(store, host, port, token), host=host, port=port, log_level="warning")

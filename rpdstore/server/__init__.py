@@ -23,8 +23,18 @@ from typing import Any
 from fastapi import FastAPI, Query, Request
 from fastapi.responses import JSONResponse, PlainTextResponse, Response
 
-from rpdstore.errors import NotFoundError, RpdstoreError, ShapeError, StoreError, UsageError
+from rpdstore.errors import (
+    ConflictError,
+    NotFoundError,
+    RpdstoreError,
+    ShapeError,
+    StaleError,
+    StoreError,
+    UsageError,
+)
 from rpdstore.query import normal_alias
+from rpdstore.server.auth import Auth
+from rpdstore.server.writes import add_write_routes, robot_etag
 from rpdstore.store import Store
 
 API = "/api/v1"
@@ -83,14 +93,19 @@ def allowed_hosts(host: str, port: int) -> list[str]:
     return out
 
 
-def _status(e: RpdstoreError) -> int:
+def status_of(e: RpdstoreError) -> int:
+    """The HTTP status of an error rpdstore raised on purpose."""
+    if isinstance(e, StaleError):
+        return 412
     if isinstance(e, NotFoundError):
         return 404
-    if isinstance(e, UsageError | ShapeError):
-        return 422 if isinstance(e, ShapeError) else 400
+    if isinstance(e, ConflictError):
+        return 409
+    if isinstance(e, ShapeError):
+        return 422
     if isinstance(e, StoreError):
         return 503
-    return 400
+    return 400  # UsageError, EditError, InputError...
 
 
 def _joints(values: list[str]) -> dict[int, float]:
@@ -106,8 +121,11 @@ def _joints(values: list[str]) -> dict[int, float]:
     return out
 
 
-def create_app(store: Store) -> FastAPI:
-    """The HTTP app over ``store`` (an open :class:`~rpdstore.store.Store`)."""
+def create_app(store: Store, token: str | None = None) -> FastAPI:
+    """The HTTP app over ``store`` (an open :class:`~rpdstore.store.Store`).
+
+    ``token``: the bearer token writes need (None: the server is read-only).
+    """
     app = FastAPI(
         title="rpdstore",
         summary="RPD_Server over HTTP: robot descriptors from the fleet store",
@@ -127,7 +145,7 @@ def create_app(store: Store) -> FastAPI:
         try:
             body = make()
         except RpdstoreError as e:
-            return JSONResponse({"error": str(e)}, status_code=_status(e), headers={"ETag": etag})
+            return JSONResponse({"error": str(e)}, status_code=status_of(e), headers={"ETag": etag})
         if text:
             return PlainTextResponse(body, headers={"ETag": etag})
         return JSONResponse(body, headers={"ETag": etag})
@@ -244,9 +262,46 @@ def create_app(store: Store) -> FastAPI:
             {"revision": rev, "changed": rev > since}, headers={"ETag": f'"r{rev}"'}
         )
 
+    @app.get(
+        f"{API}/robots/{{robot}}",
+        summary="Everything about one robot; its ETag is the robot's revision (for If-Match)",
+        responses={404: {"description": "No such robot."}},
+    )
+    async def robot(request: Request, robot: str) -> Response:
+        try:
+            view = store.robot_view(robot)
+        except RpdstoreError as e:
+            return JSONResponse({"error": str(e)}, status_code=status_of(e))
+        etag = robot_etag(view.revision)
+        if request.headers.get("if-none-match") == etag:
+            return Response(status_code=304, headers={"ETag": etag})
+        return JSONResponse(view.to_json(), headers={"ETag": etag})
+
+    @app.get(f"{API}/history", summary="Changesets, newest first (of one robot, if given)")
+    async def history(
+        request: Request,
+        robot: str | None = Query(default=None, description="Only changesets touching it."),
+        limit: int = Query(default=100, ge=1, le=10000),
+    ) -> Response:
+        return answer(
+            request,
+            lambda: {"changesets": [c.to_json() for c in store.history(robot)[:limit]]},
+        )
+
+    @app.get(f"{API}/changesets/{{changeset}}", summary="A changeset and what it changed")
+    async def changeset(request: Request, changeset: int) -> Response:
+        def make() -> dict[str, Any]:
+            shown = store.show(changeset)
+            return {**shown.info.to_json(), "diff": shown.diff.lines()}
+
+        return answer(request, make)
+
+    auth = Auth(token) if token is not None else None
+    add_write_routes(app, store, auth)
+    app.state.auth = auth
     return app
 
 
-def asgi(store: Store, host: str, port: int) -> ASGIApp:
+def asgi(store: Store, host: str, port: int, token: str | None = None) -> ASGIApp:
     """The app as served: wrapped in the Host check for ``host``:``port``."""
-    return HostCheck(create_app(store), allowed_hosts(host, port))
+    return HostCheck(create_app(store, token), allowed_hosts(host, port))

@@ -1,0 +1,530 @@
+"""The write API: edits, bulk edits and reverts over HTTP, each one changeset.
+
+Every write needs ``Authorization: Bearer TOKEN`` (401 without).  Concurrency
+is optimistic: a robot's ``ETag`` is ``"cN"``, N the newest changeset that
+touched it (``GET /api/v1/robots/{robot}``).  A write to one robot must send
+it back as ``If-Match`` (428 without); if the robot moved on meanwhile the
+answer is 412 with the robot as it is now, and nothing is written.  Bulk
+edits and reverts span robots, so they match the store's ETag ``"rN"`` (the
+read routes' ETag) instead.  ``If-Match: *`` writes whatever the revision.
+A success answers the new ETag.
+
+The checks run inside the write's own transaction, after its lock: of two
+writers based on the same revision exactly one succeeds.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any, Literal
+
+from fastapi import APIRouter, Request
+from fastapi.concurrency import run_in_threadpool
+from fastapi.responses import JSONResponse, Response
+from pydantic import BaseModel, Field
+
+from rpdstore.db.history import Expect
+from rpdstore.devices import MAX_ID
+from rpdstore.edit import NewDevice
+from rpdstore.errors import NotFoundError, RpdstoreError, StaleError, UsageError
+from rpdstore.server.auth import Auth
+from rpdstore.store import Edited, Store
+
+API = "/api/v1"
+ACTOR_HEADER = "x-rpdstore-actor"
+
+
+def robot_etag(revision: int) -> str:
+    return f'"c{revision}"'
+
+
+def store_etag(revision: int) -> str:
+    return f'"r{revision}"'
+
+
+def _error(status: int, message: str, **extra: Any) -> JSONResponse:
+    headers = {"WWW-Authenticate": "Bearer"} if status == 401 else None
+    return JSONResponse({"error": message, **extra}, status_code=status, headers=headers)
+
+
+def parse_if_match(header: str | None, prefix: str) -> int | Literal["*"] | None:
+    """The revision an ``If-Match`` names (``"cN"``/``"rN"``), ``*``, or None when absent.
+
+    A value that names no revision of the kind (``"x"``, a store ETag sent to a
+    robot write) can match nothing: it raises :class:`NoMatch`, answered 412.
+    """
+    if header is None:
+        return None
+    value = header.strip()
+    if value == "*":
+        return "*"
+    tag = value[2:] if value.startswith("W/") else value
+    body = tag[1:-1] if len(tag) >= 2 and tag[0] == tag[-1] == '"' else ""
+    if body.startswith(prefix) and body[1:].isascii() and body[1:].isdigit():
+        return int(body[1:])
+    raise NoMatch(f"If-Match {header!r} is not an ETag of this resource ('\"{prefix}N\"')")
+
+
+class NoMatch(Exception):
+    """An If-Match that cannot match: its one-line reason."""
+
+
+# -- bodies -----------------------------------------------------------------------------
+
+
+class ParamBody(BaseModel):
+    value: str = Field(description="The parameter's new value.")
+
+
+class SettingsBody(BaseModel):
+    config: str = Field(description="The whole .ini text of the settings table.")
+    allow_named_alias: bool = Field(default=False, description="Allow a non-numeric alias.")
+
+
+class KeyBody(BaseModel):
+    key: str
+    value: str
+    section: str | None = Field(
+        default=None, description='The [section]; "" the keys before any; none: where it is.'
+    )
+
+
+class ModuleSettingsBody(BaseModel):
+    module: str
+    alias: str = "0"
+    config: str = ""
+
+
+class DeviceBody(BaseModel):
+    type: str = Field(description="sonar, laser, camera, ptu, ...")
+    x: float = 0.0
+    y: float = 0.0
+    z: float = 0.0
+    yaw: float = Field(default=0.0, description="Degrees.")
+    pitch: float = 0.0
+    roll: float = 0.0
+    base: int | None = Field(default=None, ge=0, le=MAX_ID, description="Mounted on; none: robot.")
+    chaining: bool = False
+    joint: str | None = Field(default=None, description="yaw, pitch, roll, x, y or z.")
+    module: str | None = None
+    alias: str | None = None
+    id: int | None = Field(default=None, ge=0, le=MAX_ID, description="None: the next free id.")
+    settings: ModuleSettingsBody | None = Field(
+        default=None, description="The module alias implementing it, added in the same changeset."
+    )
+
+
+class NewRobotBody(BaseModel):
+    name: str
+    copy_of: str | None = Field(default=None, description="Copy this robot; none: an empty robot.")
+
+
+class RenameBody(BaseModel):
+    name: str = Field(description="The new name.")
+
+
+class BulkBody(BaseModel):
+    op: Literal["set_param", "unset_param", "set_settings", "remove_settings", "set_key"]
+    name: str | None = Field(default=None, description="set_param, unset_param: the parameter.")
+    value: str | None = Field(default=None, description="set_param, set_key: the value.")
+    module: str | None = None
+    alias: str | None = Field(default=None, description="set_key: a glob of aliases.")
+    config: str | None = None
+    key: str | None = None
+    section: str | None = None
+    robots: list[str] = Field(default=[], description="Robot names (globs allowed).")
+    all: bool = Field(default=False, description="Every robot.")
+    with_module: str | None = Field(default=None, description="Only robots with this module.")
+    message: str | None = None
+
+
+class RevertBody(BaseModel):
+    force: bool = False
+    message: str | None = None
+
+
+class Written(BaseModel):
+    changeset: int | None = Field(description="The new changeset; none: nothing changed.")
+    robots: list[str]
+    etag: str
+
+
+def _responses(*codes: int) -> dict[int | str, dict[str, Any]]:
+    text = {
+        400: "The edit cannot be made (one line says why).",
+        401: "No or a wrong bearer token.",
+        403: "The server runs without a write token (read-only).",
+        404: "No such robot, table, device or changeset.",
+        409: "The edit conflicts with the store (a name taken, a revert over later changes).",
+        412: "The robot (or store) moved past the If-Match revision: the current state comes back.",
+        428: "If-Match is required.",
+    }
+    return {c: {"description": text[c]} for c in codes}
+
+
+ROBOT_WRITE = _responses(400, 401, 403, 404, 409, 412, 428)
+STORE_WRITE = _responses(400, 401, 403, 404, 409, 412, 428)
+CREATE = _responses(400, 401, 403, 404, 409)
+
+
+def add_write_routes(app: Any, store: Store, auth: Auth | None) -> None:
+    """Mount the write routes on ``app`` (``auth`` None: every write answers 403)."""
+    router = APIRouter(prefix=API)
+
+    def refused(request: Request) -> JSONResponse | None:
+        if auth is None:
+            return _error(403, "this server is read-only (started without a write token)")
+        if not auth.bearer(request.headers.get("authorization")):
+            return _error(
+                401,
+                "writes need 'Authorization: Bearer TOKEN' "
+                "(rpdstore serve prints which file holds it)",
+            )
+        return None
+
+    def actor(request: Request) -> str:
+        return request.headers.get(ACTOR_HEADER) or "http"
+
+    async def run(
+        write: Callable[[], Edited], etag: Callable[[], str], status: int = 200
+    ) -> Response:
+        store.engine(write=True)  # open for writing here, on the event loop, not in a thread
+        done = await run_in_threadpool(write)
+        tag = etag()
+        body = Written(changeset=done.changeset, robots=list(done.robots), etag=tag)
+        return JSONResponse(body.model_dump(), status_code=status, headers={"ETag": tag})
+
+    async def robot_write(
+        request: Request, robot: str, write: Callable[[Expect | None], Edited]
+    ) -> Response:
+        denied = refused(request)
+        if denied is not None:
+            return denied
+        try:
+            seen = parse_if_match(request.headers.get("if-match"), "c")
+            if seen is None:
+                return _error(
+                    428, f"send If-Match with robot {robot!r}'s ETag (GET {API}/robots/{robot})"
+                )
+            expect = None if seen == "*" else Expect({robot: seen})
+            return await run(lambda: write(expect), lambda: robot_etag(_robot_rev(robot)))
+        except StaleError as e:
+            return _stale(e)
+        except NoMatch as e:
+            return _stale(StaleError(robot, -1, _robot_rev(robot)), str(e))
+        except RpdstoreError as e:
+            return _failed(e)
+
+    def _robot_rev(robot: str) -> int:
+        try:
+            return store.robot_revision(robot)
+        except NotFoundError:
+            return 0
+
+    def _stale(e: StaleError, message: str | None = None) -> JSONResponse:
+        if e.robot is None:
+            rev = store.revision()
+            return JSONResponse(
+                {"error": message or str(e), "revision": rev},
+                status_code=412,
+                headers={"ETag": store_etag(rev)},
+            )
+        try:
+            current: dict[str, Any] | None = store.robot_view(e.robot).to_json()
+        except NotFoundError:
+            current = None  # removed meanwhile
+        return JSONResponse(
+            {"error": message or str(e), "current": current},
+            status_code=412,
+            headers={"ETag": robot_etag(e.current)},
+        )
+
+    @router.put(
+        "/robots/{robot}/params/{name}",
+        summary="Set a global parameter",
+        responses=ROBOT_WRITE,
+        response_model=Written,
+    )
+    async def put_param(request: Request, robot: str, name: str, body: ParamBody) -> Response:
+        return await robot_write(
+            request,
+            robot,
+            lambda ex: store.set_param(
+                name, body.value, robots=[robot], actor=actor(request), expect=ex
+            ),
+        )
+
+    @router.delete(
+        "/robots/{robot}/params/{name}",
+        summary="Remove a global parameter",
+        responses=ROBOT_WRITE,
+        response_model=Written,
+    )
+    async def delete_param(request: Request, robot: str, name: str) -> Response:
+        return await robot_write(
+            request,
+            robot,
+            lambda ex: store.unset_param(name, robots=[robot], actor=actor(request), expect=ex),
+        )
+
+    @router.put(
+        "/robots/{robot}/settings/{module}/{alias}",
+        summary="Set (or add) a module alias's settings text",
+        responses=ROBOT_WRITE,
+        response_model=Written,
+    )
+    async def put_settings(
+        request: Request, robot: str, module: str, alias: str, body: SettingsBody
+    ) -> Response:
+        return await robot_write(
+            request,
+            robot,
+            lambda ex: store.set_settings(
+                module,
+                alias,
+                body.config,
+                robots=[robot],
+                allow_named_alias=body.allow_named_alias,
+                actor=actor(request),
+                expect=ex,
+            ),
+        )
+
+    @router.patch(
+        "/robots/{robot}/settings/{module}/{alias}",
+        summary="Set one key of a module alias's settings",
+        responses=ROBOT_WRITE,
+        response_model=Written,
+    )
+    async def patch_settings(
+        request: Request, robot: str, module: str, alias: str, body: KeyBody
+    ) -> Response:
+        return await robot_write(
+            request,
+            robot,
+            lambda ex: store.set_key(
+                module,
+                alias,
+                body.key,
+                body.value,
+                section=body.section,
+                robots=[robot],
+                actor=actor(request),
+                expect=ex,
+            ),
+        )
+
+    @router.delete(
+        "/robots/{robot}/settings/{module}/{alias}",
+        summary="Remove a module alias's settings table",
+        responses=ROBOT_WRITE,
+        response_model=Written,
+    )
+    async def delete_settings(request: Request, robot: str, module: str, alias: str) -> Response:
+        return await robot_write(
+            request,
+            robot,
+            lambda ex: store.remove_settings(
+                module, alias, robots=[robot], actor=actor(request), expect=ex
+            ),
+        )
+
+    @router.post(
+        "/robots/{robot}/devices",
+        summary="Add a logical device (and its module alias's settings): add a sensor",
+        responses=ROBOT_WRITE,
+        response_model=Written,
+    )
+    async def post_device(request: Request, robot: str, body: DeviceBody) -> Response:
+        s = body.settings
+        return await robot_write(
+            request,
+            robot,
+            lambda ex: store.add_device(
+                robot,
+                new_device(body),
+                settings=None if s is None else (s.module, s.alias, s.config),
+                actor=actor(request),
+                expect=ex,
+            ),
+        )
+
+    @router.delete(
+        "/robots/{robot}/devices/{device_id}",
+        summary="Remove a logical device",
+        responses=ROBOT_WRITE,
+        response_model=Written,
+    )
+    async def delete_device(request: Request, robot: str, device_id: int) -> Response:
+        return await robot_write(
+            request,
+            robot,
+            lambda ex: store.remove_device(robot, device_id, actor=actor(request), expect=ex),
+        )
+
+    @router.post(
+        "/robots/{robot}/rename",
+        summary="Rename a robot",
+        responses=ROBOT_WRITE,
+        response_model=Written,
+    )
+    async def rename(request: Request, robot: str, body: RenameBody) -> Response:
+        return await robot_write(
+            request,
+            robot,
+            lambda ex: store.rename_robot(robot, body.name, actor=actor(request), expect=ex),
+        )
+
+    @router.delete(
+        "/robots/{robot}", summary="Remove a robot", responses=ROBOT_WRITE, response_model=Written
+    )
+    async def delete_robot(request: Request, robot: str) -> Response:
+        return await robot_write(
+            request,
+            robot,
+            lambda ex: store.remove_robots([robot], actor=actor(request), expect=ex),
+        )
+
+    @router.post(
+        "/robots",
+        summary="Add a robot (empty, or a copy of another)",
+        status_code=201,
+        responses=CREATE,
+        response_model=Written,
+    )
+    async def post_robot(request: Request, body: NewRobotBody) -> Response:
+        denied = refused(request)
+        if denied is not None:
+            return denied
+        src = body.copy_of
+        try:
+            return await run(
+                (lambda: store.add_robot(body.name, actor=actor(request)))
+                if src is None
+                else (lambda: store.copy_robot(src, body.name, actor=actor(request))),
+                lambda: robot_etag(_robot_rev(body.name)),
+                status=201,
+            )
+        except RpdstoreError as e:
+            return _failed(e)
+
+    async def store_write(request: Request, write: Callable[[Expect | None], Any]) -> Response:
+        denied = refused(request)
+        if denied is not None:
+            return denied
+        try:
+            seen = parse_if_match(request.headers.get("if-match"), "r")
+            if seen is None:
+                return _error(428, "send If-Match with the store's ETag (any GET under /api/v1)")
+            expect = None if seen == "*" else Expect(store=seen)
+            return await run(lambda: write(expect), lambda: store_etag(store.revision()))
+        except StaleError as e:
+            return _stale(e)
+        except NoMatch as e:
+            return _stale(StaleError(None, -1, store.revision()), str(e))
+        except RpdstoreError as e:
+            return _failed(e)
+
+    @router.post(
+        "/edits",
+        summary="A bulk edit over robots (names, globs or all): one changeset",
+        responses=STORE_WRITE,
+        response_model=Written,
+    )
+    async def post_edit(request: Request, body: BulkBody) -> Response:
+        return await store_write(request, lambda ex: bulk_edit(store, body, actor(request), ex))
+
+    @router.post(
+        "/changesets/{changeset}/revert",
+        summary="Undo a changeset as a new changeset",
+        responses=STORE_WRITE,
+        response_model=Written,
+    )
+    async def revert(request: Request, changeset: int, body: RevertBody | None = None) -> Response:
+        def write(ex: Expect | None) -> Edited:
+            r = store.revert(
+                changeset,
+                force=body.force if body else False,
+                actor=actor(request),
+                message=body.message if body else None,
+                expect=ex,
+            )
+            return Edited(r.changeset, r.robots)
+
+        return await store_write(request, write)
+
+    app.include_router(router)
+
+
+def _failed(e: RpdstoreError) -> JSONResponse:
+    from rpdstore.server import status_of
+
+    return _error(status_of(e), str(e))
+
+
+def new_device(body: DeviceBody) -> NewDevice:
+    return NewDevice(
+        type=body.type,
+        x=body.x,
+        y=body.y,
+        z=body.z,
+        yaw=body.yaw,
+        pitch=body.pitch,
+        roll=body.roll,
+        base=body.base,
+        chaining=body.chaining,
+        joint=body.joint,
+        module=body.module,
+        alias=body.alias,
+        id=body.id,
+    )
+
+
+def _need(value: str | None, field: str, op: str) -> str:
+    if value is None:
+        raise UsageError(f"bulk edit {op}: give {field!r}")
+    return value
+
+
+def bulk_edit(store: Store, body: BulkBody, actor: str, expect: Expect | None) -> Edited:
+    """A :class:`BulkBody` applied through the store's bulk edits."""
+    kw: dict[str, Any] = {
+        "robots": body.robots,
+        "all_robots": body.all,
+        "actor": actor,
+        "message": body.message,
+        "expect": expect,
+    }
+    op = body.op
+    if op == "set_param":
+        return store.set_param(
+            _need(body.name, "name", op),
+            _need(body.value, "value", op),
+            with_module=body.with_module,
+            **kw,
+        )
+    if op == "unset_param":
+        return store.unset_param(_need(body.name, "name", op), with_module=body.with_module, **kw)
+    if op == "set_settings":
+        return store.set_settings(
+            _need(body.module, "module", op),
+            _need(body.alias, "alias", op),
+            _need(body.config, "config", op),
+            with_module=body.with_module,
+            **kw,
+        )
+    if op == "remove_settings":
+        return store.remove_settings(
+            _need(body.module, "module", op),
+            _need(body.alias, "alias", op),
+            with_module=body.with_module,
+            **kw,
+        )
+    return store.set_key(
+        _need(body.module, "module", op),
+        _need(body.alias, "alias", op),
+        _need(body.key, "key", op),
+        _need(body.value, "value", op),
+        section=body.section,
+        **kw,
+    )

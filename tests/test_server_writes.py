@@ -1,0 +1,229 @@
+"""The write API: bearer token, If-Match (428/412), edits, bulk edits and reverts."""
+
+from __future__ import annotations
+
+import os
+import stat
+from collections.abc import Iterator
+from importlib.resources import files
+from pathlib import Path
+
+import pytest
+from fastapi.testclient import TestClient
+
+from rpdstore.errors import UsageError
+from rpdstore.server import asgi
+from rpdstore.server.auth import load_or_create_token
+from rpdstore.store import Store, open_store
+
+SAMPLE = Path(str(files("rpdstore.data").joinpath("devices.db")))
+BASE = "http://127.0.0.1:8642"
+TOKEN = "t" * 43
+AUTH = {"Authorization": f"Bearer {TOKEN}"}
+
+
+@pytest.fixture
+def store(store_url: str) -> Iterator[Store]:
+    with open_store(store_url) as s:
+        s.import_file(SAMPLE)
+        yield s
+
+
+@pytest.fixture
+def http(store: Store) -> Iterator[TestClient]:
+    with TestClient(asgi(store, "127.0.0.1", 8642, TOKEN), base_url=BASE) as client:
+        yield client
+
+
+def etag_of(http: TestClient, robot: str) -> str:
+    r = http.get(f"/api/v1/robots/{robot}")
+    assert r.status_code == 200
+    return str(r.headers["etag"])
+
+
+def test_writes_need_the_token(store: Store, http: TestClient) -> None:
+    tag = etag_of(http, "Guide")
+    url = "/api/v1/robots/Guide/params/max_speed"
+    r = http.put(url, json={"value": "1"}, headers={"If-Match": tag})
+    assert r.status_code == 401 and r.headers["www-authenticate"] == "Bearer"
+    bad = {"Authorization": "Bearer " + "x" * 43, "If-Match": tag}
+    assert http.put(url, json={"value": "1"}, headers=bad).status_code == 401
+    basic = {"Authorization": f"Basic {TOKEN}", "If-Match": tag}
+    assert http.put(url, json={"value": "1"}, headers=basic).status_code == 401
+    assert store.revision() == 1
+
+
+def test_a_read_only_server_refuses_writes(store: Store) -> None:
+    with TestClient(asgi(store, "127.0.0.1", 8642), base_url=BASE) as client:
+        r = client.put("/api/v1/robots/Guide/params/x", json={"value": "1"}, headers=AUTH)
+        assert r.status_code == 403 and "read-only" in r.json()["error"]
+
+
+def test_if_match_is_required_and_a_stale_one_gets_the_current_state(
+    store: Store, http: TestClient
+) -> None:
+    url = "/api/v1/robots/Guide/params/max_speed"
+    r = http.put(url, json={"value": "1"}, headers=AUTH)
+    assert r.status_code == 428 and "If-Match" in r.json()["error"]
+    tag = etag_of(http, "Guide")
+    ok = http.put(url, json={"value": "0.7"}, headers={**AUTH, "If-Match": tag})
+    assert ok.status_code == 200, ok.text
+    new = ok.headers["etag"]
+    assert new != tag and new == etag_of(http, "Guide") == ok.json()["etag"]
+    assert ok.json()["changeset"] == store.revision() and ok.json()["robots"] == ["Guide"]
+    assert store.get_param("max_speed", "Guide") == "0.7"
+    stale = http.put(url, json={"value": "0.1"}, headers={**AUTH, "If-Match": tag})
+    assert stale.status_code == 412 and stale.headers["etag"] == new
+    current = stale.json()["current"]
+    assert {"name": "max_speed", "value": "0.7"} in current["params"]
+    assert store.get_param("max_speed", "Guide") == "0.7"
+    wrong_kind = http.put(url, json={"value": "0.1"}, headers={**AUTH, "If-Match": '"r1"'})
+    assert wrong_kind.status_code == 412
+    blind = http.put(url, json={"value": "0.2"}, headers={**AUTH, "If-Match": "*"})
+    assert blind.status_code == 200 and store.get_param("max_speed", "Guide") == "0.2"
+
+
+def test_an_edit_to_another_robot_does_not_make_this_one_stale(http: TestClient) -> None:
+    guide = etag_of(http, "Guide")
+    porter = etag_of(http, "Porter")
+    r = http.put(
+        "/api/v1/robots/Porter/params/a", json={"value": "1"}, headers={**AUTH, "If-Match": porter}
+    )
+    assert r.status_code == 200
+    r = http.put(
+        "/api/v1/robots/Guide/params/a", json={"value": "1"}, headers={**AUTH, "If-Match": guide}
+    )
+    assert r.status_code == 200
+
+
+def test_settings_keys_devices_and_robots_over_http(store: Store, http: TestClient) -> None:
+    def w(method: str, url: str, body: object | None, robot: str) -> dict[str, object]:
+        r = http.request(method, url, json=body, headers={**AUTH, "If-Match": etag_of(http, robot)})
+        assert r.status_code == 200, r.text
+        return dict(r.json())
+
+    w("PUT", "/api/v1/robots/Scout/settings/HAD_IMU/0", {"config": "rate = 100\n"}, "Scout")
+    assert store.settings_for_module("HAD_IMU", "0", "Scout") == "rate = 100\n"
+    w("PATCH", "/api/v1/robots/Scout/settings/HAD_IMU/0", {"key": "rate", "value": "200"}, "Scout")
+    assert store.setting("HAD_IMU", "0", "rate", robot="Scout").value == "200"
+    body = {
+        "type": "camera",
+        "x": 0.3,
+        "yaw": 45,
+        "settings": {"module": "HAD_CAMERA", "config": "fps = 15\n"},
+        "module": "HAD_CAMERA",
+        "alias": "0",
+    }
+    done = w("POST", "/api/v1/robots/Scout/devices", body, "Scout")
+    cam = store.all_logical_devices("Scout")[-1]
+    assert (cam.type, cam.pose.x, cam.pose.yaw) == ("camera", 0.3, 45.0)
+    assert store.history("Scout")[0].id == done["changeset"]
+    w("DELETE", f"/api/v1/robots/Scout/devices/{cam.id}", None, "Scout")
+    assert cam.id not in [d.id for d in store.all_logical_devices("Scout")]
+    w("DELETE", "/api/v1/robots/Scout/settings/HAD_IMU/0", None, "Scout")
+    assert "HAD_IMU" not in [s.module for s in store.robot_view("Scout").settings]
+    r = http.post("/api/v1/robots", json={"name": "Scout3", "copy_of": "Scout"}, headers=AUTH)
+    assert r.status_code == 201 and r.headers["etag"] == etag_of(http, "Scout3")
+    assert http.post("/api/v1/robots", json={"name": "Scout3"}, headers=AUTH).status_code == 409
+    w("POST", "/api/v1/robots/Scout3/rename", {"name": "Scout4"}, "Scout3")
+    assert "Scout4" in store.robots() and "Scout3" not in store.robots()
+    w("DELETE", "/api/v1/robots/Scout4", None, "Scout4")
+    assert "Scout4" not in store.robots()
+    r = http.delete("/api/v1/robots/Nobody", headers={**AUTH, "If-Match": '"c0"'})
+    assert r.status_code == 404
+
+
+def test_errors_of_writes_are_one_line_and_change_nothing(store: Store, http: TestClient) -> None:
+    tag = etag_of(http, "Guide")
+    before = store.revision()
+    h = {**AUTH, "If-Match": tag}
+    r = http.put("/api/v1/robots/Guide/settings/HAD_X/first", json={"config": ""}, headers=h)
+    assert r.status_code == 400 and "not a non-negative integer" in r.json()["error"]
+    r = http.post("/api/v1/robots/Guide/devices", json={"type": "imu", "base": 2}, headers=h)
+    assert r.status_code == 400 and "not a chaining point" in r.json()["error"]
+    r = http.put("/api/v1/robots/Guide/params/shape_2D", json={"value": "[1 2; 3]"}, headers=h)
+    assert r.status_code == 400 and "\n" not in r.json()["error"]
+    r = http.post("/api/v1/robots/Guide/rename", json={"name": "Porter"}, headers=h)
+    assert r.status_code == 409
+    assert store.revision() == before
+
+
+def test_bulk_edits_and_reverts_match_the_store_etag(store: Store, http: TestClient) -> None:
+    tag = http.get("/api/v1/robots").headers["etag"]
+    body = {"op": "set_param", "name": "site", "value": "lab", "all": True}
+    assert http.post("/api/v1/edits", json=body, headers=AUTH).status_code == 428
+    r = http.post("/api/v1/edits", json=body, headers={**AUTH, "If-Match": tag})
+    assert r.status_code == 200 and len(r.json()["robots"]) == 4
+    cs = r.json()["changeset"]
+    assert [store.get_param("site", n) for n in store.robots()] == ["lab"] * 4
+    again = http.post("/api/v1/edits", json=body, headers={**AUTH, "If-Match": tag})
+    assert again.status_code == 412 and again.headers["etag"] == f'"r{cs}"'
+    r = http.post(
+        "/api/v1/edits",
+        json={"op": "set_param", "all": True},
+        headers={**AUTH, "If-Match": f'"r{cs}"'},
+    )
+    assert r.status_code == 400 and "give 'name'" in r.json()["error"]
+    r = http.post(f"/api/v1/changesets/{cs}/revert", headers={**AUTH, "If-Match": f'"r{cs}"'})
+    assert r.status_code == 200 and r.json()["changeset"] == cs + 1
+    assert store.history()[0].reverts == cs
+    listed = http.get("/api/v1/history", params={"robot": "Guide", "limit": 1}).json()
+    assert listed["changesets"][0]["id"] == cs + 1
+    shown = http.get(f"/api/v1/changesets/{cs}").json()
+    assert any("site" in line for line in shown["diff"])
+
+
+def test_the_token_file_is_created_private_and_reused(tmp_path: Path) -> None:
+    path = tmp_path / "conf" / "rpdstore" / "token"
+    token, created = load_or_create_token(path)
+    assert created and len(token) >= 40
+    assert stat.S_IMODE(path.stat().st_mode) == 0o600
+    assert load_or_create_token(path) == (token, False)
+    os.chmod(path, 0o644)
+    with pytest.raises(UsageError, match="others may read it"):
+        load_or_create_token(path)
+
+
+def test_rpdstore_serve_prints_the_token_file_and_takes_writes(tmp_path: Path) -> None:
+    """The real command: a uvicorn process, a token file, a write with it."""
+    import socket
+    import subprocess
+    import sys
+    import time
+
+    import httpx
+
+    db = tmp_path / "s.sqlite"
+    with open_store(db) as s:
+        s.import_file(SAMPLE)
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        port = sock.getsockname()[1]
+    token_file = tmp_path / "token"
+    cmd = [sys.executable, "-m", "rpdstore", "--db", str(db), "serve", "--port", str(port),
+           "--token-file", str(token_file)]  # fmt: skip
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        lines = [proc.stdout.readline() for _ in range(3)] if proc.stdout else []
+        assert f"write token in {token_file} (new)" in lines[1], lines
+        assert f"http://127.0.0.1:{port}/login" in lines[2]
+        base = f"http://127.0.0.1:{port}"
+        for _ in range(200):
+            try:
+                tag = httpx.get(f"{base}/api/v1/robots/Guide").headers["etag"]
+                break
+            except httpx.TransportError:
+                time.sleep(0.05)
+        token = token_file.read_text().strip()
+        r = httpx.put(
+            f"{base}/api/v1/robots/Guide/params/max_speed",
+            json={"value": "0.9"},
+            headers={"Authorization": f"Bearer {token}", "If-Match": tag},
+        )
+        assert r.status_code == 200, r.text
+    finally:
+        proc.terminate()
+        proc.wait(10)
+    with open_store(db) as s:
+        assert s.get_param("max_speed", "Guide") == "0.9"
+        assert s.history("Guide")[0].actor == "http"
