@@ -132,6 +132,29 @@ def set_param(name: str, value: str) -> Edit:
     return edit
 
 
+def replace_params(params: Sequence[tuple[str, str]]) -> Edit:
+    """Make the robot's global parameters exactly ``params``, in that order (the
+    editor's parameter table), checked as :func:`set_param` checks one."""
+    for name, value in params:
+        check_text("parameter name", name, empty=False)
+        check_text(f"parameter {name!r}", value)
+    new = tuple(GlobalParam(n, v) for n, v in params)
+    shape_key = _ascii_lower(SHAPE_PARAM)
+
+    def edit(state: h.RobotState) -> h.RobotState:
+        for p in new:
+            _encodable(state, f"parameter {p.name!r}", p.name + p.value)
+        shape = next((p for p in new if _ascii_lower(p.name) == shape_key), None)
+        if shape is not None and shape.value.strip():
+            try:
+                parse_shape(shape.value, state.robot.name)
+            except RpdstoreError as e:
+                raise EditError(str(e)) from None
+        return _with(state, params=new)
+
+    return edit
+
+
 def unset_param(name: str) -> Edit:
     """Remove every record ``name`` matches (so getParam no longer finds it)."""
     key = _ascii_lower(name)

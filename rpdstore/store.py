@@ -24,7 +24,7 @@ from rpdstore.devices import LogicalDevice
 from rpdstore.errors import ConflictError, EditError, NotFoundError, ShapeError, UsageError
 from rpdstore.model import Fleet, Shape2D
 from rpdstore.query import DevicePose, Queries
-from rpdstore.view import RobotView, robot_view
+from rpdstore.view import FleetView, RobotView, fleet_view, robot_view
 
 PathOrUrl = str | os.PathLike[str] | None
 
@@ -334,6 +334,24 @@ class Store:
             expect,
         )
 
+    def replace_params(
+        self,
+        robot: str,
+        params: Sequence[tuple[str, str]],
+        *,
+        actor: str | None = None,
+        message: str | None = None,
+        expect: Expect | None = None,
+    ) -> Edited:
+        """Make ``robot``'s global parameters exactly ``params`` (name, value), in order."""
+
+        def run(conn: Connection, rec: db_history.Recorder) -> list[str]:
+            robot_id(conn, robot)
+            return edit.apply(conn, [robot], edit.replace_params(params), rec)
+
+        what = message or f"param table of {robot}"
+        return self._edit("edit", actor, what, run, expect=expect)
+
     def unset_param(
         self,
         name: str,
@@ -559,6 +577,11 @@ class Store:
         with db_engine.read_connection(self.engine()) as conn:
             robot_id(conn, robot)
             return db_history.robot_revisions(conn, [robot])[robot]
+
+    def fleet_view(self, text: str = "", limit: int = 500) -> FleetView:
+        """The robots whose name or model contains ``text``, with counts (the fleet page)."""
+        with db_engine.read_connection(self.engine()) as conn:
+            return fleet_view(conn, text, limit)
 
     def robot_view(self, robot: str) -> RobotView:
         """Everything about ``robot`` in one snapshot (see ``rpdstore.view``)."""

@@ -34,6 +34,7 @@ from rpdstore.errors import (
 )
 from rpdstore.query import normal_alias
 from rpdstore.server.auth import Auth
+from rpdstore.server.editor import add_editor_routes
 from rpdstore.server.writes import add_write_routes, robot_etag
 from rpdstore.store import Store
 
@@ -298,6 +299,7 @@ def create_app(store: Store, token: str | None = None) -> FastAPI:
 
     auth = Auth(token) if token is not None else None
     add_write_routes(app, store, auth)
+    add_editor_routes(app, store, auth)
     app.state.auth = auth
     return app
 

@@ -1,0 +1,73 @@
+// rpdstore editor: the one script. It only moves the "new device" marker on the
+// top view while the add-sensor form is filled in (the Preview button draws the
+// same on the server when scripts are off). No other behaviour depends on it.
+"use strict";
+(function () {
+  const NS = "http://www.w3.org/2000/svg";
+  function num(form, name) {
+    const v = parseFloat(form.elements[name].value);
+    return Number.isFinite(v) ? v : 0;
+  }
+  // A 3D pose composed as in MRPT's CPose3D (R = Rz(yaw) Ry(pitch) Rx(roll)).
+  function rot(yaw, pitch, roll) {
+    const d = Math.PI / 180, cy = Math.cos(yaw * d), sy = Math.sin(yaw * d);
+    const cp = Math.cos(pitch * d), sp = Math.sin(pitch * d), cr = Math.cos(roll * d), sr = Math.sin(roll * d);
+    return [[cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+            [-sp, cp * sr, cp * cr]];
+  }
+  function place(svg, form) {
+    const base = form.elements.base.value;
+    let x = num(form, "x"), y = num(form, "y"), z = num(form, "z");
+    let R = rot(num(form, "yaw"), num(form, "pitch"), num(form, "roll"));
+    if (base !== "") {
+      const g = svg.querySelector('g.device[data-id="' + CSS.escape(base) + '"]');
+      if (g) {
+        // The base's heading in the plane; its full pose is drawn by the server's preview.
+        const by = parseFloat(g.dataset.yaw), Rb = rot(by, 0, 0);
+        const bx = parseFloat(g.dataset.x), byy = parseFloat(g.dataset.y);
+        const nx = bx + Rb[0][0] * x + Rb[0][1] * y, ny = byy + Rb[1][0] * x + Rb[1][1] * y;
+        x = nx; y = ny;
+        const M = [[0, 0, 0], [0, 0, 0], [0, 0, 0]];
+        for (let i = 0; i < 3; i++) for (let j = 0; j < 3; j++) for (let k = 0; k < 3; k++) M[i][j] += Rb[i][k] * R[k][j];
+        R = M;
+      }
+    }
+    const hx = R[0][0], hy = R[1][0];
+    return { x: x, y: y, heading: Math.atan2(hy, hx) };
+  }
+  function update(svg, form) {
+    const x0 = parseFloat(svg.dataset.x0), y1 = parseFloat(svg.dataset.y1), s = parseFloat(svg.dataset.scale);
+    const p = place(svg, form);
+    let g = svg.querySelector("g.preview");
+    if (!g) {
+      g = document.createElementNS(NS, "g");
+      g.setAttribute("class", "device preview");
+      g.setAttribute("data-id", "new");
+      const c = document.createElementNS(NS, "circle");
+      c.setAttribute("r", "7"); c.setAttribute("fill", "none"); c.setAttribute("stroke", "#f79009");
+      c.setAttribute("stroke-width", "2"); c.setAttribute("stroke-dasharray", "4 3");
+      const l = document.createElementNS(NS, "line");
+      l.setAttribute("stroke", "#f79009"); l.setAttribute("stroke-width", "2");
+      const t = document.createElementNS(NS, "text");
+      t.setAttribute("font-size", "11"); t.setAttribute("font-family", "sans-serif");
+      g.append(c, l, t);
+      svg.append(g);
+    }
+    const cx = (p.x - x0) * s, cy = (y1 - p.y) * s;
+    const c = g.querySelector("circle"), l = g.querySelector("line"), t = g.querySelector("text");
+    c.setAttribute("cx", cx.toFixed(1)); c.setAttribute("cy", cy.toFixed(1));
+    l.setAttribute("x1", cx.toFixed(1)); l.setAttribute("y1", cy.toFixed(1));
+    l.setAttribute("x2", (cx + 22 * Math.cos(p.heading)).toFixed(1));
+    l.setAttribute("y2", (cy - 22 * Math.sin(p.heading)).toFixed(1));
+    t.setAttribute("x", (cx + 9).toFixed(1)); t.setAttribute("y", (cy - 9).toFixed(1));
+    t.textContent = "new " + (form.elements.type.value || "device");
+    g.dataset.x = String(p.x); g.dataset.y = String(p.y);
+  }
+  document.addEventListener("DOMContentLoaded", function () {
+    const svg = document.getElementById("topview"), form = document.getElementById("sensor-form");
+    if (!svg || !form) return;
+    form.addEventListener("input", function () { update(svg, form); });
+    form.addEventListener("change", function () { update(svg, form); });
+  });
+})();
