@@ -100,6 +100,14 @@ def apply_fields(shown: str, raw: str, form: Mapping[str, str]) -> str:
     return text
 
 
+def line_ends(text: str, crlf: bool) -> str:
+    """A text from a form with the line ends it had: browsers send every line break
+    of a form as CRLF (HTML's form encoding), so LF texts would turn CRLF on save.
+    ``crlf``: the stored text had CRLF (a hidden flag, which no browser rewrites)."""
+    lf = text.replace("\r\n", "\n")
+    return lf.replace("\n", "\r\n") if crlf else lf
+
+
 def diff_lines(a: str, b: str, a_name: str, b_name: str) -> list[tuple[str, str]]:
     """A unified diff as (css class, line) pairs; empty when equal."""
     out = []
@@ -478,7 +486,9 @@ def add_editor_routes(app: FastAPI, store: Store, auth: Auth | None) -> None:
         )
 
     def _settings_text(form: Mapping[str, str]) -> str:
-        return apply_fields(form.get("shown", ""), form.get("config", ""), form)
+        crlf = form.get("crlf") == "1"
+        shown = line_ends(form.get("shown", ""), crlf)
+        return apply_fields(shown, line_ends(form.get("config", ""), crlf), form)
 
     @app.post("/robots/{robot}/settings", include_in_schema=False)
     async def save_settings(request: Request, robot: str) -> Response:
@@ -520,7 +530,8 @@ def add_editor_routes(app: FastAPI, store: Store, auth: Auth | None) -> None:
         def act(form: dict[str, str], view: RobotView, ex: Expect) -> Any:
             device = sensor_device(form)
             module = form.get("module", "").strip()
-            settings = (module, form.get("alias", "").strip() or "0", form.get("config", ""))
+            config = line_ends(form.get("config", ""), crlf=False)
+            settings = (module, form.get("alias", "").strip() or "0", config)
             if form.get("action") == "preview":
                 rel = (device.x, device.y, device.z, device.yaw, device.pitch, device.roll)
                 marker = svg.preview_marker(view, device.base, rel, device.type)
