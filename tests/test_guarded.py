@@ -127,3 +127,14 @@ def test_removing_a_device_removes_its_record_only(store: Store) -> None:
     assert [d.id for d in store.all_logical_devices("Guide")] == [1, 2, 3, 4, 5, 6]
     with pytest.raises(ConflictError):  # StaleError is a ConflictError too
         store.remove_device("Guide", 6, expect=Expect({"Guide": 1}))
+
+
+def test_a_changeset_id_past_64_bits_is_unknown_not_a_crash(store: Store) -> None:
+    """Found by schemathesis: the drivers refuse to bind such an int (OverflowError)."""
+    for cs in (2**63, 2**70, -1):
+        with pytest.raises(NotFoundError, match=f"no changeset {cs} "):
+            store.show(cs)
+        with pytest.raises(NotFoundError):
+            store.revert(cs)
+        with pytest.raises(NotFoundError):
+            store.fleet_at(cs)

@@ -541,8 +541,13 @@ def changesets(
     ]
 
 
+#: The largest id a changeset can have (a 64-bit INTEGER on both backends).
+MAX_CHANGESET = 2**63 - 1
+
+
 def changeset(conn: Connection, cs: int) -> ChangesetInfo:
-    found = changesets(conn, ids=[cs])
+    # An id past 64 bits cannot be in the store, and the drivers refuse to bind it.
+    found = changesets(conn, ids=[cs]) if 0 <= cs <= MAX_CHANGESET else []
     if not found:
         top = latest(conn)
         known = f"changesets are 1..{top}" if top else "the store has no history yet"

@@ -152,16 +152,27 @@ def create_app(store: Store, token: str | None = None) -> FastAPI:
         return JSONResponse(body, headers={"ETag": etag})
 
     Robot = Query(default=None, description="The robot; without it, the selected one.")
+    read: dict[int | str, dict[str, Any]] = {
+        304: {"description": "Not modified: the If-None-Match ETag is still current."},
+        400: {"description": "A request that cannot be answered as asked (one line says why)."},
+        404: {"description": "No such robot (or none selected), module, alias or parameter."},
+        422: {"description": "A malformed request, or a malformed shape_2D."},
+        503: {"description": "The store cannot be used (missing, behind head, busy)."},
+    }
 
-    @app.get(f"{API}/robot-name", summary="The selected robot (getRobotName)")
+    @app.get(f"{API}/robot-name", summary="The selected robot (getRobotName)", responses=read)
     async def robot_name(request: Request) -> Response:
         return answer(request, lambda: {"robot": store.robot_name()})
 
-    @app.get(f"{API}/robots", summary="The robots, in RPD_list order")
+    @app.get(f"{API}/robots", summary="The robots, in RPD_list order", responses=read)
     async def robots(request: Request) -> Response:
         return answer(request, lambda: {"robots": store.robots()})
 
-    @app.get(f"{API}/params/{{name}}", summary="A global parameter or meta-parameter (getParam)")
+    @app.get(
+        f"{API}/params/{{name}}",
+        summary="A global parameter or meta-parameter (getParam)",
+        responses=read,
+    )
     async def param(request: Request, name: str, robot: str | None = Robot) -> Response:
         return answer(
             request,
@@ -175,6 +186,7 @@ def create_app(store: Store, token: str | None = None) -> FastAPI:
     @app.get(
         f"{API}/settings/{{module}}/{{alias}}",
         summary="A module's settings block (getSettingsForModule); text/plain gives the .ini",
+        responses=read,
     )
     async def settings(
         request: Request, module: str, alias: str, robot: str | None = Robot
@@ -193,7 +205,11 @@ def create_app(store: Store, token: str | None = None) -> FastAPI:
             },
         )
 
-    @app.get(f"{API}/aliases/{{module}}", summary="A module's aliases (<module>:num_alias)")
+    @app.get(
+        f"{API}/aliases/{{module}}",
+        summary="A module's aliases (<module>:num_alias)",
+        responses=read,
+    )
     async def aliases(request: Request, module: str, robot: str | None = Robot) -> Response:
         def make() -> dict[str, Any]:
             names = store.aliases(module, robot)
@@ -206,7 +222,7 @@ def create_app(store: Store, token: str | None = None) -> FastAPI:
 
         return answer(request, make)
 
-    @app.get(f"{API}/shape", summary="The robot's 2D footprint (shape_2D)")
+    @app.get(f"{API}/shape", summary="The robot's 2D footprint (shape_2D)", responses=read)
     async def shape(request: Request, robot: str | None = Robot) -> Response:
         def make() -> dict[str, Any]:
             s = store.shape_2d(robot)
@@ -214,7 +230,11 @@ def create_app(store: Store, token: str | None = None) -> FastAPI:
 
         return answer(request, make)
 
-    @app.get(f"{API}/devices", summary="The robot's logical devices (all, or of one type)")
+    @app.get(
+        f"{API}/devices",
+        summary="The robot's logical devices (all, or of one type)",
+        responses=read,
+    )
     async def devices(
         request: Request,
         robot: str | None = Robot,
@@ -233,6 +253,7 @@ def create_app(store: Store, token: str | None = None) -> FastAPI:
     @app.get(
         f"{API}/devices/{{device_id}}/pose",
         summary="A device's pose in the robot frame, for joint values (joint=ID=VALUE)",
+        responses=read,
     )
     async def pose(
         request: Request,
@@ -266,7 +287,7 @@ def create_app(store: Store, token: str | None = None) -> FastAPI:
     @app.get(
         f"{API}/robots/{{robot}}",
         summary="Everything about one robot; its ETag is the robot's revision (for If-Match)",
-        responses={404: {"description": "No such robot."}},
+        responses=read,
     )
     async def robot(request: Request, robot: str) -> Response:
         try:
@@ -278,7 +299,11 @@ def create_app(store: Store, token: str | None = None) -> FastAPI:
             return Response(status_code=304, headers={"ETag": etag})
         return JSONResponse(view.to_json(), headers={"ETag": etag})
 
-    @app.get(f"{API}/history", summary="Changesets, newest first (of one robot, if given)")
+    @app.get(
+        f"{API}/history",
+        summary="Changesets, newest first (of one robot, if given)",
+        responses=read,
+    )
     async def history(
         request: Request,
         robot: str | None = Query(default=None, description="Only changesets touching it."),
@@ -289,7 +314,9 @@ def create_app(store: Store, token: str | None = None) -> FastAPI:
             lambda: {"changesets": [c.to_json() for c in store.history(robot)[:limit]]},
         )
 
-    @app.get(f"{API}/changesets/{{changeset}}", summary="A changeset and what it changed")
+    @app.get(
+        f"{API}/changesets/{{changeset}}", summary="A changeset and what it changed", responses=read
+    )
     async def changeset(request: Request, changeset: int) -> Response:
         def make() -> dict[str, Any]:
             shown = store.show(changeset)

@@ -18,9 +18,10 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any, Literal
 
-from fastapi import APIRouter, Request
+from fastapi import APIRouter, Depends, Header, Request
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import JSONResponse, Response
+from fastapi.security import HTTPBearer
 from pydantic import BaseModel, Field
 
 from rpdstore.db.history import Expect
@@ -167,9 +168,23 @@ STORE_WRITE = _responses(400, 401, 403, 404, 409, 412, 428)
 CREATE = _responses(400, 401, 403, 404, 409)
 
 
+_bearer = HTTPBearer(auto_error=False, description="The token rpdstore serve keeps in its file.")
+
+
+def _documented_if_match(
+    if_match: str | None = Header(
+        default=None,
+        alias="If-Match",
+        description='The ETag the write is based on: "cN" (robot) or "rN" (store); * any.',
+    ),
+) -> None:
+    """Declares If-Match in the spec; the routes read it themselves."""
+
+
 def add_write_routes(app: Any, store: Store, auth: Auth | None) -> None:
     """Mount the write routes on ``app`` (``auth`` None: every write answers 403)."""
-    router = APIRouter(prefix=API)
+    router = APIRouter(prefix=API, dependencies=[Depends(_bearer)])
+    guarded = [Depends(_documented_if_match)]
 
     def refused(request: Request) -> JSONResponse | None:
         if auth is None:
@@ -244,6 +259,7 @@ def add_write_routes(app: Any, store: Store, auth: Auth | None) -> None:
         summary="Set a global parameter",
         responses=ROBOT_WRITE,
         response_model=Written,
+        dependencies=guarded,
     )
     async def put_param(request: Request, robot: str, name: str, body: ParamBody) -> Response:
         return await robot_write(
@@ -259,6 +275,7 @@ def add_write_routes(app: Any, store: Store, auth: Auth | None) -> None:
         summary="Remove a global parameter",
         responses=ROBOT_WRITE,
         response_model=Written,
+        dependencies=guarded,
     )
     async def delete_param(request: Request, robot: str, name: str) -> Response:
         return await robot_write(
@@ -272,6 +289,7 @@ def add_write_routes(app: Any, store: Store, auth: Auth | None) -> None:
         summary="Set (or add) a module alias's settings text",
         responses=ROBOT_WRITE,
         response_model=Written,
+        dependencies=guarded,
     )
     async def put_settings(
         request: Request, robot: str, module: str, alias: str, body: SettingsBody
@@ -295,6 +313,7 @@ def add_write_routes(app: Any, store: Store, auth: Auth | None) -> None:
         summary="Set one key of a module alias's settings",
         responses=ROBOT_WRITE,
         response_model=Written,
+        dependencies=guarded,
     )
     async def patch_settings(
         request: Request, robot: str, module: str, alias: str, body: KeyBody
@@ -319,6 +338,7 @@ def add_write_routes(app: Any, store: Store, auth: Auth | None) -> None:
         summary="Remove a module alias's settings table",
         responses=ROBOT_WRITE,
         response_model=Written,
+        dependencies=guarded,
     )
     async def delete_settings(request: Request, robot: str, module: str, alias: str) -> Response:
         return await robot_write(
@@ -334,6 +354,7 @@ def add_write_routes(app: Any, store: Store, auth: Auth | None) -> None:
         summary="Add a logical device (and its module alias's settings): add a sensor",
         responses=ROBOT_WRITE,
         response_model=Written,
+        dependencies=guarded,
     )
     async def post_device(request: Request, robot: str, body: DeviceBody) -> Response:
         s = body.settings
@@ -354,6 +375,7 @@ def add_write_routes(app: Any, store: Store, auth: Auth | None) -> None:
         summary="Remove a logical device",
         responses=ROBOT_WRITE,
         response_model=Written,
+        dependencies=guarded,
     )
     async def delete_device(request: Request, robot: str, device_id: int) -> Response:
         return await robot_write(
@@ -367,6 +389,7 @@ def add_write_routes(app: Any, store: Store, auth: Auth | None) -> None:
         summary="Rename a robot",
         responses=ROBOT_WRITE,
         response_model=Written,
+        dependencies=guarded,
     )
     async def rename(request: Request, robot: str, body: RenameBody) -> Response:
         return await robot_write(
@@ -376,7 +399,11 @@ def add_write_routes(app: Any, store: Store, auth: Auth | None) -> None:
         )
 
     @router.delete(
-        "/robots/{robot}", summary="Remove a robot", responses=ROBOT_WRITE, response_model=Written
+        "/robots/{robot}",
+        summary="Remove a robot",
+        responses=ROBOT_WRITE,
+        response_model=Written,
+        dependencies=guarded,
     )
     async def delete_robot(request: Request, robot: str) -> Response:
         return await robot_write(
@@ -430,6 +457,7 @@ def add_write_routes(app: Any, store: Store, auth: Auth | None) -> None:
         summary="A bulk edit over robots (names, globs or all): one changeset",
         responses=STORE_WRITE,
         response_model=Written,
+        dependencies=guarded,
     )
     async def post_edit(request: Request, body: BulkBody) -> Response:
         return await store_write(request, lambda ex: bulk_edit(store, body, actor(request), ex))
@@ -439,6 +467,7 @@ def add_write_routes(app: Any, store: Store, auth: Auth | None) -> None:
         summary="Undo a changeset as a new changeset",
         responses=STORE_WRITE,
         response_model=Written,
+        dependencies=guarded,
     )
     async def revert(request: Request, changeset: int, body: RevertBody | None = None) -> Response:
         def write(ex: Expect | None) -> Edited:
