@@ -38,7 +38,7 @@ schema = schemathesis.openapi.from_asgi(
 )
 
 
-@schema.parametrize()
+@schema.parametrize()  # type: ignore[untyped-decorator]
 @settings(
     max_examples=EXAMPLES,
     derandomize=True,
