@@ -12,7 +12,10 @@ each server pinned to core 0 (``taskset``) and the client on core 1:
 K sequential keep-alive requests (default 5,000) over random existing
 (robot, module, alias), after a warm-up; per request: latency (p50, p99), and
 the server's CPU time (utime + stime of its process, from /proc).  Also a 304
-(``If-None-Match``) and the long-poll wake-up after a commit.
+(``If-None-Match``), the long-poll wake-up after a commit, the editor's robot
+page (``GET /robots/NAME``, target p50 <= 20x B's), and, with ``wrk``
+installed, throughput at 1 and 16 connections over the same mix of URLs
+(target at 16: >= 0.35x B's).
 """
 
 from __future__ import annotations
@@ -20,6 +23,8 @@ from __future__ import annotations
 import argparse
 import os
 import random
+import re
+import shutil
 import socket
 import sqlite3
 import statistics
@@ -150,6 +155,46 @@ def extras(
     }
 
 
+WRK_SCRIPT = """
+local paths = {%s}
+local i = 0
+request = function()
+  i = i %% #paths + 1
+  return wrk.format("GET", paths[i])
+end
+"""
+
+
+def wrk(base: str, paths: list[str], connections: int, work: Path) -> float | None:
+    """Requests per second from wrk (None without wrk), client threads on core 1."""
+    exe = shutil.which("wrk")
+    if exe is None:
+        return None
+    script = work / "paths.lua"
+    script.write_text(WRK_SCRIPT % ", ".join(f'"{p}"' for p in paths[:2000]))
+    cmd = [exe, "-t1", f"-c{connections}", "-d5s", "-s", str(script), base]
+    if Path("/usr/bin/taskset").exists():
+        cmd = ["taskset", "-c", "1", *cmd]
+    out = subprocess.run(cmd, capture_output=True, text=True, check=True).stdout
+    match = re.search(r"Requests/sec:\s+([0-9.]+)", out)
+    if match is None or "Non-2xx" in out:
+        raise SystemExit(f"wrk gave no clean figure:\n{out}")
+    return float(match.group(1))
+
+
+def robot_page(client: httpx.Client, names: list[str]) -> float:
+    """p50 of the editor's robot page, ms."""
+    for n in names[:50]:
+        client.get(f"/robots/{n}")
+    times = []
+    for n in names:
+        t = time.perf_counter_ns()
+        r = client.get(f"/robots/{n}")
+        times.append(time.perf_counter_ns() - t)
+        assert r.status_code == 200 and "topview" in r.text, (n, r.status_code)
+    return statistics.median(times) / 1e6
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("n", nargs="?", type=int, default=20000)
@@ -181,14 +226,20 @@ def main() -> None:
                 lambda p: f"/api/v1/settings/{p[2]}/{p[3]}?robot={p[1]}",
             ),
         ]
+        rates: dict[tuple[str, int], float | None] = {}
         for name, script, make in routes:
             port = free_port()
             proc = start(script, db, port)
+            base = f"http://127.0.0.1:{port}"
             try:
-                with httpx.Client(base_url=f"http://127.0.0.1:{port}") as client:
+                with httpx.Client(base_url=base) as client:
                     results[name] = run(client, [make(p) for p in picks], proc.pid)
                     if name == "rpdstore":
                         results.update(extras(client, make(picks[0]), db, picks[0][1], args))
+                        names = [p[1] for p in picks[:500]]
+                        results["page"] = (robot_page(client, names), 0.0, 0.0)
+                for conns in (1, 16):
+                    rates[(name, conns)] = wrk(base, [make(p) for p in picks], conns, work)
             finally:
                 proc.terminate()
                 proc.wait()
@@ -202,6 +253,18 @@ def main() -> None:
         )
         print(f"304 p50 {results['304'][0]:.3f} ms (the 200: {o50:.3f} ms)")
         print(f"long-poll wake-up {results['wake'][0]:.1f} ms after the commit (target <= 50 ms)")
+        page = results["page"][0]
+        print(f"robot page p50 {page:.3f} ms = {page / b50:.1f}x B's p50 (target <= 20x)")
+        for conns in (1, 16):
+            b, o = rates[("B", conns)], rates[("rpdstore", conns)]
+            if b is None or o is None:
+                print(f"wrk not installed: no {conns}-connection throughput")
+                continue
+            target = " (target >= 0.35)" if conns == 16 else ""
+            print(
+                f"wrk {conns:>2} connections: B {b:,.0f} req/s, rpdstore {o:,.0f} req/s, "
+                f"{o / b:.2f}x{target}"
+            )
 
 
 if __name__ == "__main__":

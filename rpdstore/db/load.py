@@ -507,19 +507,20 @@ def load_fleet(conn: Connection, robots: Sequence[str] | None = None) -> Fleet:
     Unknown robot names raise :class:`NotFoundError`.  The selection is the
     store's, whether or not the selected robot is among ``robots``.
     """
-    rows = conn.execute(
-        select(robot_t.c.id, robot_t.c.name, robot_t.c.encoding).order_by(robot_t.c.position)
-    ).all()
-    if robots is not None:
+    q = select(robot_t.c.id, robot_t.c.name, robot_t.c.encoding, robot_t.c.position)
+    if robots is None:
+        rows = conn.execute(q.order_by(robot_t.c.position)).all()
+    else:
+        # Only the robots asked for: what one robot costs must not grow with the fleet.
         wanted = list(dict.fromkeys(robots))
-        known = {name for _id, name, _enc in rows}
+        rows = []
+        for chunk in _chunks(wanted):
+            rows += conn.execute(q.where(robot_t.c.name.in_(chunk))).all()
+        rows.sort(key=lambda r: r[3])
+        known = {r[1] for r in rows}
         missing = [n for n in wanted if n not in known]
         if missing:
-            raise NotFoundError(
-                f"unknown robot {missing[0]!r}; {robot_listing(r[1] for r in rows)}"
-            )
-        keep = set(wanted)
-        rows = [r for r in rows if r[1] in keep]
+            raise NotFoundError(f"unknown robot {missing[0]!r}; {robot_listing(robot_names(conn))}")
     ids = [r[0] for r in rows]
     params: dict[int, list[GlobalParam]] = defaultdict(list)
     settings: dict[int, list[ModuleSettings]] = defaultdict(list)
@@ -558,7 +559,7 @@ def load_fleet(conn: Connection, robots: Sequence[str] | None = None) -> Fleet:
     opaque_rows = list(conn.execute(ostmt)) if whole else list(by_robot(ostmt, opaque_t.c.robot_id))
     name_of = {r[0]: r[1] for r in rows}
     fleet_robots = tuple(
-        Robot(name, tuple(params[rid]), tuple(settings[rid]), enc) for rid, name, enc in rows
+        Robot(name, tuple(params[rid]), tuple(settings[rid]), enc) for rid, name, enc, _pos in rows
     )
     opaque = tuple(
         OpaqueTable(

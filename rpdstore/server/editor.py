@@ -246,7 +246,9 @@ class Editor:
                     "config": text,
                     "fields": fields_of(text),
                     "changed": text != s.config,
-                    "diff": diff_lines(s.config, text, "stored", "yours"),
+                    "diff": diff_lines(s.config, text, "stored", "yours")
+                    if text != s.config
+                    else [],
                 }
             )
         modules: dict[str, list[dict[str, Any]]] = {}
