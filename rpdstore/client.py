@@ -13,6 +13,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from types import TracebackType
 from typing import Any
+from urllib.parse import quote
 
 import httpx
 
@@ -140,3 +141,11 @@ class RemoteStore:
     def wait_for_change(self, since: int, wait: float = 30.0) -> int:
         """Block until the store moves past revision ``since`` (or ``wait`` s); the revision."""
         return int(self._get("/changes", since=since, wait=wait, timeout=wait + 10.0)["revision"])
+
+    def robot_revision(self, robot: str) -> int:
+        """``robot``'s revision (what ``If-Match: "cN"`` writes are checked against)."""
+        return int(self._get(f"/robots/{quote(robot, safe='')}")["revision"])
+
+    def history(self, robot: str | None = None) -> list[dict[str, Any]]:
+        """Changesets, newest first, as JSON (``Store.history`` gives ChangesetInfo)."""
+        return list(self._get("/history", robot=robot, limit=10000)["changesets"])
