@@ -220,3 +220,14 @@ def test_the_robot_page_costs_a_fixed_number_of_queries(store: Store, web: TestC
     big = cost("Scout2")
     assert big == small <= 15, (small, big)
     assert cost("Guide") <= 15  # a device table of its own
+
+
+def test_a_robot_named_with_a_slash_has_its_page_and_forms(store: Store, web: TestClient) -> None:
+    store.copy_robot("Scout", "lab/scout 3%")
+    html = web.get("/").text
+    assert 'href="/robots/lab%2Fscout%203%25"' in html
+    page = web.get("/robots/lab%2Fscout%203%25")
+    assert page.status_code == 200 and "lab/scout 3%" in page.text
+    data = {**form(web, "lab%2Fscout%203%25"), "name0": "model", "value0": "Z", "action": "save"}
+    r = web.post("/robots/lab%2Fscout%203%25/params", data=data)
+    assert r.status_code == 200 and store.get_param("model", "lab/scout 3%") == "Z"

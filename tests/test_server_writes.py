@@ -227,3 +227,22 @@ def test_rpdstore_serve_prints_the_token_file_and_takes_writes(tmp_path: Path) -
     with open_store(db) as s:
         assert s.get_param("max_speed", "Guide") == "0.9"
         assert s.history("Guide")[0].actor == "http"
+
+
+def test_robot_names_with_slashes_spaces_and_percents_work_in_paths(
+    store: Store, http: TestClient
+) -> None:
+    from urllib.parse import quote
+
+    name = "lab/arm 2%#?"
+    r = http.post("/api/v1/robots", json={"name": name, "copy_of": "Porter"}, headers=AUTH)
+    assert r.status_code == 201, r.text
+    url = "/api/v1/robots/" + quote(name, safe="")
+    got = http.get(url)
+    assert got.status_code == 200 and got.json()["robot"] == name
+    r = http.put(url + "/params/max_speed", json={"value": "1"},
+                 headers={**AUTH, "If-Match": got.headers["etag"]})  # fmt: skip
+    assert r.status_code == 200, r.text
+    assert store.get_param("max_speed", name) == "1"
+    r = http.delete(url, headers={**AUTH, "If-Match": r.headers["etag"]})
+    assert r.status_code == 200 and name not in store.robots()

@@ -285,7 +285,7 @@ def create_app(store: Store, token: str | None = None) -> FastAPI:
         )
 
     @app.get(
-        f"{API}/robots/{{robot}}",
+        f"{API}/robots/{{robot:path}}",
         summary="Everything about one robot; its ETag is the robot's revision (for If-Match)",
         responses=read,
     )

@@ -389,7 +389,7 @@ def add_editor_routes(app: FastAPI, store: Store, auth: Auth | None) -> None:
         r.delete_cookie(COOKIE, path="/")
         return r
 
-    @app.get("/robots/{robot}", include_in_schema=False)
+    @app.get("/robots/{robot:path}", include_in_schema=False)
     async def robot_page(request: Request, robot: str) -> Response:
         try:
             view = store.robot_view(robot)
@@ -471,7 +471,7 @@ def add_editor_routes(app: FastAPI, store: Store, auth: Auth | None) -> None:
             i += 1
         return out
 
-    @app.post("/robots/{robot}/params", include_in_schema=False)
+    @app.post("/robots/{robot:path}/params", include_in_schema=False)
     async def save_params(request: Request, robot: str) -> Response:
         def act(form: dict[str, str], view: RobotView, ex: Expect) -> Any:
             new = _params_of(form)
@@ -492,7 +492,7 @@ def add_editor_routes(app: FastAPI, store: Store, auth: Auth | None) -> None:
         shown = line_ends(form.get("shown", ""), crlf)
         return apply_fields(shown, line_ends(form.get("config", ""), crlf), form)
 
-    @app.post("/robots/{robot}/settings", include_in_schema=False)
+    @app.post("/robots/{robot:path}/settings", include_in_schema=False)
     async def save_settings(request: Request, robot: str) -> Response:
         def act(form: dict[str, str], view: RobotView, ex: Expect) -> Any:
             module, alias = form.get("module", ""), form.get("alias", "")
@@ -527,7 +527,7 @@ def add_editor_routes(app: FastAPI, store: Store, auth: Auth | None) -> None:
             message=lambda f: f"{f.get('module')}:{f.get('alias')} saved",
         )
 
-    @app.post("/robots/{robot}/sensors", include_in_schema=False)
+    @app.post("/robots/{robot:path}/sensors", include_in_schema=False)
     async def add_sensor(request: Request, robot: str) -> Response:
         def act(form: dict[str, str], view: RobotView, ex: Expect) -> Any:
             device = sensor_device(form)
@@ -554,7 +554,7 @@ def add_editor_routes(app: FastAPI, store: Store, auth: Auth | None) -> None:
             message=lambda f: f"sensor {f.get('type', '')} added",
         )
 
-    @app.post("/robots/{robot}/devices/{device_id}/remove", include_in_schema=False)
+    @app.post("/robots/{robot:path}/devices/{device_id}/remove", include_in_schema=False)
     async def remove_device(request: Request, robot: str, device_id: int) -> Response:
         return await robot_post(
             request,
@@ -566,7 +566,7 @@ def add_editor_routes(app: FastAPI, store: Store, auth: Auth | None) -> None:
             message=lambda f: f"device {device_id} removed",
         )
 
-    @app.post("/robots/{robot}/manage", include_in_schema=False)
+    @app.post("/robots/{robot:path}/manage", include_in_schema=False)
     async def manage(request: Request, robot: str) -> Response:
         """Select, copy, rename or remove the robot (``action``)."""
 

@@ -255,7 +255,7 @@ def add_write_routes(app: Any, store: Store, auth: Auth | None) -> None:
         )
 
     @router.put(
-        "/robots/{robot}/params/{name}",
+        "/robots/{robot:path}/params/{name}",
         summary="Set a global parameter",
         responses=ROBOT_WRITE,
         response_model=Written,
@@ -271,7 +271,7 @@ def add_write_routes(app: Any, store: Store, auth: Auth | None) -> None:
         )
 
     @router.delete(
-        "/robots/{robot}/params/{name}",
+        "/robots/{robot:path}/params/{name}",
         summary="Remove a global parameter",
         responses=ROBOT_WRITE,
         response_model=Written,
@@ -285,7 +285,7 @@ def add_write_routes(app: Any, store: Store, auth: Auth | None) -> None:
         )
 
     @router.put(
-        "/robots/{robot}/settings/{module}/{alias}",
+        "/robots/{robot:path}/settings/{module}/{alias}",
         summary="Set (or add) a module alias's settings text",
         responses=ROBOT_WRITE,
         response_model=Written,
@@ -309,7 +309,7 @@ def add_write_routes(app: Any, store: Store, auth: Auth | None) -> None:
         )
 
     @router.patch(
-        "/robots/{robot}/settings/{module}/{alias}",
+        "/robots/{robot:path}/settings/{module}/{alias}",
         summary="Set one key of a module alias's settings",
         responses=ROBOT_WRITE,
         response_model=Written,
@@ -334,7 +334,7 @@ def add_write_routes(app: Any, store: Store, auth: Auth | None) -> None:
         )
 
     @router.delete(
-        "/robots/{robot}/settings/{module}/{alias}",
+        "/robots/{robot:path}/settings/{module}/{alias}",
         summary="Remove a module alias's settings table",
         responses=ROBOT_WRITE,
         response_model=Written,
@@ -350,7 +350,7 @@ def add_write_routes(app: Any, store: Store, auth: Auth | None) -> None:
         )
 
     @router.post(
-        "/robots/{robot}/devices",
+        "/robots/{robot:path}/devices",
         summary="Add a logical device (and its module alias's settings): add a sensor",
         responses=ROBOT_WRITE,
         response_model=Written,
@@ -371,7 +371,7 @@ def add_write_routes(app: Any, store: Store, auth: Auth | None) -> None:
         )
 
     @router.delete(
-        "/robots/{robot}/devices/{device_id}",
+        "/robots/{robot:path}/devices/{device_id}",
         summary="Remove a logical device",
         responses=ROBOT_WRITE,
         response_model=Written,
@@ -385,7 +385,7 @@ def add_write_routes(app: Any, store: Store, auth: Auth | None) -> None:
         )
 
     @router.post(
-        "/robots/{robot}/rename",
+        "/robots/{robot:path}/rename",
         summary="Rename a robot",
         responses=ROBOT_WRITE,
         response_model=Written,
@@ -399,7 +399,7 @@ def add_write_routes(app: Any, store: Store, auth: Auth | None) -> None:
         )
 
     @router.delete(
-        "/robots/{robot}",
+        "/robots/{robot:path}",
         summary="Remove a robot",
         responses=ROBOT_WRITE,
         response_model=Written,
