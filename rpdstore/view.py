@@ -130,7 +130,8 @@ class FleetView:
     matched: int
     total: int
     by_model: tuple[tuple[str, int], ...]  # over the matched robots
-    by_type: tuple[tuple[str, int], ...]  # devices of each type, over the matched robots
+    #: (type, devices of it, robots with one), over the matched robots
+    by_type: tuple[tuple[str, int, int], ...]
 
 
 MODEL_PARAM = "model"
@@ -162,13 +163,18 @@ def fleet_view(conn: Connection, text: str = "", limit: int = 500) -> FleetView:
         if not want or want in name.casefold() or want in models.get(rid, "").casefold()
     ]
     by_model: dict[str, int] = {}
-    by_type: dict[str, int] = {}
+    by_type: dict[str, list[int]] = {}
     for rid, _name in matched:
         model = models.get(rid, "")
         by_model[model] = by_model.get(model, 0) + 1
+        seen: set[str] = set()
         for kind, n in types.get(rid, {}).items():
             key = kind.lower()
-            by_type[key] = by_type.get(key, 0) + n
+            counts = by_type.setdefault(key, [0, 0])
+            counts[0] += n
+            if key not in seen:
+                seen.add(key)
+                counts[1] += 1
     rows = tuple(
         FleetRow(
             name,
@@ -184,5 +190,8 @@ def fleet_view(conn: Connection, text: str = "", limit: int = 500) -> FleetView:
         len(matched),
         len(robots),
         tuple(sorted(by_model.items(), key=lambda kv: (-kv[1], kv[0]))),
-        tuple(sorted(by_type.items(), key=lambda kv: (-kv[1], kv[0]))),
+        tuple(
+            (kind, n, robots)
+            for kind, (n, robots) in sorted(by_type.items(), key=lambda kv: (-kv[1][1], kv[0]))
+        ),
     )
