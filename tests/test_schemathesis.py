@@ -8,6 +8,7 @@ routes run too.  The seed is fixed (``derandomize``), so a failure reproduces.
 from __future__ import annotations
 
 import tempfile
+from collections.abc import Iterator
 from importlib.resources import files
 from pathlib import Path
 
@@ -36,6 +37,27 @@ _STORE.import_file(SAMPLE)
 schema = schemathesis.openapi.from_asgi(
     "/api/v1/openapi.json", asgi(_STORE, "testserver", 80, TOKEN)
 )
+
+
+def _stop_portal() -> None:
+    """Stop the event-loop thread schemathesis runs ASGI apps on (it would live until exit).
+
+    A thread left running would make later tests see a threaded process, where
+    rpdstore rightly refuses to fork its deriving child (``db/derived.py``).
+    Private API of the pinned schemathesis 4.32.5.
+    """
+    from schemathesis.python import asgi as st_asgi
+
+    st_asgi._shutdown()
+
+
+_stop_portal()  # loading the spec started it
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _portal_stopped_after() -> Iterator[None]:
+    yield
+    _stop_portal()
 
 
 @schema.parametrize()  # type: ignore[untyped-decorator]
