@@ -185,6 +185,27 @@ def set_settings(module: str, alias: str, config: str, *, allow_named_alias: boo
     return edit
 
 
+def add_settings(module: str, alias: str, config: str, *, allow_named_alias: bool = False) -> Edit:
+    """Add table ``<robot>:<module>:<alias>``; one that exists is kept as it is when
+    ``config`` is empty or the same, and refused otherwise (never overwritten)."""
+    add = set_settings(module, alias, config, allow_named_alias=allow_named_alias)
+
+    def edit(state: h.RobotState) -> h.RobotState:
+        old = next(
+            (s for s in state.robot.settings if (s.module, s.alias) == (module, alias)), None
+        )
+        if old is None:
+            return add(state)
+        if not config.strip() or config == old.config:
+            return state
+        raise EditError(
+            f"robot {state.robot.name!r} already has settings {module}:{alias}; edit them "
+            "in its settings table, or leave the new sensor's settings empty"
+        )
+
+    return edit
+
+
 def remove_settings(module: str, alias: str) -> Edit:
     def edit(state: h.RobotState) -> h.RobotState:
         kept = tuple(s for s in state.robot.settings if (s.module, s.alias) != (module, alias))
@@ -247,7 +268,15 @@ def set_ini_value(text: str, section: str | None, key: str, value: str) -> str:
 
     An existing key is changed on the line MRPT reads it from (``rpdstore.ini``:
     of a repeated key, the last), so the edit is what the module then sees.
+    A key, section or value that would write more than one line is refused.
     """
+    for what, part in (("key", key), ("section", section or ""), (f"value of {key!r}", value)):
+        if "\n" in part or "\r" in part:
+            raise EditError(f"the {what} spans lines")
+    if "=" in key or not key.strip(" \t"):
+        raise EditError(f"key {key!r} is empty or has '='")
+    if section is not None and "]" in section:
+        raise EditError(f"section {section!r} contains ']'")
     hits = ini.lookup(text, key, section)
     if hits:
         parts = _LINE_END.split(text)  # line, end, line, end, ..., line

@@ -18,7 +18,7 @@ from rpdstore.db import engine as db_engine
 from rpdstore.db import history as db_history
 from rpdstore.db import migrate
 from rpdstore.db.history import Expect
-from rpdstore.db.load import load_fleet, robot_id
+from rpdstore.db.load import load_fleet, robot_id, robot_ids
 from rpdstore.db.readonly import ResultTable, run_readonly
 from rpdstore.devices import LogicalDevice
 from rpdstore.errors import ConflictError, EditError, NotFoundError, ShapeError, UsageError
@@ -531,14 +531,15 @@ class Store:
         expect: Expect | None = None,
     ) -> Edited:
         """Add a logical device to ``robot`` ("add sensor"), with its module's settings
-        (``(module, alias, config)``) if given: one changeset."""
+        (``(module, alias, config)``) if given: one changeset.  Settings that exist
+        already are kept (an empty or equal config) or refused, never overwritten."""
         # The device first: a robot without a device table gets one holding the
         # devices inferred from its modules as they were, not with the new one.
         steps = [edit.add_device(device)]
         if settings is not None:
             module, alias, config = settings
             steps.append(
-                edit.set_settings(module, alias, config, allow_named_alias=allow_named_alias)
+                edit.add_settings(module, alias, config, allow_named_alias=allow_named_alias)
             )
 
         def run(conn: Connection, rec: db_history.Recorder) -> list[str]:
@@ -571,6 +572,11 @@ class Store:
 
         what = f"device remove {device_id} from {robot}"
         return self._edit("edit", actor, message or what, run, expect=expect)
+
+    def has_robot(self, robot: str) -> bool:
+        """Whether the store has a robot of exactly that name."""
+        with db_engine.read_connection(self.engine()) as conn:
+            return bool(robot_ids(conn, [robot]))
 
     def robot_revision(self, robot: str) -> int:
         """``robot``'s revision: the newest changeset that touched it (its HTTP ETag)."""

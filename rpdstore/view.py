@@ -48,7 +48,6 @@ class RobotView:
         return {
             "robot": self.name,
             "revision": self.revision,
-            "selected": self.selected,
             "params": [{"name": p.name, "value": p.value} for p in self.params],
             "settings": [
                 {"module": s.module, "alias": s.alias, "config": s.config} for s in self.settings

@@ -235,3 +235,50 @@ def test_a_robot_named_with_a_slash_has_its_page_and_forms(store: Store, web: Te
     data = {**form(web, "lab%2Fscout%203%25"), "name0": "model", "value0": "Z", "action": "save"}
     r = web.post("/robots/lab%2Fscout%203%25/params", data=data)
     assert r.status_code == 200 and store.get_param("model", "lab/scout 3%") == "Z"
+
+
+def test_a_preview_keeps_the_revision_the_editor_started_from(
+    store: Store, web: TestClient
+) -> None:
+    """Review finding: a preview upgraded the form's revision, losing another's save."""
+    started = form(web, "Scout")
+    store.set_param("model", "B-MODEL", robots=["Scout"])  # somebody else, meanwhile
+    data = {**started, "name0": "model", "value0": "A-MODEL"}
+    preview = web.post("/robots/Scout/params", data={**data, "action": "preview"})
+    rev = re.search(r'name="rev" value="(\d+)"', preview.text)
+    assert rev and rev.group(1) == started["rev"]
+    saved = web.post("/robots/Scout/params", data={**data, "action": "save"})
+    assert saved.status_code == 409 and store.get_param("model", "Scout") == "B-MODEL"
+
+
+def test_an_unsettable_field_is_a_one_line_error_with_the_text_kept(
+    store: Store, web: TestClient
+) -> None:
+    text = "a = 1 \\\n  2\nb = 3\n"
+    store.set_settings("HAD_X", "0", text, robots=["Scout"])
+    page = web.get("/robots/Scout").text
+    field = re.search(r'id="HAD_X-0-(f\d+)" name="\1"', page)
+    assert field
+    data = {**form(web, "Scout"), "module": "HAD_X", "alias": "0", "shown": text,
+            "config": text, field.group(1): "9", "action": "save"}  # fmt: skip
+    r = web.post("/robots/Scout/settings", data=data)
+    assert r.status_code == 400 and "continues on the next line" in r.text
+
+
+def test_a_refused_new_table_or_robot_keeps_what_was_typed(web: TestClient) -> None:
+    data = {**form(web, "Scout"), "module": "HAD_NEWTHING", "alias": "front", "shown": "",
+            "config": "typed = 1\n", "action": "save"}  # fmt: skip
+    r = web.post("/robots/Scout/settings", data=data)
+    assert r.status_code == 400 and "not a non-negative integer" in r.text
+    assert 'value="HAD_NEWTHING"' in r.text and "typed = 1" in r.text
+    csrf = csrf_of(web.get("/").text)
+    r = web.post("/robots", data={"csrf": csrf, "name": "bad:name", "copy_of": "Scout"})
+    assert r.status_code == 400 and 'value="bad:name"' in r.text and 'value="Scout"' in r.text
+
+
+def test_the_robot_named_by_a_glob_is_edited_alone(store: Store, web: TestClient) -> None:
+    store.copy_robot("Scout", "S*")
+    data = {**form(web, "S%2A"), "module": "HAD_GPS", "alias": "0", "action": "remove"}
+    assert web.post("/robots/S%2A/settings", data=data).status_code == 200
+    assert "HAD_GPS" not in [s.module for s in store.robot_view("S*").settings]
+    assert "HAD_GPS" in [s.module for s in store.robot_view("Scout").settings]

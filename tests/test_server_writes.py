@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 from fastapi.testclient import TestClient
 
-from rpdstore.errors import UsageError
+from rpdstore.errors import NotFoundError, UsageError
 from rpdstore.server import asgi
 from rpdstore.server.auth import load_or_create_token
 from rpdstore.store import Store, open_store
@@ -246,3 +246,89 @@ def test_robot_names_with_slashes_spaces_and_percents_work_in_paths(
     assert store.get_param("max_speed", name) == "1"
     r = http.delete(url, headers={**AUTH, "If-Match": r.headers["etag"]})
     assert r.status_code == 200 and name not in store.robots()
+
+
+def test_a_robot_path_is_a_name_not_a_glob(store: Store, http: TestClient) -> None:
+    """Review finding: DELETE /robots/%2A with If-Match "c0" emptied the store."""
+    r = http.delete("/api/v1/robots/%2A", headers={**AUTH, "If-Match": '"c0"'})
+    assert r.status_code == 404 and store.robots() == ["Guide", "Porter", "Scout", "Scout2"]
+    r = http.put("/api/v1/robots/Sc%2A/params/color", json={"value": "red"},
+                 headers={**AUTH, "If-Match": '"c0"'})  # fmt: skip
+    assert r.status_code == 404
+    store.copy_robot("Scout", "R[1]")
+    store.copy_robot("Scout", "R1")
+    tag = etag_of(http, "R%5B1%5D")
+    r = http.put("/api/v1/robots/R%5B1%5D/params/color", json={"value": "red"},
+                 headers={**AUTH, "If-Match": tag})  # fmt: skip
+    assert r.status_code == 200 and r.json()["robots"] == ["R[1]"]
+    assert store.get_param("color", "R[1]") == "red"
+    with pytest.raises(NotFoundError):
+        store.get_param("color", "R1")
+
+
+def test_the_etag_a_write_returns_is_its_own_changeset(store: Store, http: TestClient) -> None:
+    r = http.post("/api/v1/robots/Porter/rename", json={"name": "Porter2"},
+                  headers={**AUTH, "If-Match": etag_of(http, "Porter")})  # fmt: skip
+    assert r.status_code == 200 and r.headers["etag"] == f'"c{r.json()["changeset"]}"'
+    assert r.headers["etag"] == etag_of(http, "Porter2")
+    tag = etag_of(http, "Guide")
+    same = http.put("/api/v1/robots/Guide/params/model", json={"value": "PatrolBot"},
+                    headers={**AUTH, "If-Match": tag})  # fmt: skip
+    assert same.status_code == 200 and same.json()["changeset"] is None
+    assert same.headers["etag"] == tag  # nothing written: the revision stands
+
+
+def test_a_weak_if_match_never_matches(http: TestClient) -> None:
+    tag = etag_of(http, "Guide")
+    r = http.put("/api/v1/robots/Guide/params/a", json={"value": "1"},
+                 headers={**AUTH, "If-Match": f"W/{tag}"})  # fmt: skip
+    assert r.status_code == 412
+
+
+def test_the_robot_resource_carries_no_selection_its_etag_would_miss(
+    store: Store, http: TestClient
+) -> None:
+    tag = etag_of(http, "Guide")
+    store.select("Scout")
+    r = http.get("/api/v1/robots/Guide", headers={"If-None-Match": tag})
+    assert r.status_code == 304  # still right: nothing in the body changed
+    assert "selected" not in http.get("/api/v1/robots/Guide").json()
+
+
+def test_an_ambiguous_path_is_refused_not_misrouted(store: Store, http: TestClient) -> None:
+    """Review finding: DELETE of robot 'Scout/params/model' deleted Scout's model."""
+    store.copy_robot("Guide", "Scout/params/model")
+    r = http.delete("/api/v1/robots/Scout%2Fparams%2Fmodel",
+                    headers={**AUTH, "If-Match": "*"})  # fmt: skip
+    assert r.status_code == 409 and "as well" in r.json()["error"]
+    assert store.get_param("model", "Scout") == "PatrolBot"
+    assert "Scout/params/model" in store.robots()
+
+
+def test_patch_keys_cannot_inject_lines(store: Store, http: TestClient) -> None:
+    before = store.settings_for_module("HAD_GPS", "0", "Guide")
+    for body in ({"key": "a\nb", "value": "1"}, {"key": "a", "value": "1", "section": "x]\n[y"},
+                 {"key": "a=b", "value": "1"}):  # fmt: skip
+        r = http.patch("/api/v1/robots/Guide/settings/HAD_GPS/0", json=body,
+                       headers={**AUTH, "If-Match": "*"})  # fmt: skip
+        assert r.status_code == 400, body
+    assert store.settings_for_module("HAD_GPS", "0", "Guide") == before
+
+
+def test_adding_a_sensor_never_overwrites_existing_settings(store: Store, http: TestClient) -> None:
+    before = store.settings_for_module("HAD_GPS", "0", "Guide")
+    body = {"type": "gps", "module": "HAD_GPS", "alias": "0",
+            "settings": {"module": "HAD_GPS", "alias": "0", "config": ""}}  # fmt: skip
+    r = http.post("/api/v1/robots/Guide/devices", json=body, headers={**AUTH, "If-Match": "*"})
+    assert r.status_code == 200 and store.settings_for_module("HAD_GPS", "0", "Guide") == before
+    body["settings"] = {"module": "HAD_GPS", "alias": "0", "config": "x = 1\n"}
+    r = http.post("/api/v1/robots/Guide/devices", json=body, headers={**AUTH, "If-Match": "*"})
+    assert r.status_code == 400 and "already has settings HAD_GPS:0" in r.json()["error"]
+    assert store.settings_for_module("HAD_GPS", "0", "Guide") == before
+
+
+def test_the_host_check_brackets_ipv6_literals() -> None:
+    from rpdstore.server import allowed_hosts
+
+    assert "[fe80::1]:8642" in allowed_hosts("fe80::1", 8642)
+    assert "[::1]:8642" in allowed_hosts("::1", 8642)

@@ -84,10 +84,12 @@ class HostCheck:
 def allowed_hosts(host: str, port: int) -> list[str]:
     """The ``Host`` values a server bound to ``host``:``port`` answers to."""
     names = {host}
-    if host in ("127.0.0.1", "localhost", "::1"):
+    if host in ("127.0.0.1", "localhost", "::1", "[::1]"):
         names |= {"127.0.0.1", "localhost", "[::1]"}
     out = []
     for n in names:
+        if ":" in n and not n.startswith("["):
+            n = f"[{n}]"  # an IPv6 literal, as browsers send it
         out.append(f"{n}:{port}")
         if port == 80:
             out.append(n)

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import difflib
 import math
+import re
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from importlib.resources import files
@@ -37,6 +38,7 @@ from rpdstore.edit import NewDevice, set_ini_value
 from rpdstore.errors import NotFoundError, RpdstoreError, StaleError
 from rpdstore.server import svg
 from rpdstore.server.auth import COOKIE, Auth, same
+from rpdstore.server.writes import exactly
 from rpdstore.store import Edited, Store
 from rpdstore.view import RobotView
 
@@ -52,7 +54,8 @@ HEADERS = {
     "Cache-Control": "no-store",
 }
 _STATIC = files("rpdstore.server").joinpath("static")
-_NUMBER = __import__("re").compile(r"-?(?:\d+(?:\.\d+)?|\.\d+)(?:[eE][-+]?\d+)?")
+_NUMBER = re.compile(r"-?(?:\d+(?:\.\d+)?|\.\d+)(?:[eE][-+]?\d+)?")
+_SUFFIX = re.compile(r"/(?:params|settings|sensors|manage|devices/\d+/remove)$")
 _BOOLS = {"true": "false", "false": "true", "yes": "no", "no": "yes", "on": "off", "off": "on"}
 
 
@@ -143,6 +146,10 @@ class Pending:
     params: list[tuple[str, str]] | None = None
     settings: dict[tuple[str, str], str] = field(default_factory=dict)
     sensor: dict[str, str] | None = None
+    new_table: dict[str, str] | None = None  # the "add a settings table" form, as typed
+    #: The revision the forms carry: the one the editor started from, until a save
+    #: succeeds or a conflict was shown (None: the robot's current one).
+    rev: int | None = None
 
 
 def _float(form: Mapping[str, str], key: str) -> float:
@@ -251,6 +258,10 @@ class Editor:
                     else [],
                 }
             )
+        existing = {(s.module, s.alias) for s in view.settings}
+        new_table = pending.new_table or {}
+        if (new_table.get("module", ""), new_table.get("alias", "")) in existing:
+            new_table = {}
         modules: dict[str, list[dict[str, Any]]] = {}
         for item in settings:
             modules.setdefault(item["module"], []).append(item)
@@ -278,6 +289,8 @@ class Editor:
             bases=[d for d in view.devices if d.chaining],
             joints=devices.JOINTS,
             sensor=pending.sensor or {},
+            new_table=new_table,
+            rev=view.revision if pending.rev is None else pending.rev,
             conflict=conflict,
             error=error,
         )
@@ -337,7 +350,7 @@ def add_editor_routes(app: FastAPI, store: Store, auth: Auth | None) -> None:
     @app.get("/", include_in_schema=False)
     async def fleet(request: Request, q: str = "") -> Response:
         view = store.fleet_view(q)
-        return ed.page(request, "fleet.html", fleet=view, q=q)
+        return ed.page(request, "fleet.html", fleet=view, q=q, add={})
 
     @app.get("/favicon.ico", include_in_schema=False)
     async def favicon() -> Response:
@@ -420,7 +433,13 @@ def add_editor_routes(app: FastAPI, store: Store, auth: Auth | None) -> None:
                 await ed.write(lambda: store.add_robot(name, actor=ACTOR))
         except RpdstoreError as e:
             return ed.page(
-                request, "fleet.html", status=400, fleet=store.fleet_view(), q="", error=str(e)
+                request,
+                "fleet.html",
+                status=400,
+                fleet=store.fleet_view(),
+                q="",
+                error=str(e),
+                add={"name": name, "copy_of": source},
             )
         return done(robot_url(name), f"robot {name} added")
 
@@ -441,23 +460,34 @@ def add_editor_routes(app: FastAPI, store: Store, auth: Auth | None) -> None:
         except NotFoundError as e:
             return ed.error_page(request, 404, str(e))
         rev = form.get("rev", "")
-        if not (rev.isascii() and rev.isdigit()):
+        if not (rev.isascii() and rev.isdigit()) or len(rev) > 19:
             return ed.error_page(request, 400, "the form has no robot revision")
+        # The robot named by the whole address, as if the form's suffix were part of it.
+        rest = _SUFFIX.sub("", str(request.scope.get("path", "")).removeprefix("/robots/"))
+        if rest != robot and store.has_robot(rest):
+            return ed.error_page(
+                request, 409, f"the address names robot {robot!r} and robot {rest!r} as well"
+            )
+        started = int(rev)
         try:
-            todo = act(form, view, Expect({robot: int(rev)}))
+            todo = act(form, view, Expect({robot: started}))
             if isinstance(todo, Response):
                 return todo
             await ed.write(todo)
         except StaleError as e:
+            try:
+                now = store.robot_view(robot)
+            except NotFoundError:
+                return ed.error_page(
+                    request, 409, f"robot {robot!r} was removed while you were editing it"
+                )
             return ed.robot_page(
-                request,
-                store.robot_view(robot) if e.robot == robot else view,
-                status=409,
-                pending=pending_of(form),
-                conflict=conflict_of(robot, e),
+                request, now, status=409, pending=pending_of(form), conflict=conflict_of(robot, e)
             )
         except (RpdstoreError, _FormError) as e:
-            return ed.robot_page(request, view, status=400, pending=pending_of(form), error=str(e))
+            pending = pending_of(form)
+            pending.rev = started
+            return ed.robot_page(request, view, status=400, pending=pending, error=str(e))
         url = after(form) if after is not None else robot_url(robot)
         return done(url, message(form) if message is not None else "saved")
 
@@ -476,7 +506,9 @@ def add_editor_routes(app: FastAPI, store: Store, auth: Auth | None) -> None:
         def act(form: dict[str, str], view: RobotView, ex: Expect) -> Any:
             new = _params_of(form)
             if form.get("action") == "preview":
-                return ed.robot_page(request, view, pending=Pending(params=new))
+                return ed.robot_page(
+                    request, view, pending=Pending(params=new, rev=int(form["rev"]))
+                )
             return lambda: store.replace_params(robot, new, actor=ACTOR, expect=ex)
 
         return await robot_post(
@@ -487,10 +519,18 @@ def add_editor_routes(app: FastAPI, store: Store, auth: Auth | None) -> None:
             message=lambda form: "parameters saved",
         )
 
-    def _settings_text(form: Mapping[str, str]) -> str:
+    def _settings_text(form: Mapping[str, str], *, strict: bool = True) -> str:
+        """The text to save; ``strict=False``: the raw text when a field cannot be set
+        (to show the form again as typed, with the error)."""
         crlf = form.get("crlf") == "1"
         shown = line_ends(form.get("shown", ""), crlf)
-        return apply_fields(shown, line_ends(form.get("config", ""), crlf), form)
+        raw = line_ends(form.get("config", ""), crlf)
+        try:
+            return apply_fields(shown, raw, form)
+        except RpdstoreError:
+            if strict:
+                raise
+            return raw
 
     @app.post("/robots/{robot:path}/settings", include_in_schema=False)
     async def save_settings(request: Request, robot: str) -> Response:
@@ -498,18 +538,20 @@ def add_editor_routes(app: FastAPI, store: Store, auth: Auth | None) -> None:
             module, alias = form.get("module", ""), form.get("alias", "")
             if form.get("action") == "remove":
                 return lambda: store.remove_settings(
-                    module, alias, robots=[robot], actor=ACTOR, expect=ex
+                    module, alias, robots=[exactly(robot)], actor=ACTOR, expect=ex
                 )
             text = _settings_text(form)
             if form.get("action") == "preview":
                 return ed.robot_page(
-                    request, view, pending=Pending(settings={(module, alias): text})
+                    request,
+                    view,
+                    pending=Pending(settings={(module, alias): text}, rev=int(form["rev"])),
                 )
             return lambda: store.set_settings(
                 module,
                 alias,
                 text,
-                robots=[robot],
+                robots=[exactly(robot)],
                 allow_named_alias=form.get("named") == "1",
                 actor=ACTOR,
                 expect=ex,
@@ -517,7 +559,7 @@ def add_editor_routes(app: FastAPI, store: Store, auth: Auth | None) -> None:
 
         def pending(form: dict[str, str]) -> Pending:
             key = (form.get("module", ""), form.get("alias", ""))
-            return Pending(settings={key: _settings_text(form)})
+            return Pending(settings={key: _settings_text(form, strict=False)}, new_table=form)
 
         return await robot_post(
             request,
@@ -537,7 +579,12 @@ def add_editor_routes(app: FastAPI, store: Store, auth: Auth | None) -> None:
             if form.get("action") == "preview":
                 rel = (device.x, device.y, device.z, device.yaw, device.pitch, device.roll)
                 marker = svg.preview_marker(view, device.base, rel, device.type)
-                return ed.robot_page(request, view, pending=Pending(sensor=form), preview=marker)
+                return ed.robot_page(
+                    request,
+                    view,
+                    pending=Pending(sensor=form, rev=int(form["rev"])),
+                    preview=marker,
+                )
             return lambda: store.add_device(
                 robot,
                 device,
@@ -581,7 +628,7 @@ def add_editor_routes(app: FastAPI, store: Store, auth: Auth | None) -> None:
             if action == "remove":
                 if form.get("confirm") != "1":
                     raise _FormError("tick 'yes, remove it' to remove the robot")
-                return lambda: store.remove_robots([robot], actor=ACTOR, expect=ex)
+                return lambda: store.remove_robots([exactly(robot)], actor=ACTOR, expect=ex)
             raise _FormError(f"unknown action {action!r}")
 
         def after(form: dict[str, str]) -> str:

@@ -15,6 +15,7 @@ writers based on the same revision exactly one succeeds.
 
 from __future__ import annotations
 
+import glob
 from collections.abc import Callable
 from typing import Any, Literal
 
@@ -43,6 +44,11 @@ def store_etag(revision: int) -> str:
     return f'"r{revision}"'
 
 
+def exactly(name: str) -> str:
+    """``name`` as a pattern matching only itself: the store's edits take globs."""
+    return glob.escape(name)
+
+
 def _error(status: int, message: str, **extra: Any) -> JSONResponse:
     headers = {"WWW-Authenticate": "Bearer"} if status == 401 else None
     return JSONResponse({"error": message, **extra}, status_code=status, headers=headers)
@@ -59,8 +65,8 @@ def parse_if_match(header: str | None, prefix: str) -> int | Literal["*"] | None
     value = header.strip()
     if value == "*":
         return "*"
-    tag = value[2:] if value.startswith("W/") else value
-    body = tag[1:-1] if len(tag) >= 2 and tag[0] == tag[-1] == '"' else ""
+    # A weak tag (W/"...") never matches: If-Match compares strongly (RFC 9110 13.1.1).
+    body = value[1:-1] if len(value) >= 2 and value[0] == value[-1] == '"' else ""
     if body.startswith(prefix) and body[1:].isascii() and body[1:].isdigit():
         return int(body[1:])
     raise NoMatch(f"If-Match {header!r} is not an ETag of this resource ('\"{prefix}N\"')")
@@ -201,34 +207,60 @@ def add_write_routes(app: Any, store: Store, auth: Auth | None) -> None:
         return request.headers.get(ACTOR_HEADER) or "http"
 
     async def run(
-        write: Callable[[], Edited], etag: Callable[[], str], status: int = 200
+        write: Callable[[], Edited], etag: Callable[[Edited], str], status: int = 200
     ) -> Response:
         store.engine(write=True)  # open for writing here, on the event loop, not in a thread
         done = await run_in_threadpool(write)
-        tag = etag()
+        tag = etag(done)
         body = Written(changeset=done.changeset, robots=list(done.robots), etag=tag)
         return JSONResponse(body.model_dump(), status_code=status, headers={"ETag": tag})
 
     async def robot_write(
-        request: Request, robot: str, write: Callable[[Expect | None], Edited]
+        request: Request,
+        robot: str,
+        write: Callable[[Expect | None], Edited],
+        target: str | None = None,
     ) -> Response:
+        """A write to one robot (``target``: its name after the write, if it changes)."""
         denied = refused(request)
         if denied is not None:
             return denied
+        after = target or robot
         try:
+            ambiguous = shadowed(request, robot)
+            if ambiguous is not None:
+                return _error(409, ambiguous)
             seen = parse_if_match(request.headers.get("if-match"), "c")
             if seen is None:
                 return _error(
                     428, f"send If-Match with robot {robot!r}'s ETag (GET {API}/robots/{robot})"
                 )
             expect = None if seen == "*" else Expect({robot: seen})
-            return await run(lambda: write(expect), lambda: robot_etag(_robot_rev(robot)))
+
+            def etag(done: Edited) -> str:
+                # From the write itself, not a read after it: another writer may
+                # have committed since, and its revision must not pass as ours.
+                if done.changeset is not None and after in done.robots:
+                    return robot_etag(done.changeset)
+                return robot_etag(seen if isinstance(seen, int) else _robot_rev(after))
+
+            return await run(lambda: write(expect), etag)
         except StaleError as e:
             return _stale(e)
         except NoMatch as e:
             return _stale(StaleError(robot, -1, _robot_rev(robot)), str(e))
         except RpdstoreError as e:
             return _failed(e)
+
+    def shadowed(request: Request, robot: str) -> str | None:
+        """Why the path is ambiguous: the whole rest of it names a robot too."""
+        rest = str(request.scope.get("path", ""))[len(f"{API}/robots/") :]
+        if rest != robot and store.has_robot(rest):
+            return (
+                f"the path names robot {robot!r} and robot {rest!r} as well; "
+                "rename one of them to edit it over HTTP"
+            )
+        return None
 
     def _robot_rev(robot: str) -> int:
         try:
@@ -266,7 +298,7 @@ def add_write_routes(app: Any, store: Store, auth: Auth | None) -> None:
             request,
             robot,
             lambda ex: store.set_param(
-                name, body.value, robots=[robot], actor=actor(request), expect=ex
+                name, body.value, robots=[exactly(robot)], actor=actor(request), expect=ex
             ),
         )
 
@@ -281,7 +313,9 @@ def add_write_routes(app: Any, store: Store, auth: Auth | None) -> None:
         return await robot_write(
             request,
             robot,
-            lambda ex: store.unset_param(name, robots=[robot], actor=actor(request), expect=ex),
+            lambda ex: store.unset_param(
+                name, robots=[exactly(robot)], actor=actor(request), expect=ex
+            ),
         )
 
     @router.put(
@@ -301,7 +335,7 @@ def add_write_routes(app: Any, store: Store, auth: Auth | None) -> None:
                 module,
                 alias,
                 body.config,
-                robots=[robot],
+                robots=[exactly(robot)],
                 allow_named_alias=body.allow_named_alias,
                 actor=actor(request),
                 expect=ex,
@@ -323,11 +357,11 @@ def add_write_routes(app: Any, store: Store, auth: Auth | None) -> None:
             robot,
             lambda ex: store.set_key(
                 module,
-                alias,
+                exactly(alias),
                 body.key,
                 body.value,
                 section=body.section,
-                robots=[robot],
+                robots=[exactly(robot)],
                 actor=actor(request),
                 expect=ex,
             ),
@@ -345,7 +379,7 @@ def add_write_routes(app: Any, store: Store, auth: Auth | None) -> None:
             request,
             robot,
             lambda ex: store.remove_settings(
-                module, alias, robots=[robot], actor=actor(request), expect=ex
+                module, alias, robots=[exactly(robot)], actor=actor(request), expect=ex
             ),
         )
 
@@ -396,6 +430,7 @@ def add_write_routes(app: Any, store: Store, auth: Auth | None) -> None:
             request,
             robot,
             lambda ex: store.rename_robot(robot, body.name, actor=actor(request), expect=ex),
+            target=body.name,
         )
 
     @router.delete(
@@ -409,7 +444,7 @@ def add_write_routes(app: Any, store: Store, auth: Auth | None) -> None:
         return await robot_write(
             request,
             robot,
-            lambda ex: store.remove_robots([robot], actor=actor(request), expect=ex),
+            lambda ex: store.remove_robots([exactly(robot)], actor=actor(request), expect=ex),
         )
 
     @router.post(
@@ -429,7 +464,7 @@ def add_write_routes(app: Any, store: Store, auth: Auth | None) -> None:
                 (lambda: store.add_robot(body.name, actor=actor(request)))
                 if src is None
                 else (lambda: store.copy_robot(src, body.name, actor=actor(request))),
-                lambda: robot_etag(_robot_rev(body.name)),
+                lambda done: robot_etag(done.changeset or _robot_rev(body.name)),
                 status=201,
             )
         except RpdstoreError as e:
@@ -444,7 +479,13 @@ def add_write_routes(app: Any, store: Store, auth: Auth | None) -> None:
             if seen is None:
                 return _error(428, "send If-Match with the store's ETag (any GET under /api/v1)")
             expect = None if seen == "*" else Expect(store=seen)
-            return await run(lambda: write(expect), lambda: store_etag(store.revision()))
+
+            def etag(done: Edited) -> str:
+                if done.changeset is not None:
+                    return store_etag(done.changeset)
+                return store_etag(seen if isinstance(seen, int) else store.revision())
+
+            return await run(lambda: write(expect), etag)
         except StaleError as e:
             return _stale(e)
         except NoMatch as e:
