@@ -138,3 +138,33 @@ def test_a_changeset_id_past_64_bits_is_unknown_not_a_crash(store: Store) -> Non
             store.revert(cs)
         with pytest.raises(NotFoundError):
             store.fleet_at(cs)
+
+
+def test_of_two_writers_on_one_revision_exactly_one_wins(store_url: str) -> None:
+    """Two stores (as two processes would), the same revision, at the same moment."""
+    import threading
+
+    with open_store(store_url) as first:
+        first.import_file(SAMPLE)
+        seen = first.robot_revision("Guide")
+    outcomes: list[str] = []
+    barrier = threading.Barrier(2)
+
+    def write(value: str) -> None:
+        with open_store(store_url) as s:
+            s.robots()
+            barrier.wait()
+            try:
+                s.set_param("max_speed", value, robots=["Guide"], expect=Expect({"Guide": seen}))
+                outcomes.append("ok")
+            except StaleError:
+                outcomes.append("stale")
+
+    threads = [threading.Thread(target=write, args=(v,)) for v in ("0.5", "0.9")]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(30)
+    assert sorted(outcomes) == ["ok", "stale"]
+    with open_store(store_url) as s:
+        assert s.robot_revision("Guide") == seen + 1
