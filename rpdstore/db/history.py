@@ -501,16 +501,21 @@ def changesets(
 ) -> list[ChangesetInfo]:
     """Changesets, newest first (those touching ``robot``, or of ``ids``, if given)."""
     source_t = cast(Table, schema.SourceFile.__table__)
-    counts = (
-        select(
-            change_t.c.changeset_id.label("cs"),
-            func.sum(case((change_t.c.scope == "robot", 1), else_=0)).label("robots"),
-            func.sum(case((change_t.c.scope == "table", 1), else_=0)).label("tables"),
-            func.sum(case((change_t.c.scope == "selection", 1), else_=0)).label("sel"),
-        )
-        .group_by(change_t.c.changeset_id)
-        .subquery()
+    touched = select(change_t.c.changeset_id).where(
+        change_t.c.scope == "robot", change_t.c.key == robot
     )
+    counting = select(
+        change_t.c.changeset_id.label("cs"),
+        func.sum(case((change_t.c.scope == "robot", 1), else_=0)).label("robots"),
+        func.sum(case((change_t.c.scope == "table", 1), else_=0)).label("tables"),
+        func.sum(case((change_t.c.scope == "selection", 1), else_=0)).label("sel"),
+    ).group_by(change_t.c.changeset_id)
+    # Count only the changesets asked for, not the whole history's changes.
+    if robot is not None:
+        counting = counting.where(change_t.c.changeset_id.in_(touched))
+    if ids is not None:
+        counting = counting.where(change_t.c.changeset_id.in_(list(ids)))
+    counts = counting.subquery()
     q = (
         select(
             changeset_t.c.id,
@@ -529,9 +534,6 @@ def changesets(
         .order_by(changeset_t.c.id.desc())
     )
     if robot is not None:
-        touched = select(change_t.c.changeset_id).where(
-            change_t.c.scope == "robot", change_t.c.key == robot
-        )
         q = q.where(changeset_t.c.id.in_(touched))
     if ids is not None:
         q = q.where(changeset_t.c.id.in_(list(ids)))
