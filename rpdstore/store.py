@@ -310,6 +310,27 @@ class Store:
 
         return self._edit("edit", actor, message or what, run, expect=expect)
 
+    def _robot_edit(
+        self,
+        robot: str,
+        change: edit.Edit,
+        what: str,
+        actor: str | None,
+        message: str | None,
+        expect: Expect | None,
+        *,
+        check: Callable[[Connection], None] | None = None,
+    ) -> Edited:
+        """``change`` on exactly ``robot`` (a name, never a glob), as one changeset."""
+
+        def run(conn: Connection, rec: db_history.Recorder) -> list[str]:
+            robot_id(conn, robot)  # NotFoundError naming the robots there are
+            if check is not None:
+                check(conn)
+            return edit.apply(conn, [robot], change, rec)
+
+        return self._edit("edit", actor, message or what, run, expect=expect)
+
     def set_param(
         self,
         name: str,
@@ -344,13 +365,9 @@ class Store:
         expect: Expect | None = None,
     ) -> Edited:
         """Make ``robot``'s global parameters exactly ``params`` (name, value), in order."""
-
-        def run(conn: Connection, rec: db_history.Recorder) -> list[str]:
-            robot_id(conn, robot)
-            return edit.apply(conn, [robot], edit.replace_params(params), rec)
-
-        what = message or f"param table of {robot}"
-        return self._edit("edit", actor, what, run, expect=expect)
+        return self._robot_edit(
+            robot, edit.replace_params(params), f"param table of {robot}", actor, message, expect
+        )
 
     def unset_param(
         self,
@@ -542,18 +559,18 @@ class Store:
                 edit.add_settings(module, alias, config, allow_named_alias=allow_named_alias)
             )
 
-        def run(conn: Connection, rec: db_history.Recorder) -> list[str]:
-            robot_id(conn, robot)
+        def bound_device_table(conn: Connection) -> None:
             name = devices.table_name(robot)
             if db_history.table_states(conn, [name]):
                 raise ConflictError(
                     f"the store keeps table {name!r} unbound (from a file that did not list "
                     f"robot {robot!r}); re-import that file with the robot to edit its devices"
                 )
-            return edit.apply(conn, [robot], edit.compose(*steps), rec)
 
         what = f"device add {device.type} to {robot}"
-        return self._edit("edit", actor, message or what, run, expect=expect)
+        return self._robot_edit(
+            robot, edit.compose(*steps), what, actor, message, expect, check=bound_device_table
+        )
 
     def remove_device(
         self,
@@ -565,13 +582,8 @@ class Store:
         expect: Expect | None = None,
     ) -> Edited:
         """Remove logical device ``device_id`` from ``robot``'s device table."""
-
-        def run(conn: Connection, rec: db_history.Recorder) -> list[str]:
-            robot_id(conn, robot)
-            return edit.apply(conn, [robot], edit.remove_device(device_id), rec)
-
         what = f"device remove {device_id} from {robot}"
-        return self._edit("edit", actor, message or what, run, expect=expect)
+        return self._robot_edit(robot, edit.remove_device(device_id), what, actor, message, expect)
 
     def has_robot(self, robot: str) -> bool:
         """Whether the store has a robot of exactly that name."""

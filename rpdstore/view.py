@@ -24,7 +24,6 @@ from rpdstore.model import GlobalParam, ModuleSettings, Shape2D
 from rpdstore.query import SHAPE_PARAM, parse_shape
 
 device_t = cast(Table, schema.LogicalDevice.__table__)
-_LOWER = {c: c + 32 for c in range(ord("A"), ord("Z") + 1)}
 
 
 @dataclass(frozen=True, slots=True)
@@ -88,8 +87,8 @@ def robot_view(conn: Connection, name: str) -> RobotView:
     found, problem = devices.robot_devices(robot, tables, parsed)
     shape: Shape2D | None = None
     shape_problem: str | None = None
-    key = SHAPE_PARAM.translate(_LOWER)
-    text = next((p.value for p in robot.params if p.name.translate(_LOWER) == key), None)
+    key = ini.fold(SHAPE_PARAM)  # found as getParam finds it: the first, ASCII-folded
+    text = next((p.value for p in robot.params if ini.fold(p.name) == key), None)
     if text is None:
         shape_problem = f"robot {name!r} has no {SHAPE_PARAM} parameter"
     else:

@@ -501,9 +501,6 @@ def changesets(
 ) -> list[ChangesetInfo]:
     """Changesets, newest first (those touching ``robot``, or of ``ids``, if given)."""
     source_t = cast(Table, schema.SourceFile.__table__)
-    touched = select(change_t.c.changeset_id).where(
-        change_t.c.scope == "robot", change_t.c.key == robot
-    )
     counting = select(
         change_t.c.changeset_id.label("cs"),
         func.sum(case((change_t.c.scope == "robot", 1), else_=0)).label("robots"),
@@ -511,6 +508,9 @@ def changesets(
         func.sum(case((change_t.c.scope == "selection", 1), else_=0)).label("sel"),
     ).group_by(change_t.c.changeset_id)
     # Count only the changesets asked for, not the whole history's changes.
+    touched = select(change_t.c.changeset_id).where(
+        change_t.c.scope == "robot", change_t.c.key == robot
+    )
     if robot is not None:
         counting = counting.where(change_t.c.changeset_id.in_(touched))
     if ids is not None:

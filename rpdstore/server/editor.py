@@ -38,7 +38,7 @@ from rpdstore.edit import NewDevice, set_ini_value
 from rpdstore.errors import NotFoundError, RpdstoreError, StaleError
 from rpdstore.server import svg
 from rpdstore.server.auth import COOKIE, Auth, same
-from rpdstore.server.writes import exactly
+from rpdstore.server.writes import exactly, reverted
 from rpdstore.store import Edited, Store
 from rpdstore.view import RobotView
 
@@ -658,12 +658,8 @@ def add_editor_routes(app: FastAPI, store: Store, auth: Auth | None) -> None:
             back = "/"
         try:
             r = await ed.write(
-                lambda: _reverted(store.revert(cs, force=form.get("force") == "1", actor=ACTOR))
+                lambda: reverted(store.revert(cs, force=form.get("force") == "1", actor=ACTOR))
             )
         except RpdstoreError as e:
             return ed.error_page(request, 409, str(e))
         return done(back, f"changeset {cs} reverted" if r.changeset else "nothing to revert")
-
-
-def _reverted(r: Any) -> Edited:
-    return Edited(r.changeset, r.robots)

@@ -38,11 +38,16 @@ class Marker:
     base: int | None = None
 
 
+def _heading_deg(p: pose.Pose3D) -> float:
+    """Where ``p`` points, seen from above (degrees; its yaw when it points straight down)."""
+    hx, hy, _ = pose.heading(p)
+    return math.degrees(math.atan2(hy, hx)) if (hx or hy) else p.yaw
+
+
 def markers(view: RobotView) -> list[Marker]:
     out = []
     for d in view.devices:
         p = view.placed[d.id]
-        hx, hy, _ = pose.heading(p)
         out.append(
             Marker(
                 d.id,
@@ -50,7 +55,7 @@ def markers(view: RobotView) -> list[Marker]:
                 f"{d.id} {d.type}",
                 p.x,
                 p.y,
-                math.degrees(math.atan2(hy, hx)) if (hx or hy) else p.yaw,
+                _heading_deg(p),
                 d.inferred,
                 d.base,
             )
@@ -138,6 +143,4 @@ def preview_marker(view: RobotView, base: int | None, rel: Sequence[float], kind
     p = pose.Pose3D(*rel)
     if base is not None and base in view.placed:
         p = pose.compose(view.placed[base], p)
-    hx, hy, _ = pose.heading(p)
-    yaw = math.degrees(math.atan2(hy, hx)) if (hx or hy) else p.yaw
-    return Marker("new", kind or "device", f"new {kind}", p.x, p.y, yaw, False, base)
+    return Marker("new", kind or "device", f"new {kind}", p.x, p.y, _heading_deg(p), False, base)

@@ -29,6 +29,7 @@ from rpdstore.db.history import Expect
 from rpdstore.devices import MAX_ID
 from rpdstore.edit import NewDevice
 from rpdstore.errors import NotFoundError, RpdstoreError, StaleError, UsageError
+from rpdstore.history import Reverted
 from rpdstore.server.auth import Auth
 from rpdstore.store import Edited, Store
 
@@ -47,6 +48,11 @@ def store_etag(revision: int) -> str:
 def exactly(name: str) -> str:
     """``name`` as a pattern matching only itself: the store's edits take globs."""
     return glob.escape(name)
+
+
+def reverted(r: Reverted) -> Edited:
+    """A revert's outcome as the other writes report theirs."""
+    return Edited(r.changeset, r.robots)
 
 
 def _error(status: int, message: str, **extra: Any) -> JSONResponse:
@@ -519,7 +525,7 @@ def add_write_routes(app: Any, store: Store, auth: Auth | None) -> None:
                 message=body.message if body else None,
                 expect=ex,
             )
-            return Edited(r.changeset, r.robots)
+            return reverted(r)
 
         return await store_write(request, write)
 
@@ -533,21 +539,7 @@ def _failed(e: RpdstoreError) -> JSONResponse:
 
 
 def new_device(body: DeviceBody) -> NewDevice:
-    return NewDevice(
-        type=body.type,
-        x=body.x,
-        y=body.y,
-        z=body.z,
-        yaw=body.yaw,
-        pitch=body.pitch,
-        roll=body.roll,
-        base=body.base,
-        chaining=body.chaining,
-        joint=body.joint,
-        module=body.module,
-        alias=body.alias,
-        id=body.id,
-    )
+    return NewDevice(**body.model_dump(exclude={"settings"}))
 
 
 def _need(value: str | None, field: str, op: str) -> str:
