@@ -20,10 +20,13 @@ from __future__ import annotations
 import os
 import uuid
 from collections.abc import Callable, Iterator
+from importlib.resources import files
 from pathlib import Path
 
 import pytest
 from sqlalchemy import Engine, create_engine, make_url, text
+
+from rpdstore.store import Store, open_store
 
 PG_ENV = "RPDSTORE_TEST_PG_URL"
 BACKENDS = ("sqlite", "postgresql")
@@ -113,3 +116,15 @@ def new_store(backend: str, tmp_path: Path, _pg_admin: Engine | None) -> Iterato
 def store_url(new_store: NewStore) -> str:
     """One fresh, empty store location (no tables yet) on the test's backend."""
     return new_store("store")
+
+
+@pytest.fixture
+def store(store_url: str) -> Iterator[Store]:
+    """An open store on the test's backend holding the bundled device sample
+    (``rpdstore legacy sample --devices``: Guide, Porter, Scout, Scout2).
+
+    Modules whose tests want another starting point define their own ``store``.
+    """
+    with open_store(store_url) as s:
+        s.import_file(Path(str(files("rpdstore.data").joinpath("devices.db"))))
+        yield s

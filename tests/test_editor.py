@@ -13,18 +13,11 @@ from fastapi.testclient import TestClient
 from sqlalchemy import event
 
 from rpdstore.server import asgi
-from rpdstore.store import Store, open_store
+from rpdstore.store import Store
 
 SAMPLE = Path(str(files("rpdstore.data").joinpath("devices.db")))
 BASE = "http://127.0.0.1:8642"
 TOKEN = "e" * 43
-
-
-@pytest.fixture
-def store(store_url: str) -> Iterator[Store]:
-    with open_store(store_url) as s:
-        s.import_file(SAMPLE)
-        yield s
 
 
 @pytest.fixture

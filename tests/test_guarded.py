@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterator
 from importlib.resources import files
 from pathlib import Path
 
@@ -14,13 +13,6 @@ from rpdstore.errors import ConflictError, EditError, NotFoundError, StaleError
 from rpdstore.store import Store, open_store
 
 SAMPLE = Path(str(files("rpdstore.data").joinpath("devices.db")))
-
-
-@pytest.fixture
-def store(store_url: str) -> Iterator[Store]:
-    with open_store(store_url) as s:
-        s.import_file(SAMPLE)
-        yield s
 
 
 def test_a_robot_revision_moves_only_when_that_robot_changes(store: Store) -> None:

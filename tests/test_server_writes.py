@@ -23,13 +23,6 @@ AUTH = {"Authorization": f"Bearer {TOKEN}"}
 
 
 @pytest.fixture
-def store(store_url: str) -> Iterator[Store]:
-    with open_store(store_url) as s:
-        s.import_file(SAMPLE)
-        yield s
-
-
-@pytest.fixture
 def http(store: Store) -> Iterator[TestClient]:
     with TestClient(asgi(store, "127.0.0.1", 8642, TOKEN), base_url=BASE) as client:
         yield client
