@@ -91,6 +91,10 @@ class EditError(RpdstoreError):
     """An edit the legacy format (or the store) cannot take: nothing was changed."""
 
 
+class TokenError(RpdstoreError):
+    """The server's write-token file cannot be used (unsafe, unreadable, malformed)."""
+
+
 class UsageError(RpdstoreError):
     """A request that cannot be answered as asked (an ambiguous key, a bad joint...)."""
 

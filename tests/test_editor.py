@@ -12,6 +12,7 @@ import pytest
 from fastapi.testclient import TestClient
 from sqlalchemy import event
 
+from rpdstore.errors import NotFoundError
 from rpdstore.server import asgi
 from rpdstore.store import Store
 
@@ -275,3 +276,68 @@ def test_the_robot_named_by_a_glob_is_edited_alone(store: Store, web: TestClient
     assert web.post("/robots/S%2A/settings", data=data).status_code == 200
     assert "HAD_GPS" not in [s.module for s in store.robot_view("S*").settings]
     assert "HAD_GPS" in [s.module for s in store.robot_view("Scout").settings]
+
+
+def test_login_by_link_and_logout(anon: TestClient) -> None:
+    assert anon.get("/login", params={"token": "wrong"}).status_code == 403
+    r = anon.get("/login", params={"token": TOKEN}, follow_redirects=False)
+    assert r.status_code == 303 and r.headers["location"] == "/?msg=logged+in"
+    assert "rpdstore_session" in r.headers["set-cookie"]
+    csrf = csrf_of(anon.get("/").text)
+    r = anon.post("/logout", data={"csrf": csrf}, follow_redirects=False)
+    assert r.status_code == 303
+    anon.cookies.clear()  # the browser drops the cookie the answer deleted
+    r = anon.post("/robots", data={"csrf": csrf, "name": "X"}, follow_redirects=False)
+    assert r.headers["location"].startswith("/login")
+
+
+def test_a_read_only_server_has_no_login(store: Store) -> None:
+    with TestClient(asgi(store, "127.0.0.1", 8642), base_url=BASE) as client:
+        assert "started with <code>--read-only</code>" in client.get("/login").text
+        r = client.post("/login", data={"token": TOKEN})
+        assert r.status_code == 403 and "read-only" in r.text
+
+
+def test_the_changeset_page_and_revert_from_it(store: Store, web: TestClient) -> None:
+    done = store.set_param("max_speed", "0.4", robots=["Guide"], message="slower")
+    page = web.get(f"/changesets/{done.changeset}")
+    assert page.status_code == 200 and "slower" in page.text
+    assert "max_speed" in page.text and 'class="add"' in page.text
+    assert web.get("/changesets/999").status_code == 404
+    csrf = csrf_of(page.text)
+    r = web.post(f"/changesets/{done.changeset}/revert", data={"csrf": csrf, "back": "//evil"},
+                 follow_redirects=False)  # fmt: skip
+    assert r.status_code == 303 and r.headers["location"].startswith("/?")  # not off-site
+    with pytest.raises(NotFoundError):
+        store.get_param("max_speed", "Guide")
+    store.set_param("model", "A", robots=["Guide"])
+    first = store.history("Guide")[0].id
+    store.set_param("model", "B", robots=["Guide"])
+    r = web.post(f"/changesets/{first}/revert", data={"csrf": csrf})
+    assert r.status_code == 409 and "cannot be reverted" in r.text
+
+
+def test_remove_a_device_and_select_the_robot_from_its_page(store: Store, web: TestClient) -> None:
+    r = web.post("/robots/Guide/devices/7/remove", data=form(web, "Guide"))
+    assert r.status_code == 200 and "device 7 removed" in r.text
+    assert 7 not in [d.id for d in store.all_logical_devices("Guide")]
+    r = web.post("/robots/Porter/manage", data={**form(web, "Porter"), "action": "select"})
+    assert r.status_code == 200 and store.robot_name() == "Porter"
+
+
+def test_a_form_without_a_revision_is_refused(web: TestClient) -> None:
+    fields = form(web, "Guide")
+    r = web.post("/robots/Guide/params", data={"csrf": fields["csrf"], "name0": "a"})
+    assert r.status_code == 400 and "no robot revision" in r.text
+
+
+def test_a_robot_named_like_a_form_address_gets_its_own_forms(
+    store: Store, web: TestClient
+) -> None:
+    """Each form address ends in its own suffix, so a robot named 'Guide/params' and
+    the robot 'Guide' never take each other's posts."""
+    store.copy_robot("Scout", "Guide/params")
+    data = {**form(web, "Guide%2Fparams"), "name0": "model", "value0": "Z", "action": "save"}
+    assert web.post("/robots/Guide%2Fparams/params", data=data).status_code == 200
+    assert store.get_param("model", "Guide/params") == "Z"
+    assert store.get_param("model", "Guide") == "PatrolBot"

@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 from fastapi.testclient import TestClient
 
-from rpdstore.errors import NotFoundError, UsageError
+from rpdstore.errors import NotFoundError, TokenError
 from rpdstore.server import asgi
 from rpdstore.server.auth import load_or_create_token
 from rpdstore.store import Store, open_store
@@ -173,7 +173,7 @@ def test_the_token_file_is_created_private_and_reused(tmp_path: Path) -> None:
     assert stat.S_IMODE(path.stat().st_mode) == 0o600
     assert load_or_create_token(path) == (token, False)
     os.chmod(path, 0o644)
-    with pytest.raises(UsageError, match="others may read it"):
+    with pytest.raises(TokenError, match="others may read it"):
         load_or_create_token(path)
 
 
@@ -325,3 +325,60 @@ def test_the_host_check_brackets_ipv6_literals() -> None:
 
     assert "[fe80::1]:8642" in allowed_hosts("fe80::1", 8642)
     assert "[::1]:8642" in allowed_hosts("::1", 8642)
+
+
+def test_token_file_problems_are_one_line_each(tmp_path: Path) -> None:
+    (tmp_path / "dir").mkdir()
+    with pytest.raises(TokenError, match="not a regular file"):
+        load_or_create_token(tmp_path / "dir")
+    short = tmp_path / "short"
+    short.write_text("abc\n")
+    short.chmod(0o600)
+    with pytest.raises(TokenError, match="shorter than 16 characters"):
+        load_or_create_token(short)
+    (tmp_path / "file").write_text("")
+    with pytest.raises(TokenError, match=r"file/token: cannot read it: Not a directory"):
+        load_or_create_token(tmp_path / "file" / "token")  # its folder is a file
+
+
+def test_serve_with_a_bad_token_file_is_one_line_before_binding(
+    store: Store, tmp_path: Path
+) -> None:
+    from typer.testing import CliRunner
+
+    from rpdstore.cli import app
+
+    if not str(store.url).startswith("sqlite"):
+        pytest.skip("the CLI path is the same on every backend")
+    bad = tmp_path / "token"
+    bad.write_text("t" * 43)
+    bad.chmod(0o644)
+    result = CliRunner().invoke(app, ["--db", store.display, "serve", "--token-file", str(bad)])
+    assert result.exit_code == 1
+    assert result.stderr.splitlines() == [
+        f"error: token file {bad}: others may read it (mode 644); run 'chmod 600 {bad}'"
+    ]
+
+
+def test_serve_read_only_says_so_and_takes_no_token(
+    store: Store, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """What the command prints and hands to uvicorn (whose run() is replaced: no bind)."""
+    import uvicorn
+    from typer.testing import CliRunner
+
+    from rpdstore.cli import app
+
+    if not str(store.url).startswith("sqlite"):
+        pytest.skip("the CLI path is the same on every backend")
+    served: list[object] = []
+    monkeypatch.setattr(uvicorn, "run", lambda asgi_app, **kw: served.append(asgi_app))
+    token_file = tmp_path / "token"
+    result = CliRunner().invoke(
+        app, ["--db", store.display, "serve", "--read-only", "--token-file", str(token_file)]
+    )
+    assert result.exit_code == 0, result.output
+    assert "read-only: writes are refused" in result.stdout and not token_file.exists()
+    with TestClient(served[0], base_url=BASE) as client:  # type: ignore[arg-type]
+        r = client.put("/api/v1/robots/Guide/params/a", json={"value": "1"}, headers=AUTH)
+        assert r.status_code == 403

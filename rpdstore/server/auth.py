@@ -18,7 +18,7 @@ import stat
 from collections import OrderedDict
 from pathlib import Path
 
-from rpdstore.errors import UsageError
+from rpdstore.errors import TokenError
 
 #: Where the token lives unless ``--token-file`` says otherwise.
 TOKEN_ENV = "RPDSTORE_TOKEN_FILE"
@@ -49,25 +49,25 @@ def load_or_create_token(path: Path) -> tuple[str, bool]:
             path.parent.mkdir(mode=0o700, parents=True, exist_ok=True)
             fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
         except OSError as e:
-            raise UsageError(f"token file {path}: cannot create it: {e.strerror}") from None
+            raise TokenError(f"token file {path}: cannot create it: {e.strerror}") from None
         with os.fdopen(fd, "w") as f:
             f.write(token + "\n")
         return token, True
     except OSError as e:
-        raise UsageError(f"token file {path}: cannot read it: {e.strerror}") from None
+        raise TokenError(f"token file {path}: cannot read it: {e.strerror}") from None
     if not stat.S_ISREG(info.st_mode):
-        raise UsageError(f"token file {path}: not a regular file")
+        raise TokenError(f"token file {path}: not a regular file")
     if info.st_mode & 0o077:
-        raise UsageError(
+        raise TokenError(
             f"token file {path}: others may read it (mode {stat.S_IMODE(info.st_mode):o}); "
             f"run 'chmod 600 {path}'"
         )
     try:
         token = path.read_text(encoding="utf-8").strip()
     except (OSError, UnicodeDecodeError) as e:
-        raise UsageError(f"token file {path}: cannot read it: {e}") from None
+        raise TokenError(f"token file {path}: cannot read it: {e}") from None
     if len(token) < 16:
-        raise UsageError(f"token file {path}: the token is shorter than 16 characters")
+        raise TokenError(f"token file {path}: the token is shorter than 16 characters")
     return token, False
 
 

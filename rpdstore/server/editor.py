@@ -55,7 +55,6 @@ HEADERS = {
 }
 _STATIC = files("rpdstore.server").joinpath("static")
 _NUMBER = re.compile(r"-?(?:\d+(?:\.\d+)?|\.\d+)(?:[eE][-+]?\d+)?")
-_SUFFIX = re.compile(r"/(?:params|settings|sensors|manage|devices/\d+/remove)$")
 _BOOLS = {"true": "false", "false": "true", "yes": "no", "no": "yes", "on": "off", "off": "on"}
 
 
@@ -462,12 +461,6 @@ def add_editor_routes(app: FastAPI, store: Store, auth: Auth | None) -> None:
         rev = form.get("rev", "")
         if not (rev.isascii() and rev.isdigit()) or len(rev) > 19:
             return ed.error_page(request, 400, "the form has no robot revision")
-        # The robot named by the whole address, as if the form's suffix were part of it.
-        rest = _SUFFIX.sub("", str(request.scope.get("path", "")).removeprefix("/robots/"))
-        if rest != robot and store.has_robot(rest):
-            return ed.error_page(
-                request, 409, f"the address names robot {robot!r} and robot {rest!r} as well"
-            )
         started = int(rev)
         try:
             todo = act(form, view, Expect({robot: started}))
