@@ -85,6 +85,8 @@ MAX_ID = 2**31 - 1
 
 _KNOWN = ("id", "type", "chaining", "base", "x", "y", "z", "yaw", "pitch", "roll")
 _TEXT = ("joint", "module", "alias")
+#: The fields a device table rpdstore writes has, in this order.
+FIELDS = _KNOWN + _TEXT
 _TRUE = {"1": True, "true": True, "yes": True, "0": False, "false": False, "no": False, "": False}
 
 

@@ -318,23 +318,6 @@ def set_ini_value(text: str, section: str | None, key: str, value: str) -> str:
 
 # -- devices ---------------------------------------------------------------------------
 
-#: The fields of a device table rpdstore writes (``rpdstore.devices``).
-DEVICE_FIELDS = (
-    "id",
-    "type",
-    "chaining",
-    "base",
-    "x",
-    "y",
-    "z",
-    "yaw",
-    "pitch",
-    "roll",
-    "joint",
-    "module",
-    "alias",
-)
-
 
 @dataclass(frozen=True, slots=True)
 class NewDevice:
@@ -427,8 +410,8 @@ def add_device(device: NewDevice) -> Edit:
             current = devices.infer(robot, parsed)
             table = OpaqueTable(
                 devices.table_name(robot.name),
-                DEVICE_FIELDS,
-                tuple(_device_record(DEVICE_FIELDS, _as_values(d, d.id)) for d in current),
+                devices.FIELDS,
+                tuple(_device_record(devices.FIELDS, _as_values(d, d.id)) for d in current),
                 robot.encoding,
                 robot.name,
             )
@@ -447,7 +430,7 @@ def add_device(device: NewDevice) -> Edit:
             raise EditError(f"robot {robot.name!r} already has a device {dev_id}")
         fields = table.fields
         known = {ini.fold(f.strip(" \t")) for f in fields}
-        extra = tuple(f for f in DEVICE_FIELDS if f not in known)
+        extra = tuple(f for f in devices.FIELDS if f not in known)
         fields = (*fields, *extra)
         records = tuple((*r, *("" for _ in extra)) for r in table.records)
         record = _device_record(fields, _as_values(device, dev_id))
