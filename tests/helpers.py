@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -12,6 +13,10 @@ from rpdstore.db.engine import resolve_url
 from rpdstore.importers.csimpledb.binary import write_binary
 from rpdstore.importers.csimpledb.document import LegacyDocument, LegacyTable
 from rpdstore.importers.csimpledb.writer import write_xml
+
+#: The installed ``rpdstore`` command of the interpreter running the tests (the
+#: console script pip puts beside it): never a path of one machine.
+RPDSTORE = Path(sys.executable).parent / "rpdstore"
 
 
 def no_bug(result: Result) -> None:

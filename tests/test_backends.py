@@ -19,6 +19,7 @@ import pytest
 import sqlalchemy as sa
 from hypothesis import given
 from hypothesis import strategies as st
+from helpers import RPDSTORE
 from typer.testing import CliRunner
 
 import rpdstore
@@ -31,7 +32,6 @@ from rpdstore.importers.csimpledb.files import read_legacy
 
 LEGACY = Path(__file__).parent / "fixtures" / "legacy"
 SEED = LEGACY / "seed_example.db"
-RPDSTORE = Path(sys.executable).parent / "rpdstore"
 
 #: Values with NUL and with the escape character itself, in every text column.
 ROBOT = "R\x00b"

@@ -29,7 +29,7 @@ from typing import Any
 
 import pytest
 import sqlalchemy as sa
-from helpers import no_bug, ok, one_error, row_counts, rpd_file
+from helpers import RPDSTORE, no_bug, ok, one_error, row_counts, rpd_file
 from typer.testing import CliRunner, Result
 
 import rpdstore
@@ -47,7 +47,6 @@ SEED = LEGACY / "seed_example.db"
 RAW_AMPERSAND = LEGACY / "quirks" / "raw_ampersand.db"  # XML MRPT refuses
 TRUNCATED = LEGACY / "quirks" / "binary_truncated.bin"
 EXTRA_TABLES = LEGACY / "extra_tables.db"  # imports with warnings
-RPDSTORE = Path("/work/venv/bin/rpdstore")
 RUNNER = CliRunner()
 STATUSES = ("imported", "unchanged", "skipped", "failed")
 ANSI = re.compile(r"\x1b(\[[0-9;?]*[ -/]*[@-~]|[@-Z\\-_])")

@@ -1,7 +1,7 @@
 """The ``rpdstore`` command: every command, its options, ``--json`` shapes and exit codes.
 
 Most runs go through Typer's ``CliRunner`` (in-process, stdout and stderr kept
-apart); a few run the installed ``/work/venv/bin/rpdstore`` for real, to prove the
+apart); a few run the installed ``rpdstore`` (beside ``sys.executable``) for real, to prove the
 exit codes are the process's and that no traceback reaches the user.
 """
 
@@ -19,7 +19,7 @@ import pytest
 import sqlalchemy as sa
 import typer
 import typer.main
-from helpers import no_bug, ok, one_error
+from helpers import RPDSTORE, no_bug, ok, one_error
 from typer.testing import CliRunner, Result
 
 from rpdstore.cli import app
@@ -33,7 +33,6 @@ LEGACY = Path(__file__).parent / "fixtures" / "legacy"
 SEED = LEGACY / "seed_example.db"
 VECTORS: list[dict[str, Any]] = json.loads((LEGACY / "MANIFEST.json").read_text("utf-8"))["vectors"]
 REJECTED = [v for v in VECTORS if not v["loads"]]
-RPDSTORE = Path("/work/venv/bin/rpdstore")
 HEAD = migrate.head_revision()
 # Typer >= 0.26 vendors Click (typer._click; no click package here): its CliRunner
 # always keeps stderr apart from stdout (result.stdout / result.stderr, no mix_stderr).

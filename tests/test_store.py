@@ -19,7 +19,7 @@ from pathlib import Path
 
 import pytest
 import sqlalchemy as sa
-from helpers import row_counts, rpd_file
+from helpers import RPDSTORE, row_counts, rpd_file
 from sqlalchemy import create_engine
 
 import rpdstore
@@ -41,7 +41,6 @@ from rpdstore.importers.csimpledb.writer import write_xml
 LEGACY = Path(__file__).parent / "fixtures" / "legacy"
 SEED = LEGACY / "seed_example.db"
 LATIN1 = LEGACY / "quirks" / "written_latin1_trailing.db"
-RPDSTORE = Path("/work/venv/bin/rpdstore")
 
 PICASSO_SHAPE = "[ -0.30 -0.30 0.30 0.30; -0.20 0.20 0.20 -0.20 ]"
 GPS = "// This is a configuration block for HAD_GPS\n[gps]\nCOM_port = COM1\nbaud_rate = 9600"
