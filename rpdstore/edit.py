@@ -26,10 +26,10 @@ from rpdstore.db.load import (
     _bulk_insert,
     opaque_owners,
     opaque_t,
-    robot_listing,
     robot_names,
     robot_t,
     selected_name,
+    unknown_robot,
 )
 from rpdstore.errors import ConflictError, EditError, InputError, NotFoundError, RpdstoreError
 from rpdstore.importers.csimpledb.mapping import GLOBAL_PARAMS
@@ -511,7 +511,7 @@ def choose(
             elif p in known:
                 wanted.add(p)
             else:
-                raise NotFoundError(f"unknown robot {p!r}; {robot_listing(names)}")
+                raise unknown_robot(p, names)
         chosen = [n for n in names if n in wanted]
     if with_module is not None:
         states = h.robot_states(conn, chosen)
@@ -565,7 +565,7 @@ def copy_robot(conn: Connection, source: str, new: str, rec: h.Recorder) -> None
     check_robot_name(new)
     states = h.robot_states(conn, [source, new])
     if source not in states:
-        raise NotFoundError(f"unknown robot {source!r}")
+        raise unknown_robot(source, robot_names(conn))
     if new in states:
         raise ConflictError(f"robot {new!r} is already in the store")
     copied = _renamed_tables(states[source], source, new)
@@ -585,7 +585,7 @@ def rename_robot(conn: Connection, old: str, new: str, rec: h.Recorder) -> None:
     check_robot_name(new)
     states = h.robot_states(conn, [old, new])
     if old not in states:
-        raise NotFoundError(f"unknown robot {old!r}")
+        raise unknown_robot(old, robot_names(conn))
     if new in states:
         raise ConflictError(f"robot {new!r} is already in the store")
     renamed = _renamed_tables(states[old], old, new)

@@ -48,6 +48,7 @@ from rpdstore.importers.csimpledb.mapping import (
     split_robot_table,
 )
 from rpdstore.model import Fleet
+from rpdstore.suggest import did_you_mean
 
 Format = Literal["xml", "binary", "gzip"]
 
@@ -358,7 +359,9 @@ def narrowed(fleet: Fleet, robots: list[str] | None) -> Fleet:
     known = {r.name: r for r in fleet.robots}
     missing = [n for n in robots if n not in known]
     if missing:
-        raise NotFoundError(f"unknown robot {missing[0]!r} at that changeset")
+        raise NotFoundError(
+            f"unknown robot {missing[0]!r} at that changeset{did_you_mean(missing[0], known)}"
+        )
     keep = set(robots)
     return Fleet(
         tuple(r for r in fleet.robots if r.name in keep),
@@ -404,7 +407,7 @@ def export_bytes(
         if select not in names:
             raise NotFoundError(
                 f"cannot select {select!r}: it is not among the exported robots "
-                f"({', '.join(map(repr, names[:10])) or 'none'})"
+                f"({', '.join(map(repr, names[:10])) or 'none'}){did_you_mean(select, names)}"
             )
         selected = select
     elif selected is not None and selected not in names:

@@ -17,9 +17,9 @@ from sqlalchemy import Connection, Table, func, select
 from rpdstore import devices, ini, pose
 from rpdstore.db import history as h
 from rpdstore.db import schema
-from rpdstore.db.load import param_t, robot_listing, robot_names, robot_t, selected_name, settings_t
+from rpdstore.db.load import param_t, robot_names, robot_t, selected_name, settings_t, unknown_robot
 from rpdstore.devices import LogicalDevice
-from rpdstore.errors import NotFoundError, ShapeError
+from rpdstore.errors import ShapeError
 from rpdstore.model import GlobalParam, ModuleSettings, Shape2D
 from rpdstore.query import SHAPE_PARAM, parse_shape
 
@@ -76,7 +76,7 @@ def robot_view(conn: Connection, name: str) -> RobotView:
     """Robot ``name`` as it is now (NotFoundError naming the robots there are)."""
     state = h.robot_states(conn, [name]).get(name)
     if state is None:
-        raise NotFoundError(f"unknown robot {name!r}; {robot_listing(robot_names(conn))}")
+        raise unknown_robot(name, robot_names(conn))
     robot = state.robot
     tables = list(state.opaque)
     table_name = devices.table_name(name)

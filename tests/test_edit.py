@@ -578,8 +578,8 @@ def test_refused_edits_are_one_line_and_change_nothing(sample: str, tmp_path: Pa
             "error: robot 'Picasso' is already in the store",
         ),
         (("robot", "add", "SimRobot"), None, "error: robot 'SimRobot' is already in the store"),
-        (("robot", "rename", "Nobody", "X"), None, "error: unknown robot 'Nobody'"),
-        (("robot", "copy", "Nobody", "X"), None, "error: unknown robot 'Nobody'"),
+        (("robot", "rename", "Nobody", "X"), None, f"error: unknown robot 'Nobody'; {names}"),
+        (("robot", "copy", "Nobody", "X"), None, f"error: unknown robot 'Nobody'; {names}"),
         (("select", "Nobody"), None, f"error: unknown robot 'Nobody'; {names}"),
     ]
     for args, stdin, message in cases:

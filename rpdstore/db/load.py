@@ -17,6 +17,7 @@ from sqlalchemy import Connection, Dialect, Table, bindparam, delete, func, inse
 from rpdstore.db.engine import display_name, postgresql_error, text_codec
 from rpdstore.errors import ConflictError, NotFoundError
 from rpdstore.model import Fleet, GlobalParam, ModuleSettings, OpaqueTable, Robot
+from rpdstore.suggest import did_you_mean
 
 from . import derived, schema
 
@@ -497,7 +498,7 @@ def robot_id(conn: Connection, name: str) -> int:
     """The id of robot ``name``; NotFoundError naming the robots there are."""
     rid = conn.execute(select(robot_t.c.id).where(robot_t.c.name == name)).scalar()
     if rid is None:
-        raise NotFoundError(f"unknown robot {name!r}; {robot_listing(robot_names(conn))}")
+        raise unknown_robot(name, robot_names(conn))
     return int(rid)
 
 
@@ -520,7 +521,7 @@ def load_fleet(conn: Connection, robots: Sequence[str] | None = None) -> Fleet:
         known = {r[1] for r in rows}
         missing = [n for n in wanted if n not in known]
         if missing:
-            raise NotFoundError(f"unknown robot {missing[0]!r}; {robot_listing(robot_names(conn))}")
+            raise unknown_robot(missing[0], robot_names(conn))
     ids = [r[0] for r in rows]
     params: dict[int, list[GlobalParam]] = defaultdict(list)
     settings: dict[int, list[ModuleSettings]] = defaultdict(list)
@@ -583,6 +584,13 @@ def load_opaque(conn: Connection, names: Sequence[str]) -> tuple[OpaqueTable, ..
         for name, fields, records, enc in conn.execute(q):
             out.append(OpaqueTable(name, tuple(fields), tuple(tuple(r) for r in records), enc))
     return tuple(out)
+
+
+def unknown_robot(name: str, names: Sequence[str]) -> NotFoundError:
+    """The error for a robot the store lacks: the robots there are, and the likeliest one."""
+    return NotFoundError(
+        f"unknown robot {name!r}; {robot_listing(names)}{did_you_mean(name, names)}"
+    )
 
 
 def robot_listing(names: Iterable[str], limit: int = 10) -> str:

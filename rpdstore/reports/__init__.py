@@ -27,6 +27,7 @@ from typing import Any
 
 from rpdstore.db.readonly import ResultTable, run_readonly
 from rpdstore.errors import NotFoundError, UsageError
+from rpdstore.suggest import did_you_mean
 
 
 @dataclass(frozen=True, slots=True)
@@ -107,7 +108,9 @@ def catalog() -> list[Report]:
 def get(name: str) -> Report:
     reports = {r.name: r for r in catalog()}
     if name not in reports:
-        raise NotFoundError(f"no report {name!r}; the reports: {', '.join(reports)}")
+        raise NotFoundError(
+            f"no report {name!r}; the reports: {', '.join(reports)}{did_you_mean(name, reports)}"
+        )
     return reports[name]
 
 

@@ -1,0 +1,77 @@
+"""'Did you mean' in the messages for names the store lacks (``rpdstore.suggest``)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+from helpers import ok, one_error, rpd_file
+from typer.testing import CliRunner, Result
+
+from rpdstore.cli import app
+from rpdstore.suggest import did_you_mean
+
+RUNNER = CliRunner()
+ROBOTS = ["SENA", "Sancho", "Picasso", "SimRobot"]
+
+
+def run(*args: object) -> Result:
+    return RUNNER.invoke(app, [str(a) for a in args])
+
+
+@pytest.mark.parametrize(
+    ("name", "expected"),
+    [
+        ("Sanch", "; did you mean 'Sancho'?"),
+        ("sancho", "; did you mean 'Sancho'?"),  # case-insensitive, the candidate as spelled
+        ("PICASO", "; did you mean 'Picasso'?"),
+        ("Nobody", ""),  # nothing close enough
+        ("", ""),
+    ],
+)
+def test_did_you_mean(name: str, expected: str) -> None:
+    assert did_you_mean(name, ROBOTS) == expected
+
+
+def test_did_you_mean_takes_any_iterable_and_never_the_name_itself() -> None:
+    assert did_you_mean("Sancho", iter(ROBOTS)) == ""
+    assert did_you_mean("baud_rte", (k for k in ("baud_rate", "COM_port"))) == (
+        "; did you mean 'baud_rate'?"
+    )
+    assert did_you_mean("x", []) == ""
+
+
+@pytest.fixture
+def db(store_url: str, tmp_path: Path) -> str:
+    ok(run("--db", store_url, "import", rpd_file(tmp_path / "f.db", ROBOTS, selected="Picasso")))
+    return store_url
+
+
+@pytest.mark.parametrize(
+    "args",
+    [
+        ("select", "sancho"),
+        ("robot", "rename", "Sanch", "X"),
+        ("robot", "copy", "sancho", "X"),
+        ("robot", "remove", "Sanch"),
+        ("param", "set", "k", "v", "-r", "Sanch"),
+        ("export", "out.db", "-r", "Sanch"),
+        ("export", "out.db", "-r", "Picasso", "--select", "picasso"),
+    ],
+)
+def test_an_unknown_robot_suggests_the_closest(db: str, args: tuple[str, ...]) -> None:
+    line = one_error(run("--db", db, *args))
+    assert line.endswith("; did you mean 'Sancho'?") or line.endswith(
+        "; did you mean 'Picasso'?"
+    ), line
+    assert "'Sancho'" in line or "'Picasso'" in line
+
+
+def test_a_name_like_none_gets_no_suggestion(db: str) -> None:
+    line = one_error(run("--db", db, "select", "Nobody"))
+    assert "did you mean" not in line and "'SENA'" in line
+
+
+def test_an_unknown_report_suggests_the_closest(db: str) -> None:
+    line = one_error(run("--db", db, "report", "run", "fleet-sumary"))
+    assert line.endswith("; did you mean 'fleet-summary'?"), line
