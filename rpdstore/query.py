@@ -1,140 +1,133 @@
 """The RPD_Server services (DESIGN.md §4), answered from the store.
 
 Every service takes an optional robot; without one it answers for the selected
-robot, as BABEL's RPD_Server did.  The hot lookups run SQL that SQLAlchemy
-compiled once for the store's dialect directly on the driver connection, so a
-lookup costs about what the indexed query itself costs (see
-``benchmarks/bench_query.py``).  Errors (unknown robot, module, alias, parameter)
-are diagnosed with ordinary, slower queries only after the fast one found nothing.
+robot, as BABEL's RPD_Server did.  The lookups are plain SQL run straight on
+the driver's connection (``sqlite3`` or psycopg): a lookup costs about what the
+indexed query itself costs (``benchmarks/bench_query.py``), and a read command
+on a SQLite store needs neither SQLAlchemy nor Alembic loaded
+(``benchmarks/bench_startup.py``).  Errors (unknown robot, module, alias,
+parameter) are diagnosed with more queries only after the fast one found nothing.
 """
 
 from __future__ import annotations
 
 import math
 import re
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import Any, cast
-
-from sqlalchemy import Dialect, Select, Table, bindparam, func, select
-from sqlalchemy.engine import Engine
+from typing import Any
 
 from rpdstore import ini
-from rpdstore.db import schema
-from rpdstore.db.engine import ascii_lower, sqlite_path, text_codec
-from rpdstore.db.load import robot_listing
 from rpdstore.devices import LogicalDevice
 from rpdstore.errors import NotFoundError, ShapeError, UsageError
 from rpdstore.model import Shape2D
 from rpdstore.pose import Pose3D, compose_steps, motion_step
-
-robot_t = cast(Table, schema.Robot.__table__)
-selection_t = cast(Table, schema.Selection.__table__)
-param_t = cast(Table, schema.GlobalParam.__table__)
-settings_t = cast(Table, schema.ModuleSettings.__table__)
-device_t = cast(Table, schema.LogicalDevice.__table__)
-changeset_t = cast(Table, schema.Changeset.__table__)
-dparam_t = cast(Table, schema.DeviceParam.__table__)
 
 #: The meta-parameters RPD_Server computes instead of storing.
 ROBOT_NAME = "robot_name"
 NUM_ALIAS = ":num_alias"
 SHAPE_PARAM = "shape_2D"
 
-_robot_id = select(robot_t.c.id).where(robot_t.c.name == bindparam("robot"))
-_selected_id = select(selection_t.c.robot_id)
-# The selected robot as a one-row subquery rather than a join: whatever the
-# planner knows of the tables (PostgreSQL right after a bulk import has no
-# statistics and hash-joined all 20,000 robots: 2.4 ms instead of 0.2 ms), it
-# is one primary-key or index lookup.
-_selected_robot = _selected_id.scalar_subquery()
-_selected = select(robot_t.c.name).where(robot_t.c.id == _selected_robot)
+# The statements, in SQLite's and PostgreSQL's common SQL with :name
+# placeholders (rewritten for psycopg by _Prepared).  The selected robot is a
+# one-row subquery rather than a join: whatever the planner knows of the tables
+# (PostgreSQL right after a bulk import has no statistics and hash-joined all
+# 20,000 robots: 2.4 ms instead of 0.2 ms), it is one primary-key or index lookup.
+_SELECTED_ID = "(SELECT selection.robot_id FROM selection)"
+_NAMED_ID = "(SELECT robot.id FROM robot WHERE robot.name = :robot)"
+_SELECTED = f"SELECT robot.name FROM robot WHERE robot.id = {_SELECTED_ID}"
+_ROBOT_ID = "SELECT robot.id FROM robot WHERE robot.name = :robot"
+_REVISION = "SELECT coalesce(max(changeset.id), 0) FROM changeset"
+_ROBOTS = "SELECT robot.name FROM robot ORDER BY robot.position"
 
 
-def _for_robot(stmt: Select[Any], robot_col: Any, named: bool) -> Select[Any]:
+def _for_robot(table: str, named: bool) -> str:
+    """The join and condition that narrow ``table`` to the named or selected robot."""
     if named:
-        return stmt.join(robot_t, robot_t.c.id == robot_col).where(
-            robot_t.c.name == bindparam("robot")
-        )
-    return stmt.where(robot_col == _selected_robot)
+        return f"JOIN robot ON robot.id = {table}.robot_id WHERE robot.name = :robot AND"
+    return f"WHERE {table}.robot_id = {_SELECTED_ID} AND"
 
 
-def _settings(named: bool) -> Select[Any]:
-    stmt = select(settings_t.c.config).where(
-        settings_t.c.module == bindparam("module"), settings_t.c.alias == bindparam("alias")
+def _settings(named: bool) -> str:
+    return (
+        f"SELECT module_settings.config FROM module_settings {_for_robot('module_settings', named)}"
+        " module_settings.module = :module AND module_settings.alias = :alias"
     )
-    return _for_robot(stmt, settings_t.c.robot_id, named)
 
 
-def _param(named: bool) -> Select[Any]:
+def _param(named: bool, lower: Callable[[str], str]) -> str:
     # MRPT's query() returns the first record whose name matches ASCII
-    # case-insensitively (strcasecmp; ascii_lower on every backend); the
-    # (robot_id, name) index narrows the scan to the robot's few parameters.
-    stmt = (
-        select(param_t.c.value)
-        .where(ascii_lower(param_t.c.name) == ascii_lower(bindparam("name")))
-        .order_by(param_t.c.position)
-        .limit(1)
+    # case-insensitively (strcasecmp); the (robot_id, name) index narrows the
+    # scan to the robot's few parameters.
+    return (
+        f"SELECT global_param.value FROM global_param {_for_robot('global_param', named)}"
+        f" {lower('global_param.name')} = {lower('CAST(:name AS TEXT)')}"
+        " ORDER BY global_param.position LIMIT 1"
     )
-    return _for_robot(stmt, param_t.c.robot_id, named)
 
 
-def _alias_count(named: bool) -> Select[Any]:
-    stmt = (
-        select(func.count())
-        .select_from(settings_t)
-        .where(settings_t.c.module == bindparam("module"))
+def _alias_count(named: bool) -> str:
+    return (
+        f"SELECT count(*) FROM module_settings {_for_robot('module_settings', named)}"
+        " module_settings.module = :module"
     )
-    return _for_robot(stmt, settings_t.c.robot_id, named)
 
 
 _DEVICE_COLUMNS = (
-    device_t.c.device_id,
-    device_t.c.type,
-    device_t.c.x,
-    device_t.c.y,
-    device_t.c.z,
-    device_t.c.yaw,
-    device_t.c.pitch,
-    device_t.c.roll,
-    device_t.c.base_id,
-    device_t.c.chaining,
-    device_t.c.joint,
-    device_t.c.module,
-    device_t.c.alias,
-    device_t.c.inferred,
+    "device_id, type, x, y, z, yaw, pitch, roll, base_id, chaining, joint, module, alias, inferred"
 )
 
 
-def _robot_key(named: bool) -> Any:
-    return _robot_id.scalar_subquery() if named else _selected_robot
+def _robot_key(named: bool) -> str:
+    return _NAMED_ID if named else _SELECTED_ID
 
 
-def _devices(named: bool) -> Select[Any]:
+def _devices(named: bool) -> str:
     return (
-        select(*_DEVICE_COLUMNS)
-        .where(device_t.c.robot_id == _robot_key(named))
-        .order_by(device_t.c.position)
+        f"SELECT {_DEVICE_COLUMNS} FROM logical_device"
+        f" WHERE logical_device.robot_id = {_robot_key(named)} ORDER BY logical_device.position"
     )
 
 
-def _device_params(named: bool) -> Select[Any]:
+def _device_params(named: bool) -> str:
     return (
-        select(dparam_t.c.device_id, dparam_t.c.name, dparam_t.c.value)
-        .where(dparam_t.c.robot_id == _robot_key(named))
-        .order_by(dparam_t.c.device_id, dparam_t.c.position)
+        "SELECT device_id, name, value FROM device_param"
+        f" WHERE device_param.robot_id = {_robot_key(named)} ORDER BY device_id, position"
     )
 
 
-def _links(named: bool) -> Select[Any]:
+def _links(named: bool) -> str:
     """What a pose needs of each of the robot's devices: id, base, joint, fixed pose."""
-    return select(
-        device_t.c.device_id, device_t.c.base_id, device_t.c.joint, *_DEVICE_COLUMNS[2:8]
-    ).where(device_t.c.robot_id == _robot_key(named))
+    return (
+        "SELECT device_id, base_id, joint, x, y, z, yaw, pitch, roll FROM logical_device"
+        f" WHERE logical_device.robot_id = {_robot_key(named)}"
+    )
 
 
-#: device id -> (base id, joint, fixed pose as a (x, y, z, yaw, pitch, roll) tuple)
-_Links = dict[int, tuple[int | None, str | None, tuple[float, float, float, float, float, float]]]
+_MODULES = (
+    "SELECT DISTINCT module_settings.module FROM module_settings"
+    " JOIN robot ON robot.id = module_settings.robot_id WHERE robot.name = :robot"
+)
+_ALIASES = (
+    "SELECT module_settings.alias FROM module_settings"
+    " JOIN robot ON robot.id = module_settings.robot_id"
+    " WHERE robot.name = :robot AND module_settings.module = :module"
+)
+_PARAMS = (
+    "SELECT global_param.name, global_param.value FROM global_param"
+    " JOIN robot ON robot.id = global_param.robot_id WHERE robot.name = :robot"
+    " ORDER BY global_param.position"
+)
+
+
+def _sqlite_lower(expr: str) -> str:
+    return f"lower({expr})"  # SQLite's lower() folds ASCII letters only, like strcasecmp
+
+
+def _postgresql_lower(expr: str) -> str:
+    # PostgreSQL's lower() follows the collation (É -> é under most locales);
+    # under "C" it folds ASCII only (rpdstore.db.engine.ascii_lower).
+    return f'lower(({expr}) COLLATE "C")'
 
 
 @dataclass(frozen=True, slots=True)
@@ -158,20 +151,28 @@ class DevicePose:
         }
 
 
-class _Prepared:
-    """A statement compiled once for a dialect, run on a DBAPI connection.
+#: (to the database, from the database) for text the driver sees; None: as is.
+TextCodec = tuple[Callable[[str], str], Callable[[str], str]]
+_PLACEHOLDER = re.compile(r":(\w+)")
 
-    The driver sees no SQLAlchemy types, so text goes through the dialect's
-    text codec here (the NUL escape on PostgreSQL) in both directions.
+
+class _Prepared:
+    """A statement for one driver, run on a DBAPI connection.
+
+    The driver sees no SQLAlchemy types, so text goes through the store's text
+    codec here (the NUL escape on PostgreSQL) in both directions.
     """
 
-    def __init__(self, dialect: Dialect, stmt: Select[Any]) -> None:
-        self.codec = text_codec(dialect)
-        compiled = stmt.compile(dialect=dialect, compile_kwargs={"render_postcompile": True})
-        self.sql = str(compiled)
-        self.order: Sequence[str] | None = compiled.positiontup if dialect.positional else None
-        # LIMIT may be rendered as a bound parameter with a fixed value.
-        self.fixed = {k: v for k, v in compiled.params.items() if v is not None}
+    def __init__(self, sql: str, *, pyformat: bool, codec: TextCodec | None) -> None:
+        # sqlite3 takes :name itself; psycopg wants %(name)s.
+        self.sql = _PLACEHOLDER.sub(r"%(\1)s", sql) if pyformat else sql
+        self.codec = codec
+
+    def _args(self, params: dict[str, Any]) -> dict[str, Any]:
+        if self.codec is None:
+            return params
+        to_db = self.codec[0]
+        return {k: to_db(v) if isinstance(v, str) else v for k, v in params.items()}
 
     def all(self, raw: Any, **params: Any) -> list[tuple[Any, ...]]:
         cur = raw.cursor()
@@ -185,22 +186,10 @@ class _Prepared:
         back = self.codec[1]
         return [tuple(back(v) if isinstance(v, str) else v for v in r) for r in rows]
 
-    def _args(self, params: dict[str, Any]) -> Any:
-        values = {**self.fixed, **params}
-        if self.codec is not None:
-            to_db = self.codec[0]
-            values = {k: to_db(v) if isinstance(v, str) else v for k, v in values.items()}
-        return tuple(values[k] for k in self.order) if self.order is not None else values
-
     def first(self, raw: Any, **params: Any) -> Any:
-        values = {**self.fixed, **params}
-        if self.codec is not None:
-            to_db = self.codec[0]
-            values = {k: to_db(v) if isinstance(v, str) else v for k, v in values.items()}
-        args: Any = tuple(values[k] for k in self.order) if self.order is not None else values
         cur = raw.cursor()
         try:
-            cur.execute(self.sql, args)
+            cur.execute(self.sql, self._args(params))
             row = cur.fetchone()
         finally:
             cur.close()
@@ -212,27 +201,51 @@ class _Prepared:
         return value
 
 
-class Queries:
-    """The services over one autocommit DBAPI connection of ``engine``."""
+#: device id -> (base id, joint, fixed pose as a (x, y, z, yaw, pitch, roll) tuple)
+_Links = dict[int, tuple[int | None, str | None, tuple[float, float, float, float, float, float]]]
 
-    def __init__(self, engine: Engine, raw: Any) -> None:
-        d = engine.dialect
-        self.engine = engine
+
+class Queries:
+    """The services over one autocommit DBAPI connection (``sqlite3`` or psycopg).
+
+    ``codec`` is how text travels to and from the database (the NUL escape on
+    PostgreSQL, ``rpdstore.db.engine.text_codec``); ``track_commits``: the
+    connection is SQLite's on a file, whose ``PRAGMA data_version`` counts
+    other connections' commits.
+    """
+
+    def __init__(
+        self,
+        raw: Any,
+        dialect: str,
+        *,
+        codec: TextCodec | None = None,
+        track_commits: bool = False,
+    ) -> None:
         self.raw = raw
-        self._selected = _Prepared(d, _selected)
-        self._robot_id = _Prepared(d, _robot_id)
-        self._settings = {n: _Prepared(d, _settings(n)) for n in (True, False)}
-        self._param = {n: _Prepared(d, _param(n)) for n in (True, False)}
-        self._alias_count = {n: _Prepared(d, _alias_count(n)) for n in (True, False)}
-        self._devices = {n: _Prepared(d, _devices(n)) for n in (True, False)}
-        self._device_params = {n: _Prepared(d, _device_params(n)) for n in (True, False)}
-        self._links = {n: _Prepared(d, _links(n)) for n in (True, False)}
-        self._revision = _Prepared(d, select(func.coalesce(func.max(changeset_t.c.id), 0)))
+
+        def prepared(sql: str) -> _Prepared:
+            return _Prepared(sql, pyformat=dialect == "postgresql", codec=codec)
+
+        lower = _postgresql_lower if dialect == "postgresql" else _sqlite_lower
+        self._selected = prepared(_SELECTED)
+        self._robot_id = prepared(_ROBOT_ID)
+        self._robots = prepared(_ROBOTS)
+        self._settings = {n: prepared(_settings(n)) for n in (True, False)}
+        self._param = {n: prepared(_param(n, lower)) for n in (True, False)}
+        self._alias_count = {n: prepared(_alias_count(n)) for n in (True, False)}
+        self._devices = {n: prepared(_devices(n)) for n in (True, False)}
+        self._device_params = {n: prepared(_device_params(n)) for n in (True, False)}
+        self._links = {n: prepared(_links(n)) for n in (True, False)}
+        self._revision = prepared(_REVISION)
+        self._modules_of = prepared(_MODULES)
+        self._aliases_of = prepared(_ALIASES)
+        self._params_of = prepared(_PARAMS)
         # SQLite counts commits by other connections (PRAGMA data_version): while
         # it stands still, a robot's device links can be reused between calls.
         # Not for an in-memory database: its one connection is also the writer's,
         # and a connection's own commits do not move its data_version.
-        self._sqlite = d.name == "sqlite" and sqlite_path(str(engine.url)) is not None
+        self._sqlite = track_commits
         self._links_cache: dict[str | None, _Links] = {}
         self._links_version: int | None = None
 
@@ -243,20 +256,7 @@ class Queries:
         return int(self._revision.first(self.raw) or 0)
 
     def robots(self) -> list[str]:
-        cur = self.raw.cursor()
-        try:
-            cur.execute(
-                str(
-                    select(robot_t.c.name)
-                    .order_by(robot_t.c.position)
-                    .compile(dialect=self.engine.dialect)
-                )
-            )
-            names = [r[0] for r in cur.fetchall()]
-        finally:
-            cur.close()
-        codec = text_codec(self.engine.dialect)
-        return names if codec is None else [codec[1](n) for n in names]
+        return [r[0] for r in self._robots.all(self.raw)]
 
     def robot_name(self) -> str:
         """The selected robot (RPD_Server's getRobotName)."""
@@ -493,37 +493,24 @@ class Queries:
 
     # -- diagnosis helpers (slow path) ----------------------------------------------------
 
-    def _rows(self, stmt: Select[Any], **params: Any) -> list[Any]:
-        with self.engine.connect() as conn:
-            return list(conn.execute(stmt, params).all())
-
     def _modules(self, robot: str) -> list[str]:
-        stmt = (
-            select(settings_t.c.module)
-            .join(robot_t, robot_t.c.id == settings_t.c.robot_id)
-            .where(robot_t.c.name == robot)
-            .distinct()
-        )
         # Sorted here, not by ORDER BY: PostgreSQL would sort by its collation,
         # SQLite by bytes.
-        return sorted(r[0] for r in self._rows(stmt))
+        return sorted(r[0] for r in self._modules_of.all(self.raw, robot=robot))
 
     def _aliases(self, robot: str, module: str) -> list[str]:
-        stmt = (
-            select(settings_t.c.alias)
-            .join(robot_t, robot_t.c.id == settings_t.c.robot_id)
-            .where(robot_t.c.name == robot, settings_t.c.module == module)
-        )
-        return sorted((r[0] for r in self._rows(stmt)), key=_alias_key)
+        rows = self._aliases_of.all(self.raw, robot=robot, module=module)
+        return sorted((r[0] for r in rows), key=_alias_key)
 
     def _params(self, robot: str) -> list[tuple[str, str]]:
-        stmt = (
-            select(param_t.c.name, param_t.c.value)
-            .join(robot_t, robot_t.c.id == param_t.c.robot_id)
-            .where(robot_t.c.name == robot)
-            .order_by(param_t.c.position)
-        )
-        return [(r[0], r[1]) for r in self._rows(stmt)]
+        return [(r[0], r[1]) for r in self._params_of.all(self.raw, robot=robot)]
+
+
+def robot_listing(names: list[str], limit: int = 10) -> str:
+    """``robots: 'A', 'B' and 3 more`` (the error path: loads rpdstore.db.load)."""
+    from rpdstore.db.load import robot_listing as listing
+
+    return listing(names, limit)
 
 
 def normal_alias(alias: str) -> str:

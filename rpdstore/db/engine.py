@@ -35,13 +35,9 @@ from sqlalchemy.sql.compiler import SQLCompiler
 from sqlalchemy.sql.functions import GenericFunction
 from sqlalchemy.types import Text
 
+from rpdstore.db import direct
+from rpdstore.db.direct import DEFAULT_WAIT as DEFAULT_WAIT
 from rpdstore.errors import StoreError
-
-#: Used when neither a path/URL nor ``$RPDSTORE_DB`` is given.
-DEFAULT_STORE = "rpdstore.sqlite"
-ENV_VAR = "RPDSTORE_DB"
-#: Seconds a writer waits for another process's write lock before giving up.
-DEFAULT_WAIT = 5.0
 
 #: Execution option telling our SQLite "begin" hook to take the write lock up front.
 _WRITE = "rpdstore_write"
@@ -56,15 +52,13 @@ def resolve_url(path_or_url: str | os.PathLike[str] | None) -> str:
 
     ``None`` means ``$RPDSTORE_DB`` if set, else ``./rpdstore.sqlite``.
     """
-    if path_or_url is None:
-        path_or_url = os.environ.get(ENV_VAR) or DEFAULT_STORE
-    value = os.fspath(path_or_url)
-    if "://" in value:
+    value = direct.store_value(path_or_url)
+    path = direct.plain_path(value)
+    if path is None:
         return value
-    path = os.path.abspath(os.path.expanduser(value))
     # Rendered by SQLAlchemy so that ?, # and % in a file name are escaped, not
     # read back as the start of a query string.
-    return URL.create("sqlite", database=path).render_as_string(hide_password=False)
+    return URL.create("sqlite", database=str(path)).render_as_string(hide_password=False)
 
 
 def _is_sqlite(url: URL) -> bool:
@@ -80,9 +74,27 @@ def _uri_mode(url: URL) -> bool:
     return str(url.query.get("uri", "")).lower() in ("1", "true", "yes", "on")
 
 
+def parse_url(url: str) -> URL:
+    """``url`` parsed by SQLAlchemy; a malformed one is a one-line :class:`StoreError`."""
+    try:
+        return make_url(url)
+    except (ArgumentError, ValueError) as e:
+        if "invalid literal for int()" in str(e):  # SQLAlchemy's int(port)
+            e = ValueError("its port is not a number")
+        raise StoreError(
+            f"cannot use store URL {_without_password(url)!r}: {e}; give a file path (SQLite) "
+            "or postgresql+psycopg://USER@HOST:PORT/DATABASE"
+        ) from None
+
+
+def _without_password(url: str) -> str:
+    """A URL SQLAlchemy cannot parse, for a message: anything between ':' and '@' hidden."""
+    return re.sub(r"(://[^:/@]*:)[^@/]*@", r"\1***@", url)
+
+
 def sqlite_path(url: str) -> Path | None:
     """The file behind a SQLite URL; ``None`` for in-memory SQLite and other databases."""
-    sa_url = make_url(url)
+    sa_url = parse_url(url)
     if not _is_sqlite(sa_url):
         return None
     database = sa_url.database or ""
@@ -103,41 +115,79 @@ def store_exists(url: str) -> bool:
 
 def display_name(url: str) -> str:
     """How messages name a store: the file for SQLite, else the URL without its password."""
-    path = sqlite_path(url)
-    if path is not None:
-        return str(path)
-    return make_url(url).render_as_string(hide_password=True)
+    try:
+        path = sqlite_path(url)
+        if path is not None:
+            return str(path)
+        return make_url(url).render_as_string(hide_password=True)
+    except StoreError:  # malformed
+        return _without_password(url)
 
 
-def make_engine(url: str, *, wait: float = DEFAULT_WAIT, create: bool = False) -> Engine:
+def make_engine(
+    url: str, *, wait: float = DEFAULT_WAIT, create: bool = False, read_only: bool = False
+) -> Engine:
     """An engine for ``url`` with real transactions.
 
     ``wait`` is how long (seconds) a writer waits for another writer before the
     store counts as busy.  With ``create=False`` a missing SQLite file is an
-    error instead of being created by the first connection.
+    error instead of being created by the first connection.  ``read_only``
+    (SQLite): connections that cannot write, and need no write access to the
+    file or its folder (``rpdstore.db.direct``).
     """
+    sa_url = parse_url(url)
     try:
-        sa_url = make_url(url)
         if _is_postgresql(sa_url):
             engine = create_engine(sa_url)
             _install_postgresql_hooks(engine, wait)
             return engine
         if not _is_sqlite(sa_url):
             return create_engine(sa_url)
-    except (ArgumentError, NoSuchModuleError) as e:
-        # A URL SQLAlchemy cannot use (unknown scheme, missing driver, bad syntax).
+    except (ArgumentError, NoSuchModuleError, ValueError) as e:
+        # A URL SQLAlchemy cannot use (unknown scheme, a port that is no number).
         raise StoreError(
-            f"cannot use store URL {url!r}: {e}; give a file path (SQLite) or "
-            "postgresql+psycopg://..."
+            f"cannot use store URL {display_name(url)!r}: {e}; give a file path (SQLite) or "
+            "postgresql+psycopg://USER@HOST:PORT/DATABASE"
         ) from None
+    except ImportError as e:
+        # The URL names a driver this installation lacks (psycopg for PostgreSQL).
+        raise StoreError(missing_driver(url, e)) from None
     # pysqlite's ``timeout`` is SQLite's busy timeout: how long to retry a lock.
     engine = create_engine(sa_url, connect_args={"timeout": wait})
-    _install_sqlite_hooks(engine, sqlite_path(url), create=create)
+    _install_sqlite_hooks(engine, sqlite_path(url), create=create, read_only=read_only)
     return engine
 
 
-def _install_sqlite_hooks(engine: Engine, path: Path | None, *, create: bool) -> None:
-    if path is not None and not create and not _uri_mode(engine.url):
+#: The extra that installs each driver a store URL may name.
+_EXTRAS = {"psycopg": "postgresql", "psycopg2": "postgresql"}
+
+
+def missing_driver(url: str, error: ImportError) -> str:
+    """The one line for a store URL whose database driver is not installed."""
+    module = (error.name or "").split(".")[0] or "its driver"
+    extra = _EXTRAS.get(module)
+    how = (
+        f"pip install 'rpdstore[{extra}]'"
+        if extra is not None
+        else f"install the Python package {module!r}"
+    )
+    return f"store {display_name(url)} needs the database driver {module!r}, not installed: {how}"
+
+
+def _install_sqlite_hooks(
+    engine: Engine, path: Path | None, *, create: bool, read_only: bool
+) -> None:
+    if path is not None and read_only and not _uri_mode(engine.url):
+        # mode=ro (and immutable=1 in a folder this user cannot write): see
+        # rpdstore.db.direct.  Checked at each connect, not once.
+        @event.listens_for(engine, "do_connect")
+        def _read_only(
+            dialect: Any, record: ConnectionPoolEntry, cargs: list[Any], cparams: dict[str, Any]
+        ) -> None:
+            cargs[:] = [direct.read_only_uri(path)]
+            cparams["uri"] = True
+
+    elif path is not None and not create and not _uri_mode(engine.url):
         # Open the file read-write but never create it: a URI filename with
         # mode=rw, so merely connecting to a missing store leaves no file behind.
         @event.listens_for(engine, "do_connect")
@@ -163,6 +213,8 @@ def _install_sqlite_hooks(engine: Engine, path: Path | None, *, create: bool) ->
         # synchronous=FULL fsyncs the log at each commit, so a committed import
         # also survives power loss; NORMAL would save that one fsync per
         # transaction but could silently lose the last imports on power loss.
+        if read_only:
+            return  # setting the journal mode writes the file; a writer set it
         dbapi_connection.execute("PRAGMA journal_mode = WAL").fetchall()
         dbapi_connection.execute("PRAGMA synchronous = FULL")
 
@@ -200,32 +252,10 @@ def _install_sqlite_hooks(engine: Engine, path: Path | None, *, create: bool) ->
     @event.listens_for(engine, "handle_error")
     def _translate(context: ExceptionContext) -> None:
         error = context.original_exception
-        if not isinstance(error, sqlite3.DatabaseError):
-            return
-        code = getattr(error, "sqlite_errorcode", 0)
-        primary = code & 0xFF  # strip the extended part
-        if primary == sqlite3.SQLITE_NOTADB:
-            # E.g. --db pointed at a legacy .db file (XML), which is no store.
-            raise StoreError(
-                f"{shown} is not an rpdstore store (not a SQLite database); "
-                "to read a legacy file, use 'rpdstore import' or 'rpdstore legacy dump'"
-            ) from error
-        if not isinstance(error, sqlite3.OperationalError):
-            return
-        # BUSY_SNAPSHOT is not contention a wait would cure: a read transaction
-        # tried to write after another process committed (use write_transaction).
-        if primary == sqlite3.SQLITE_BUSY and code != sqlite3.SQLITE_BUSY_SNAPSHOT:
-            raise StoreError(
-                f"store {shown} is busy: another process is writing it; "
-                "retry or pass --wait SECONDS"
-            ) from error
-        if primary == sqlite3.SQLITE_CANTOPEN and path is not None and not path.exists():
-            raise StoreError(
-                f"no store at {shown}: import a file first or run 'rpdstore db upgrade'"
-            ) from error
-        if primary == sqlite3.SQLITE_CANTOPEN:
-            what = "is a directory" if path is not None and path.is_dir() else "cannot be opened"
-            raise StoreError(f"store {shown} {what}; give the path of a store file") from error
+        if isinstance(error, sqlite3.Error):
+            known = direct.error_for(error, path, shown)
+            if known is not None:
+                raise known from error
 
 
 #: First key of the PostgreSQL writers' advisory lock (any constant: "rpds" in
