@@ -31,7 +31,14 @@ from rpdstore.db.load import (
     selected_name,
     unknown_robot,
 )
-from rpdstore.errors import ConflictError, EditError, InputError, NotFoundError, RpdstoreError
+from rpdstore.errors import (
+    ConflictError,
+    EditError,
+    InputError,
+    NotFoundError,
+    RpdstoreError,
+    SectionNeededError,
+)
 from rpdstore.importers.csimpledb.mapping import GLOBAL_PARAMS
 from rpdstore.model import GlobalParam, ModuleSettings, OpaqueTable, Robot
 from rpdstore.query import SHAPE_PARAM, parse_shape
@@ -224,7 +231,9 @@ def set_key(
 
     Keys are matched as MRPT's CConfigFile reads them: trimmed and
     ASCII-case-insensitively.  ``section`` None: the key's first line wherever
-    it is (added before any section if missing); "" the keys before any
+    it is; a key the text lacks is then refused (:class:`SectionNeededError`)
+    unless the text has no sections at all, as MRPT would read a key added
+    before the first section as one of no section.  "" the keys before any
     section; else that ``[section]`` (added at the end if missing).  The line
     keeps its key and spacing.  Robots without such a table are left alone.
     """
@@ -237,7 +246,8 @@ def set_key(
         settings = list(state.robot.settings)
         for i, s in enumerate(settings):
             if s.module == module and fnmatch.fnmatchcase(s.alias, alias_pattern):
-                text = set_ini_value(s.config, section, key, value)
+                table = f"{state.robot.name}:{module}:{s.alias}"
+                text = set_ini_value(s.config, section, key, value, table=table)
                 _encodable(state, f"settings {module}:{s.alias}", text)
                 settings[i] = ModuleSettings(s.module, s.alias, text)
         return _with(state, settings=tuple(settings))
@@ -263,8 +273,13 @@ def _replace_value(line: str, value: str) -> str:
 _LINE_END = re.compile(r"(\r\n|\r|\n)")
 
 
-def set_ini_value(text: str, section: str | None, key: str, value: str) -> str:
+def set_ini_value(
+    text: str, section: str | None, key: str, value: str, *, table: str | None = None
+) -> str:
     """``text`` with ``key`` set to ``value`` (``section`` as for :func:`set_key`).
+
+    ``table``: the settings table the text is, for the error of a missing key
+    whose section is not given.
 
     An existing key is changed on the line MRPT reads it from (``rpdstore.ini``:
     of a repeated key, the last), so the edit is what the module then sees.
@@ -290,6 +305,10 @@ def set_ini_value(text: str, section: str | None, key: str, value: str) -> str:
         return "".join(parts)
     newline = "\r\n" if "\r\n" in text else "\n"
     lines = text.splitlines(keepends=True)
+    if section is None:
+        sections = _sections(lines)
+        if sections:
+            raise SectionNeededError(table, key, sections)
     want_section = None if section is None else _ascii_lower(section.strip())
     current = ""
     end_of_section: int | None = 0 if not want_section else None
@@ -314,6 +333,18 @@ def set_ini_value(text: str, section: str | None, key: str, value: str) -> str:
             lines[end_of_section - 1] += newline
         lines.insert(end_of_section, new_line)
     return "".join(lines)
+
+
+def _sections(lines: Sequence[str]) -> list[str]:
+    """The ``[section]`` names of the text, as first spelled (names compare folded)."""
+    found: dict[str, str] = {}
+    for line in lines:
+        m = _SECTION.match(line)
+        if m:
+            name = m.group(1).strip()
+            if name:  # "[]" is the section of no section: nothing to choose
+                found.setdefault(_ascii_lower(name), name)
+    return list(found.values())
 
 
 # -- devices ---------------------------------------------------------------------------

@@ -8,6 +8,7 @@ bug and keeps its traceback.
 from __future__ import annotations
 
 import os
+from collections.abc import Sequence
 
 
 class RpdstoreError(Exception):
@@ -114,4 +115,25 @@ class StaleError(ConflictError):
         super().__init__(
             f"{what} changed since revision {expected} (now {current}): "
             "reload it and apply your change again"
+        )
+
+
+class SectionNeededError(EditError):
+    """A key to set that the settings text lacks, with no section saying where it goes.
+
+    Added before the first ``[section]``, MRPT would read it as a key of no
+    section, which is seldom where the module looks.  ``table`` names the
+    settings table (None: a bare text), ``sections`` the sections the text has.
+    """
+
+    def __init__(self, table: str | None, key: str, sections: Sequence[str]) -> None:
+        self.table = table
+        self.key = key
+        self.sections = tuple(sections)
+        where = f"settings table {table!r}" if table is not None else "the settings text"
+        shown = ", ".join(repr(s) for s in self.sections[:10])
+        more = f" and {len(self.sections) - 10} more" if len(self.sections) > 10 else ""
+        super().__init__(
+            f"{where} has no key {key!r}: say where to add it with --section NAME "
+            f"(its sections: {shown}{more}) or --section '' (before any section)"
         )

@@ -22,7 +22,7 @@ from rpdstore.data import sample_path
 from rpdstore.db.engine import read_connection
 from rpdstore.db.load import load_fleet
 from rpdstore.edit import set_ini_value
-from rpdstore.errors import EditError
+from rpdstore.errors import EditError, SectionNeededError
 from rpdstore.importers.csimpledb.document import LegacyTable
 from rpdstore.importers.csimpledb.files import read_fleet
 from rpdstore.model import Fleet, GlobalParam, ModuleSettings, Robot
@@ -289,9 +289,8 @@ INI = (
         ("", "top", "2", INI.replace("top = 1", "top = 2")),
         # Missing key: after the last line of its section ...
         ("gps", "parity", "N", INI.replace("\n\n[backup]", "\n\nparity = N\n[backup]")),
-        # ... before any section for the keys outside one (and by default) ...
+        # ... before any section for the keys outside one ...
         ("", "new", "v", INI.replace("\n\n[gps]", "\n\nnew = v\n[gps]")),
-        (None, "new", "v", INI.replace("\n\n[gps]", "\n\nnew = v\n[gps]")),
         # ... under the header of a section that has no lines yet ...
         ("empty", "k", "v", INI.replace("[empty]\n", "[empty]\nk = v\n")),
         # ... at the end of the last section (the text's end gets its line end) ...
@@ -318,6 +317,51 @@ def test_set_ini_value_in_empty_and_one_line_texts() -> None:
     assert set_ini_value("# k = 1\nk = 2\n", None, "K", "3") == "# k = 1\nk = 3\n"
     assert set_ini_value("// k = 1\n", None, "k", "3") == "// k = 1\nk = 3\n"
     assert set_ini_value("; k = 1\n[s]\n", "", "k", "3") == "; k = 1\nk = 3\n[s]\n"
+
+
+def test_a_missing_key_needs_its_section_where_the_text_has_sections() -> None:
+    # Added before the first section, MRPT would read it as a key of no section.
+    with pytest.raises(SectionNeededError) as e:
+        set_ini_value(INI, None, "parity", "N", table="A:HAD_GPS:0")
+    assert str(e.value) == (
+        "settings table 'A:HAD_GPS:0' has no key 'parity': say where to add it with "
+        "--section NAME (its sections: 'gps', 'backup', 'empty', 'last') or --section '' "
+        "(before any section)"
+    )
+    assert (e.value.table, e.value.key, e.value.sections) == (
+        "A:HAD_GPS:0",
+        "parity",
+        ("gps", "backup", "empty", "last"),
+    )
+    assert isinstance(e.value, EditError)
+    # Sections compare folded, as MRPT's do: each is listed once, as first spelled.
+    with pytest.raises(SectionNeededError, match=r"its sections: 'GPS'\)"):
+        set_ini_value("[GPS]\na = 1\n[gps]\nb = 2\n", None, "c", "3")
+    # A text of no sections (or only "[]", the section of none) has one place for it.
+    assert set_ini_value("a = 1\n", None, "b", "2") == "a = 1\nb = 2\n"
+    assert set_ini_value("[]\na = 1\n", None, "b", "2") == "[]\na = 1\nb = 2\n"
+
+
+def test_set_key_of_a_missing_key_without_section_changes_nothing(
+    store_url: str, tmp_path: Path
+) -> None:
+    settings = {"A": {("HAD_GPS", "0"): INI}, "B": {("HAD_GPS", "0"): "[gps]\nparity = E\n"}}
+    cli(store_url, "import", rpd_file(tmp_path / "f.db", ["A", "B"], settings=settings))
+    before = content(store_url, tmp_path)
+    line = one_error(
+        invoke("--db", store_url, "settings", "set-key", "HAD_GPS", "0", "parity", "N", "--all")
+    )
+    assert line.startswith("error: settings table 'A:HAD_GPS:0' has no key 'parity': ")
+    assert "'gps', 'backup'" in line and "--section" in line
+    assert content(store_url, tmp_path) == before  # B, which has the key, is not changed either
+    # Saying where: in a section, or explicitly before any.
+    cli(store_url, "settings", "set-key", "HAD_GPS", "0", "parity", "N", "-s", "gps", "--all")
+    with rpdstore.open_store(store_url) as store:
+        assert store.setting("HAD_GPS", "0", "parity", "gps", "A").value == "N"
+        assert store.setting("HAD_GPS", "0", "parity", "gps", "B").value == "N"
+    cli(store_url, "settings", "set-key", "HAD_GPS", "0", "top2", "1", "--section", "", "-r", "A")
+    with rpdstore.open_store(store_url) as store:
+        assert store.setting("HAD_GPS", "0", "top2", "", "A").line == 4  # after "top = 1"
 
 
 def test_set_key_edits_settings_text_in_place(store_url: str, tmp_path: Path) -> None:

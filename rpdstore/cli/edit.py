@@ -24,7 +24,6 @@ from rpdstore.cli._output import (
     RobotsOption,
     WithModuleOption,
 )
-from rpdstore.edit import read_config
 from rpdstore.store import Edited
 
 robot_app = typer.Typer(no_args_is_help=True, help="Add, remove, rename and copy robots.")
@@ -207,6 +206,8 @@ def settings_set(
     if (file is None) == (source is None) or (source is not None and source != "-"):
         raise fail("give the text with --file FILE or '-' (standard input)", 2)
     with cli_errors(), store_of(ctx) as store:
+        from rpdstore.edit import read_config
+
         config = read_config("-" if file is None else str(file))
         _report(
             store.set_settings(
@@ -264,7 +265,9 @@ def settings_set_key(
         typer.Option(
             "--section",
             "-s",
-            help="The key's [section] ('' = before any) [default: wherever the key is].",
+            help="The key's section ('' = the keys before any section); needed to add a "
+            "key the text lacks, unless the text has no sections.",
+            show_default="wherever the key is",
         ),
     ] = None,
     robot: RobotsOption = None,
@@ -274,7 +277,9 @@ def settings_set_key(
 ) -> None:
     """Set one key inside the text of MODULE:ALIAS, on every chosen robot that has it.
 
-    The rest of the text is kept as it is.
+    The rest of the text is kept as it is.  A key the text does not have yet
+    needs --section (--section '' for the keys before any section, which MRPT
+    reads as keys of no section): nothing is changed without it.
 
     Example: rpdstore settings set-key HAD_GPS '*' baud_rate 9600 --all
     """
