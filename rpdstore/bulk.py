@@ -19,7 +19,7 @@ from sqlalchemy import Engine
 
 from rpdstore.db.engine import flush_to_disk, read_connection
 from rpdstore.db.load import last_imports
-from rpdstore.errors import InputError, RpdstoreError, StoreError
+from rpdstore.errors import InputError, Interrupted, RpdstoreError, StoreError
 from rpdstore.pipeline import ImportSummary, OnConflict, ReadFile, read_for_import, write_import
 
 
@@ -126,6 +126,14 @@ def import_paths(
             result.results.append(outcome)
             if progress is not None:
                 progress(outcome)
+    except KeyboardInterrupt as e:
+        # Ctrl-C (or SIGTERM, which the CLI turns into the same): the file being
+        # written rolled back with its transaction; the files before it stay.
+        done = sum(isinstance(r, ImportSummary) and r.status == "imported" for r in result.results)
+        raise Interrupted(
+            f"{done} of {len(files)} file{'s' if len(files) != 1 else ''} imported; "
+            "the rest unchanged"
+        ) from e
     finally:
         flush_to_disk(engine)
     if not result.results:

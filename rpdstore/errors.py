@@ -96,6 +96,24 @@ class TokenError(RpdstoreError):
     """The server's write-token file cannot be used (unsafe, unreadable, malformed)."""
 
 
+class ListenError(RpdstoreError):
+    """``rpdstore serve`` cannot listen on ``host``:``port`` (in use, not allowed, no such host).
+
+    ``reason`` is the system's, lower-cased (``address already in use``);
+    ``fix``, when there is one, says what to do.
+    """
+
+    def __init__(self, host: str, port: int, reason: str, fix: str | None = None) -> None:
+        self.host = host
+        self.port = port
+        self.reason = reason
+        self.fix = fix
+        shown = f"[{host}]" if ":" in host else host
+        super().__init__(
+            f"cannot listen on {shown}:{port}: {reason}" + (f"; {fix}" if fix else "")
+        )
+
+
 class UsageError(RpdstoreError):
     """A request that cannot be answered as asked (an ambiguous key, a bad joint...)."""
 
@@ -137,3 +155,72 @@ class SectionNeededError(EditError):
             f"{where} has no key {key!r}: say where to add it with --section NAME "
             f"(its sections: {shown}{more}) or --section '' (before any section)"
         )
+
+
+class Interrupted(RpdstoreError):
+    """Ctrl-C or SIGTERM stopped a command; the message says what was kept.
+
+    Raised by commands that commit in steps (a bulk import: one transaction per
+    file), so the user learns which steps are in the store.  Exit 130.
+    """
+
+
+def _names(what: str, names: Sequence[str], limit: int = 5) -> str:
+    """``robots 'A', 'B' and 3 more`` (``what`` plural), for one-line messages."""
+    if not names:
+        return f"no {what}"
+    shown = ", ".join(repr(n) for n in names[:limit])
+    more = f" and {len(names) - limit} more" if len(names) > limit else ""
+    return f"{what} {shown}{more}"
+
+
+class LinkedFileError(ConflictError):
+    """An export over a legacy file the store is linked to for sync, without ``force``.
+
+    Sync would read the exported content as the file's own edits (robots left
+    out of the export as removed from the file), so it takes ``--force``, after
+    which the link follows what was exported.
+    """
+
+    def __init__(self, path: str, robots: Sequence[str], changeset: int) -> None:
+        self.path = path
+        self.robots = tuple(robots)
+        self.changeset = changeset
+        super().__init__(
+            f"{path} is linked to the store for sync ({_names('robots', self.robots)}, "
+            f"synced at changeset {changeset}): pass --force to overwrite it, and the "
+            "link then follows the exported file"
+        )
+
+
+class RemovalError(ConflictError):
+    """A sync that would remove robots from the store or from a file, without ``force``.
+
+    ``from_store``: robots gone from the file that the store would lose;
+    ``from_file``: robots gone from the store that the file would lose.
+    """
+
+    def __init__(self, path: str, from_store: Sequence[str], from_file: Sequence[str]) -> None:
+        self.path = path
+        self.from_store = tuple(from_store)
+        self.from_file = tuple(from_file)
+        super().__init__(
+            f"{path}: {self.plan(self.from_store, self.from_file)}: nothing changed; "
+            "see the plan with --dry-run, and pass --force to remove them"
+        )
+
+    @staticmethod
+    def plan(from_store: Sequence[str], from_file: Sequence[str]) -> str:
+        """``would remove 1 robot from the store ('B', gone from the file) and ...``."""
+        parts = []
+        for names, where, gone in (
+            (from_store, "the store", "the file"),
+            (from_file, "the file", "the store"),
+        ):
+            if names:
+                n = len(names)
+                shown = _names("", names).strip()
+                parts.append(
+                    f"{n} robot{'s' if n != 1 else ''} from {where} ({shown}, gone from {gone})"
+                )
+        return "would remove " + " and ".join(parts)

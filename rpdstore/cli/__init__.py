@@ -20,6 +20,7 @@ from rpdstore.cli import (
     transfer,
 )
 from rpdstore.cli._context import Options
+from rpdstore.cli._errors import stop_on_sigterm
 
 app = typer.Typer(
     name="rpdstore",
@@ -77,4 +78,5 @@ for _cmd in (
 
 
 def main() -> None:
+    stop_on_sigterm()  # SIGTERM ends a command as Ctrl-C does: one line, exit 143
     app()

@@ -6,6 +6,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 from types import TracebackType
+from typing import TYPE_CHECKING
 
 import typer
 from rich.console import Console
@@ -20,8 +21,9 @@ from rich.progress import (
 )
 from rich.table import Table
 
-from rpdstore.bulk import BulkResult, Failure, total_bytes
-from rpdstore.pipeline import ImportSummary
+if TYPE_CHECKING:
+    from rpdstore.bulk import BulkResult, Failure
+    from rpdstore.pipeline import ImportSummary
 
 
 class ImportReporter:
@@ -37,6 +39,8 @@ class ImportReporter:
         self._bar: Progress | None = None
         self._task: TaskID | None = None
         if not quiet and sys.stderr.isatty():
+            from rpdstore.bulk import total_bytes
+
             files, size = total_bytes(paths, pattern)
             self._bar = Progress(
                 TextColumn("[bold]{task.fields[robots]:,} robots"),
@@ -65,6 +69,8 @@ class ImportReporter:
             self._bar.stop()
 
     def file_done(self, outcome: ImportSummary | Failure) -> None:
+        from rpdstore.bulk import Failure
+
         if isinstance(outcome, Failure):
             self._echo(f"error: {outcome.error}", err=True)
         else:

@@ -8,9 +8,9 @@ import typer
 
 from rpdstore.cli._context import Options, store_of
 from rpdstore.cli._errors import cli_errors, fail
-from rpdstore.db import migrate
-from rpdstore.db.copy import copy_store
-from rpdstore.db.engine import display_name
+
+# The db commands import rpdstore.db (SQLAlchemy, Alembic) when they run, not when
+# the CLI loads: 'rpdstore --help' and the read commands need neither.
 
 app = typer.Typer(
     no_args_is_help=True,
@@ -33,6 +33,9 @@ def upgrade(ctx: typer.Context) -> None:
 
     Example: rpdstore --db fleet.sqlite db upgrade
     """
+    from rpdstore.db import migrate
+    from rpdstore.db.engine import display_name
+
     with cli_errors():
         url = _url(ctx)
         engine = migrate.open_engine(url, create=True, wait=_wait(ctx))
@@ -51,8 +54,10 @@ def upgrade(ctx: typer.Context) -> None:
 
 def _revisions(ctx: typer.Context) -> tuple[str, str | None, str]:
     """(store URL, its revision or None when empty, the code's head revision)."""
+    from rpdstore.db import migrate
+
     url = store_of(ctx).url
-    engine = migrate.open_engine(url, wait=_wait(ctx))
+    engine = migrate.open_engine(url, wait=_wait(ctx), read_only=True)
     try:
         return url, migrate.current_revision(engine), migrate.head_revision()
     finally:
@@ -65,6 +70,9 @@ def current(ctx: typer.Context) -> None:
 
     Example: rpdstore db current
     """
+    from rpdstore.db import migrate
+    from rpdstore.db.engine import display_name
+
     with cli_errors():
         url, rev, head = _revisions(ctx)
         if rev == head:
@@ -82,6 +90,8 @@ def check(ctx: typer.Context) -> None:
 
     Example: rpdstore db check || rpdstore db upgrade
     """
+    from rpdstore.db.engine import display_name
+
     with cli_errors():
         url, rev, head = _revisions(ctx)
         if rev != head:
@@ -107,5 +117,7 @@ def copy(
 
     Example: rpdstore db copy fleet.sqlite postgresql+psycopg://rpd@dbhost/fleet
     """
+    from rpdstore.db.copy import copy_store
+
     with cli_errors():
         typer.echo(str(copy_store(source, target, wait=_wait(ctx))))

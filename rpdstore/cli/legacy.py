@@ -9,7 +9,6 @@ from typing import Annotated
 import typer
 
 from rpdstore.cli._errors import cli_errors
-from rpdstore.importers.csimpledb.files import read_legacy
 
 app = typer.Typer(no_args_is_help=True, help="Inspect legacy CSimpleDatabase files.")
 
@@ -25,6 +24,8 @@ def dump(
     Example: rpdstore legacy dump roboticPlatformDescriptors.db
     """
     with cli_errors():
+        from rpdstore.importers.csimpledb.files import read_legacy
+
         sys.stdout.write(read_legacy(file).document.to_json())
 
 

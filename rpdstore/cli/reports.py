@@ -6,15 +6,17 @@ import csv
 import sys
 from decimal import Decimal
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
 from rpdstore.cli._context import store_of
 from rpdstore.cli._errors import cli_errors
 from rpdstore.cli._output import emit_json, emit_table
-from rpdstore.db.readonly import ResultTable
 from rpdstore.errors import UsageError
+
+if TYPE_CHECKING:
+    from rpdstore.db.readonly import ResultTable
 
 app = typer.Typer(no_args_is_help=True, help="Built-in SQL reports on the fleet.")
 

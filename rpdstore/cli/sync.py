@@ -3,15 +3,16 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
 from rpdstore.cli._context import store_of
 from rpdstore.cli._errors import cli_errors, fail
 from rpdstore.cli._output import ActorOption, JsonFlag, MessageOption, emit_json, emit_text
-from rpdstore.pipeline import ON_CONFLICT
-from rpdstore.sync import FileSync
+
+if TYPE_CHECKING:
+    from rpdstore.sync import FileSync
 
 
 def _json(f: FileSync) -> dict[str, object]:
@@ -27,6 +28,8 @@ def _json(f: FileSync) -> dict[str, object]:
         "to_store": None if f.to_store is None else f.to_store.to_json(),
         "to_file": None if f.to_file is None else f.to_file.to_json(),
         "notes": list(f.notes),
+        "removes_from_store": list(f.removes_from_store),
+        "removes_from_file": list(f.removes_from_file),
     }
 
 
@@ -53,6 +56,10 @@ def sync(
             help="For files not linked yet (imported first): error, skip or replace.",
         ),
     ] = "error",
+    force: Annotated[
+        bool,
+        typer.Option("--force", help="Also remove robots from the store or from files."),
+    ] = False,
     json: JsonFlag = False,
     actor: ActorOption = None,
     message: MessageOption = None,
@@ -65,12 +72,17 @@ def sync(
     table).  The same item changed differently on both sides is a conflict: the
     file and the store are left as they were for that file, and the run exits 3
     listing base, store and file values, unless --prefer store|file.  A file not
-    linked yet is imported and linked.  Exit 1 if a file failed.
+    linked yet is imported and linked.  A file whose sync would remove robots
+    (gone from the file: from the store; gone from the store: from the file)
+    fails, naming them, unless --force; --dry-run shows the plan and says so.
+    Exit 1 if a file failed.
 
     Example: rpdstore sync deploy/ --dry-run
     """
     if prefer not in (None, "store", "file"):
         raise fail(f"--prefer must be store or file, not {prefer!r}", 2)
+    from rpdstore.pipeline import ON_CONFLICT
+
     if on_conflict not in ON_CONFLICT:
         raise fail(f"--on-conflict must be error, skip or replace, not {on_conflict!r}", 2)
 
@@ -92,6 +104,7 @@ def sync(
             actor=actor,
             message=message,
             progress=report,
+            force=force,
         )
     if json:
         emit_json([_json(f) for f in result.files])

@@ -3,17 +3,17 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
-from rpdstore.bulk import expand
 from rpdstore.cli._context import store_of
 from rpdstore.cli._errors import cli_errors, fail
 from rpdstore.cli._output import ActorOption, MessageOption, emit_text
-from rpdstore.cli._progress import ImportReporter
 from rpdstore.errors import RpdstoreError
-from rpdstore.pipeline import ON_CONFLICT, OnConflict
+
+if TYPE_CHECKING:
+    from rpdstore.pipeline import OnConflict
 
 
 def import_(
@@ -55,6 +55,9 @@ def import_(
 
     Example: rpdstore import fleet/ --glob '*.db' --on-conflict replace
     """
+    from rpdstore.cli._progress import ImportReporter
+    from rpdstore.pipeline import ON_CONFLICT
+
     policy = "replace" if replace else on_conflict
     if policy not in ON_CONFLICT:
         raise fail(f"--on-conflict must be error, skip or replace, not {policy!r}", 2)
@@ -84,6 +87,8 @@ def _dry_run(ctx: typer.Context, paths: list[Path], glob: str, policy: OnConflic
     Under the same ``--on-conflict`` policy as the import: a conflict is the
     same one-line error the import would give.
     """
+    from rpdstore.bulk import expand
+
     differs = failed = False
     files = list(expand(paths, glob))
     if not files:
@@ -132,13 +137,21 @@ def export(
         int | None,
         typer.Option("--at", help="Write the store as it was right after this changeset."),
     ] = None,
+    force: Annotated[
+        bool,
+        typer.Option(
+            "--force", help="Overwrite a file linked for sync; its link follows the export."
+        ),
+    ] = False,
 ) -> None:
     """Write the store (or some robots) as a legacy file that MRPT reads.
 
     The file is written to a temporary name and renamed, so a failed export never
     leaves a half-written file.  With --per-robot DIR, each robot gets its own
     deployment file (safe names derived from the robot names; unchanged files are
-    not rewritten).
+    not rewritten).  A file linked for 'rpdstore sync' (one imported or synced)
+    is refused unless --force, which overwrites it and moves its link to what was
+    exported: sync then takes the file as the store's, not as edits made to it.
 
     Example: rpdstore export roboticPlatformDescriptors.db --robot Picasso --select Picasso
     """
@@ -158,5 +171,7 @@ def export(
             )
             return
         assert out is not None
-        fmt_written = store.export_file(out, fmt=fmt, robots=robot, select=select, at=at)
+        fmt_written = store.export_file(
+            out, fmt=fmt, robots=robot, select=select, at=at, force=force
+        )
         typer.echo(f"{out}: wrote {fmt_written}")

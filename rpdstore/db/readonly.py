@@ -37,6 +37,7 @@ from typing import TYPE_CHECKING, Any, cast
 
 from sqlalchemy import Engine
 
+from rpdstore.db.direct import read_only_uri
 from rpdstore.db.engine import DEFAULT_WAIT, display_name, make_engine, sqlite_path, unescape_nul
 from rpdstore.errors import InputError, StoreError
 
@@ -210,10 +211,11 @@ def _run_sqlite(path: Path, sql: str, values: dict[str, Any]) -> ResultTable:
         raise StoreError(f"store {shown} is a directory; give the path of a store file")
     denied: list[str] = []
     try:
-        # mode=ro: never creates the file, never writes it; isolation_level=None:
+        # mode=ro: never creates the file, never writes it (and immutable=1 in a
+        # folder this user cannot write: rpdstore.db.direct); isolation_level=None:
         # pysqlite emits no BEGIN, so the statement is its own read transaction.
         conn = sqlite3.connect(
-            f"{path.as_uri()}?mode=ro", uri=True, isolation_level=None, timeout=DEFAULT_WAIT
+            read_only_uri(path), uri=True, isolation_level=None, timeout=DEFAULT_WAIT
         )
     except sqlite3.Error as e:
         raise _sqlite_error(e, denied, shown, sql) from None
