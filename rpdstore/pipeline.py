@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import gc
+import hashlib
 import os
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -16,7 +17,7 @@ from sqlalchemy import Connection, Engine
 from rpdstore.atomic import atomic_write
 from rpdstore.db.engine import read_connection, sqlite_files, sqlite_path, write_transaction
 from rpdstore.db.history import Recorder, fleet_at, latest
-from rpdstore.db.links import Link, put_link
+from rpdstore.db.links import Link, links, put_link
 from rpdstore.db.load import (
     Conflicts,
     SaveResult,
@@ -36,7 +37,7 @@ from rpdstore.db.load import (
     without,
 )
 from rpdstore.diff import FleetDiff, diff_fleets
-from rpdstore.errors import ConflictError, ExportError, InputError, NotFoundError
+from rpdstore.errors import ConflictError, ExportError, InputError, LinkedFileError, NotFoundError
 from rpdstore.filenames import deployment_names, inside
 from rpdstore.importers.csimpledb.files import encode, read_fleet, scan_file
 from rpdstore.importers.csimpledb.mapping import (
@@ -397,10 +398,17 @@ def export_bytes(
     ``selected_RPD`` is ``select`` if given, else the store's selection.
     """
     with read_connection(engine) as conn:
-        if at is None:
-            fleet = load_fleet(conn, robots or None)
-        else:
-            fleet = narrowed(fleet_at(conn, at), robots or None)
+        return _encoded(_exported(conn, robots, select, at), fmt)
+
+
+def _exported(
+    conn: Connection, robots: list[str] | None, select: str | None, at: int | None
+) -> Fleet:
+    """The fleet an export writes (see :func:`export_bytes`)."""
+    if at is None:
+        fleet = load_fleet(conn, robots or None)
+    else:
+        fleet = narrowed(fleet_at(conn, at), robots or None)
     names = [r.name for r in fleet.robots]
     selected = fleet.selected
     if select is not None:
@@ -415,7 +423,10 @@ def export_bytes(
             f"the store selects {selected!r}, which is not among the exported robots; "
             "pass --select NAME"
         )
-    fleet = dataclasses.replace(fleet, selected=selected)
+    return dataclasses.replace(fleet, selected=selected)
+
+
+def _encoded(fleet: Fleet, fmt: Format) -> bytes:
     try:
         doc = fleet_to_document(fleet)
     except CollisionError as e:
@@ -434,17 +445,45 @@ def export_file(
     robots: list[str] | None = None,
     select: str | None = None,
     at: int | None = None,
+    force: bool = False,
 ) -> Format:
-    """Write the legacy file atomically (a failed export leaves no half file)."""
+    """Write the legacy file atomically (a failed export leaves no half file).
+
+    A file the store is linked to for sync (:func:`linked_file`) is refused
+    (:class:`LinkedFileError`) unless ``force``: then ``engine`` must be able to
+    write, as the link moves to what was written (its base becomes the exported
+    robots and tables as of now, or as of ``at``), so that sync takes the export
+    for what the file holds instead of merging it as the file's own changes.
+    """
     chosen = format_for(out, fmt)
     _refuse_store_path(engine, Path(out))
+    link = linked_file(engine, out)
+    if link is not None and not force:
+        raise LinkedFileError(os.fspath(out), link.robots, link.changeset)
     try:
         with gc_paused():
-            data = export_bytes(engine, chosen, robots=robots, select=select, at=at)
+            if link is None:
+                atomic_write(out, export_bytes(engine, chosen, robots=robots, select=select, at=at))
+                return chosen
+            with write_transaction(engine) as conn:
+                fleet = _exported(conn, robots, select, at)
+                data = _encoded(fleet, chosen)
+                base = at if at is not None else latest(conn)
+                sha = hashlib.sha256(data).hexdigest()
+                put_link(conn, link_for(Source(link.path, sha, chosen), fleet, base))
+                # Before the commit, as sync writes: if the commit then fails, the
+                # old link sees a changed file and sync merges it.
+                atomic_write(out, data)
     except InputError as e:
         raise e.with_path(out) from None
-    atomic_write(out, data)
     return chosen
+
+
+def linked_file(engine: Engine, path: str | os.PathLike[str]) -> Link | None:
+    """The sync link of ``path`` (``rpdstore.sync``), if the store has one."""
+    resolved = str(Path(path).resolve())
+    with read_connection(engine) as conn:
+        return links(conn, [resolved]).get(resolved)
 
 
 SUFFIX: dict[str, str] = {"xml": ".db", "binary": ".bin", "gzip": ".bin.gz"}

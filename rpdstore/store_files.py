@@ -103,15 +103,20 @@ class FileMethods(StoreCore):
         robots: list[str] | None = None,
         select: str | None = None,
         at: int | None = None,
+        force: bool = False,
     ) -> str:
         """Write the store (or ``robots``) as one legacy file; see ``pipeline.export_file``.
 
-        ``at``: the store as it was right after that changeset.
+        ``at``: the store as it was right after that changeset.  ``force``: over a
+        file linked for sync too (refused otherwise), moving its link to the export.
         """
         from rpdstore import pipeline
 
+        engine = self.engine()
+        if force and pipeline.linked_file(engine, out) is not None:
+            engine = self.engine(write=True)  # the link moves to what is written
         return pipeline.export_file(
-            self.engine(), out, fmt=fmt, robots=robots, select=select, at=at
+            engine, out, fmt=fmt, robots=robots, select=select, at=at, force=force
         )
 
     def diff(self, a: str, b: str) -> diff.FleetDiff:
@@ -148,8 +153,12 @@ class FileMethods(StoreCore):
         actor: str | None = None,
         message: str | None = None,
         progress: sync.Progress | None = None,
+        force: bool = False,
     ) -> sync.SyncResult:
-        """Two-way sync of linked legacy files (no paths: all of them); see ``rpdstore.sync``."""
+        """Two-way sync of linked legacy files (no paths: all of them); see ``rpdstore.sync``.
+
+        ``force``: also where the sync removes robots from the store or a file.
+        """
         from rpdstore import bulk, pipeline, sync
         from rpdstore.db import engine as db_engine
 
@@ -175,6 +184,7 @@ class FileMethods(StoreCore):
                 actor=actor,
                 message=message,
                 progress=progress,
+                force=force,
             )
 
     def export_per_robot(

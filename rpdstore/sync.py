@@ -38,7 +38,7 @@ from rpdstore.db.links import Link, links, put_link
 from rpdstore.db.load import Source, opaque_owners, robot_ids
 from rpdstore.diff import FleetDiff, diff_fleets
 from rpdstore.edit import refuse_written_names
-from rpdstore.errors import ConflictError, InputError, RpdstoreError
+from rpdstore.errors import ConflictError, InputError, RemovalError, RpdstoreError
 from rpdstore.history import describe
 from rpdstore.importers.csimpledb.files import decode, encode, read_bytes, read_fleet
 from rpdstore.importers.csimpledb.mapping import document_to_fleet, fleet_to_document
@@ -70,6 +70,9 @@ class FileSync:
     changeset: int | None = None
     error: str = ""
     notes: tuple[str, ...] = ()
+    #: Robots the sync removes (or would) from the store, and from the file.
+    removes_from_store: tuple[str, ...] = ()
+    removes_from_file: tuple[str, ...] = ()
 
     def _linked(self, dry_run: bool) -> str:
         if self.to_store is None and self.changeset is None:
@@ -147,12 +150,15 @@ def sync_paths(
     actor: str | None = None,
     message: str | None = None,
     progress: Progress | None = None,
+    force: bool = False,
 ) -> SyncResult:
     """Sync each file (folders: recursively, matching ``pattern``); no paths: every linked file.
 
     Each file is one transaction (and at most one changeset).  ``prefer``
     settles conflicts ("store" or "file" wins); ``on_conflict`` is for the
-    import of files not linked yet.
+    import of files not linked yet.  A file whose sync would remove robots from
+    the store or from the file fails (:class:`RemovalError`, nothing changed)
+    unless ``force``; a dry run says so in its notes.
     """
     with read_connection(engine) as conn:
         known = links(conn)
@@ -183,6 +189,7 @@ def sync_paths(
                     prefer=prefer,
                     actor=actor,
                     message=message,
+                    force=force,
                 )
         except RpdstoreError as e:
             outcome = FileSync(os.fspath(path), "failed", error=str(e))
@@ -283,6 +290,7 @@ def _sync_one(
     prefer: Side | None,
     actor: str | None,
     message: str | None,
+    force: bool = False,
 ) -> FileSync:
     data = read_bytes(path)
     file_changed = _sha256(data) != link.sha256
@@ -295,7 +303,9 @@ def _sync_one(
         file_fleet = document_to_fleet(decode(data, path)[1])
     if dry_run:
         with read_connection(engine) as conn:
-            return _merge(conn, path, link, file_fleet, data, prefer=prefer, write=None)
+            return _merge(
+                conn, path, link, file_fleet, data, prefer=prefer, write=None, force=force
+            )
     with write_transaction(engine) as conn:
 
         def write(new: bytes) -> None:
@@ -311,6 +321,7 @@ def _sync_one(
             write=write,
             actor=actor,
             message=message,
+            force=force,
         )
     return outcome
 
@@ -326,8 +337,12 @@ def _merge(
     write: Callable[[bytes], None] | None,
     actor: str | None = None,
     message: str | None = None,
+    force: bool = False,
 ) -> FileSync:
-    """Merge base, store and file for one link; with ``write``, apply it (same transaction)."""
+    """Merge base, store and file for one link; with ``write``, apply it (same transaction).
+
+    Robots the merge removes from the store or from the file need ``force``.
+    """
     how: Prefer = None if prefer is None else ("ours" if prefer == "store" else "theirs")
     skipped = set(link.skipped)
     file_robots = {n: s for n, s in _robot_states(file_fleet).items() if n not in skipped}
@@ -396,8 +411,14 @@ def _merge(
             f"it now selects {new_fleet.selected!r}",
         )
     _refuse_clashes(conn, to_store, before_store, path)
+    from_store, from_file = _removals(link, base_known, current_robots, file_robots, merged)
+    if (from_store or from_file) and not force:
+        if write is not None:
+            raise RemovalError(os.fspath(path), from_store, from_file)
+        notes += (f"{RemovalError.plan(from_store, from_file)}: needs --force",)
+    removes = {"removes_from_store": from_store, "removes_from_file": from_file}
     if write is None:
-        return FileSync(os.fspath(path), status, store_diff, file_diff, notes=notes)
+        return FileSync(os.fspath(path), status, store_diff, file_diff, notes=notes, **removes)
     rec = h.Recorder()
     h.put_state(conn, to_store, rec)
     cs = rec.commit(conn, command="sync", actor=actor, message=message or f"sync {os.fspath(path)}")
@@ -419,7 +440,35 @@ def _merge(
         # Before the commit: if the commit then fails, the next sync sees the
         # file changed (with the store's changes in it) and merges them cleanly.
         write(new_bytes)
-    return FileSync(os.fspath(path), status, store_diff, file_diff, changeset=cs, notes=notes)
+    return FileSync(
+        os.fspath(path), status, store_diff, file_diff, changeset=cs, notes=notes, **removes
+    )
+
+
+def _removals(
+    link: Link,
+    base: dict[h.Key, h.State],
+    store: dict[str, h.RobotState],
+    file: dict[str, h.RobotState],
+    merged: dict[h.Key, h.State],
+) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """The robots a merge removes from the store, and from the file.
+
+    A robot renamed in the store is no removal from the file: the rename added
+    its new name to the link (``edit.rename_robot``), a name the base lacks and
+    the file does not have yet, which the file takes in place of the old one.
+    """
+    gone = [n for n, s in merged.items() if n[0] == "robot" and s is None]
+    from_store = tuple(name for _scope, name in gone if name in store)
+    from_file = tuple(name for _scope, name in gone if name in file)
+    renamed_to = [
+        n
+        for n in link.robots
+        if base.get(("robot", n)) is None and merged.get(("robot", n)) is not None and n not in file
+    ]
+    if len(from_file) <= len(renamed_to):
+        from_file = ()
+    return from_store, from_file
 
 
 def _refuse_clashes(

@@ -179,7 +179,7 @@ def test_no_paths_syncs_every_linked_file(db: tuple[str, Path], tmp_path: Path) 
 
 def test_robots_added_and_removed_on_either_side(db: tuple[str, Path]) -> None:
     url, path = db
-    # The file drops B and gains C: the store follows.
+    # The file drops B and gains C: the store follows, removing B only with --force.
     rpd_file(
         path,
         ["A", "C"],
@@ -187,15 +187,93 @@ def test_robots_added_and_removed_on_either_side(db: tuple[str, Path]) -> None:
         params={"A": [("max_speed", "0.5"), ("wheels", "4")], "C": [("max_speed", "1")]},
         settings={"A": {("HAD_SONAR", "0"): "n = 8\n"}},
     )
-    ok(run("--db", url, "sync", path))
+    changesets = history_len(url)
+    line = one_error(run("--db", url, "sync", path))
+    assert line == (
+        f"error: {path}: would remove 1 robot from the store ('B', gone from the file): "
+        "nothing changed; see the plan with --dry-run, and pass --force to remove them"
+    )
+    assert history_len(url) == changesets
+    with open_store(url) as store:
+        assert store.robots() == ["A", "B"]
+    ok(run("--db", url, "sync", path, "--force"))
     with open_store(url) as store:
         assert store.robots() == ["A", "C"]
-    # The store removes C: the file follows.
+    # The store removes C: the file follows, with --force.
     ok(run("--db", url, "robot", "remove", "C"))
-    ok(run("--db", url, "sync", path))
+    before = path.read_bytes()
+    line = one_error(run("--db", url, "sync", path))
+    assert "would remove 1 robot from the file ('C', gone from the store)" in line
+    assert path.read_bytes() == before
+    ok(run("--db", url, "sync", path, "--force"))
     _src, fleet = read_fleet(path)
     assert [r.name for r in fleet.robots] == ["A"]
     assert fleet.selected == "A"
+
+
+def test_a_dry_run_says_which_robots_a_sync_would_remove(db: tuple[str, Path]) -> None:
+    url, path = db
+    ok(run("--db", url, "robot", "add", "D"))  # not in the file: the file is not asked
+    rpd_file(path, ["A"], selected="A", params={"A": [("max_speed", "0.5"), ("wheels", "4")]},
+             settings={"A": {("HAD_SONAR", "0"): "n = 8\n"}})  # fmt: skip
+    before = path.read_bytes()
+    out = ok(run("--db", url, "sync", path, "--dry-run"))
+    assert "file changed: would update the store" in out
+    assert (
+        "note: would remove 1 robot from the store ('B', gone from the file): needs --force"
+    ) in out
+    (plan,) = json.loads(ok(run("--db", url, "sync", path, "--dry-run", "--json")))
+    assert (plan["removes_from_store"], plan["removes_from_file"]) == (["B"], [])
+    # With --force the plan is the same but needs nothing more.
+    out = ok(run("--db", url, "sync", path, "--dry-run", "--force"))
+    assert "needs --force" not in out and "- robot 'B' removed" in out
+    assert path.read_bytes() == before
+    (done,) = json.loads(ok(run("--db", url, "sync", path, "--force", "--json")))
+    assert done["status"] == "to-store" and done["removes_from_store"] == ["B"]
+    with open_store(url) as store:
+        assert store.robots() == ["A", "D"]
+
+
+def test_export_over_a_linked_file_needs_force_and_moves_the_link(
+    db: tuple[str, Path], tmp_path: Path
+) -> None:
+    url, path = db
+    before = path.read_bytes()
+    line = one_error(run("--db", url, "export", path, "-r", "A", "--select", "A"))
+    assert line == (
+        f"error: {path} is linked to the store for sync (robots 'A', 'B', synced at "
+        "changeset 1): pass --force to overwrite it, and the link then follows the exported file"
+    )
+    assert path.read_bytes() == before
+    ok(run("--db", url, "export", tmp_path / "other.db"))  # a file of no link: no --force
+    changesets = history_len(url)
+    ok(run("--db", url, "export", path, "-r", "A", "--select", "A", "--force"))
+    _src, fleet = read_fleet(path)
+    assert [r.name for r in fleet.robots] == ["A"] and fleet.selected == "A"
+    assert history_len(url) == changesets  # moving the link is no change to the store
+    # Sync takes the export for what the file holds: B is not removed from the store.
+    assert "1 unchanged" in ok(run("--db", url, "sync", path))
+    with open_store(url) as store:
+        assert store.robots() == ["A", "B"]
+    ok(run("--db", url, "param", "set", "wheels", "9", "-r", "A", "-r", "B"))
+    assert "store changed: file rewritten" in ok(run("--db", url, "sync", path))
+    assert params_of(path, "A")["wheels"] == "9"
+    _src, fleet = read_fleet(path)
+    assert [r.name for r in fleet.robots] == ["A"]
+
+
+def test_export_at_a_changeset_over_a_linked_file_syncs_forward(db: tuple[str, Path]) -> None:
+    url, path = db
+    ok(run("--db", url, "param", "set", "wheels", "5", "-r", "A"))  # changeset 2
+    ok(run("--db", url, "sync", path))
+    assert params_of(path, "A")["wheels"] == "5"
+    ok(run("--db", url, "export", path, "--at", "1", "--force"))
+    assert params_of(path, "A")["wheels"] == "4"
+    # The link's base is changeset 1, what the file now holds: the store's later
+    # change is the store's, so the file takes it (it is not undone in the store).
+    assert "store changed: file rewritten" in ok(run("--db", url, "sync", path))
+    assert params_of(path, "A")["wheels"] == "5"
+    assert ok(run("--db", url, "param", "wheels", "-r", "A")) == "5\n"
 
 
 def test_removed_in_the_store_and_changed_in_the_file_conflicts(db: tuple[str, Path]) -> None:
