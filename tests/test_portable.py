@@ -89,7 +89,7 @@ def test_the_check_finds_machine_paths(line: str) -> None:
     [
         'RPDSTORE = Path(sys.executable).parent / "rpdstore"',
         "python3 -m venv .venv && . .venv/bin/activate",
-        '"COPY robot TO \'/tmp/rpdstore-evil.csv\'"',
+        "\"COPY robot TO '/tmp/rpdstore-evil.csv'\"",
         'CHROMIUM = "/usr/bin/chromium"',
         'TOKEN = "~/.config/rpdstore/token"',
         "LEGACY = Path(__file__).parent / 'fixtures' / 'legacy'",

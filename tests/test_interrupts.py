@@ -1,0 +1,126 @@
+"""Ctrl-C and SIGTERM never lose committed work, and end with one line.
+
+A FIFO among the files to import blocks the import on a file of our choosing
+(opening it waits for a writer), so the signal arrives at a known point: after
+the files before it committed, while that one is being read.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import sqlite3
+import subprocess
+import time
+from pathlib import Path
+
+import pytest
+from helpers import RPDSTORE, rpd_file
+
+from rpdstore import open_store
+from rpdstore.errors import Interrupted, RpdstoreError
+
+
+def changesets(db: Path) -> int:
+    if not db.exists():
+        return 0
+    conn = sqlite3.connect(f"{db.as_uri()}?mode=ro", uri=True)
+    try:
+        return int(conn.execute("SELECT count(*) FROM changeset").fetchone()[0])
+    except sqlite3.OperationalError:
+        return 0  # the schema is not there yet
+    finally:
+        conn.close()
+
+
+def robots(db: Path) -> list[str]:
+    with open_store(db) as store:
+        return store.robots()
+
+
+def start_import(db: Path, paths: list[Path]) -> subprocess.Popen[str]:
+    env = {k: v for k, v in os.environ.items() if k != "RPDSTORE_DB"}
+    return subprocess.Popen(
+        [str(RPDSTORE), "--db", str(db), "import", *map(str, paths)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+    )
+
+
+def wait_for(predicate: object, timeout: float = 30.0) -> None:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if callable(predicate) and predicate():
+            return
+        time.sleep(0.05)
+    raise AssertionError("timed out")
+
+
+@pytest.mark.parametrize(("sig", "code"), [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_a_signal_during_a_bulk_import_keeps_the_files_committed(
+    tmp_path: Path, sig: signal.Signals, code: int
+) -> None:
+    a = rpd_file(tmp_path / "a.db", ["A"])
+    b = rpd_file(tmp_path / "b.db", ["B"])
+    fifo = tmp_path / "c.db"
+    os.mkfifo(fifo)
+    d = rpd_file(tmp_path / "d.db", ["D"])
+    db = tmp_path / "new.sqlite"  # a new store: the cleanup must not remove it
+    proc = start_import(db, [a, b, fifo, d])
+    try:
+        wait_for(lambda: changesets(db) == 2)
+        time.sleep(0.3)  # now blocked opening the FIFO
+        proc.send_signal(sig)
+        out, err = proc.communicate(timeout=30)
+    finally:
+        proc.kill()
+    assert proc.returncode == code, err
+    assert "Traceback" not in out + err
+    assert err.splitlines() == ["interrupted: 2 of 4 files imported; the rest unchanged"]
+    assert robots(db) == ["A", "B"]
+
+
+def test_a_signal_before_anything_is_committed_leaves_no_store(tmp_path: Path) -> None:
+    fifo = tmp_path / "only.db"
+    os.mkfifo(fifo)
+    db = tmp_path / "new.sqlite"
+    proc = start_import(db, [fifo])
+    try:
+        wait_for(db.exists)  # the store is created before the file is read
+        time.sleep(0.3)
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=30)
+    finally:
+        proc.kill()
+    assert proc.returncode == 130, err
+    assert err.splitlines() == ["interrupted: 0 of 1 file imported; the rest unchanged"]
+    assert not db.exists()
+    assert list(tmp_path.iterdir()) == [fifo]  # no -wal or -shm left either
+
+
+def test_an_interrupted_bulk_import_in_the_library_keeps_what_it_committed(
+    tmp_path: Path,
+) -> None:
+    files = [rpd_file(tmp_path / f"{n}.db", [n]) for n in ("A", "B", "C")]
+    db = tmp_path / "new.sqlite"
+    seen: list[object] = []
+
+    def progress(outcome: object) -> None:
+        seen.append(outcome)
+        if len(seen) == 2:
+            raise KeyboardInterrupt
+
+    with open_store(db) as store, pytest.raises(Interrupted, match="2 of 3 files imported"):
+        store.import_paths(files, progress=progress)
+    assert robots(db) == ["A", "B"]
+
+
+def test_a_failing_import_into_a_new_store_still_removes_it(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.db"
+    bad.write_text("<RPD_list>not closed", "utf-8")
+    db = tmp_path / "new.sqlite"
+    with open_store(db) as store, pytest.raises(RpdstoreError, match="bad.db"):
+        store.import_file(bad)
+    assert not db.exists()
