@@ -91,7 +91,7 @@ def test_a_signal_before_anything_is_committed_leaves_no_store(tmp_path: Path) -
         wait_for(db.exists)  # the store is created before the file is read
         time.sleep(0.3)
         proc.send_signal(signal.SIGINT)
-        out, err = proc.communicate(timeout=30)
+        _, err = proc.communicate(timeout=30)
     finally:
         proc.kill()
     assert proc.returncode == 130, err
@@ -121,6 +121,6 @@ def test_a_failing_import_into_a_new_store_still_removes_it(tmp_path: Path) -> N
     bad = tmp_path / "bad.db"
     bad.write_text("<RPD_list>not closed", "utf-8")
     db = tmp_path / "new.sqlite"
-    with open_store(db) as store, pytest.raises(RpdstoreError, match="bad.db"):
+    with open_store(db) as store, pytest.raises(RpdstoreError, match=r"bad\.db"):
         store.import_file(bad)
     assert not db.exists()

@@ -218,7 +218,8 @@ def test_reading_loads_neither_sqlalchemy_nor_alembic(tmp_path: Path) -> None:
     code = (
         "import sys, rpdstore\n"
         f"s = rpdstore.open_store({str(db)!r})\n"
-        "s.robot_name(); s.get_param('shape_2D'); s.settings_for_module('HAD_SONAR', '1', 'Sancho')\n"
+        "s.robot_name(); s.get_param('shape_2D')\n"
+        "s.settings_for_module('HAD_SONAR', '1', 'Sancho')\n"
         "print(sorted(m for m in ('sqlalchemy', 'alembic', 'lxml') if m in sys.modules))\n"
     )
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
