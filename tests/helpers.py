@@ -42,6 +42,17 @@ def one_error(result: Result, code: int = 1) -> str:
     return lines[0]
 
 
+def usage_error(result: Result) -> str:
+    """Exit 2 as Typer reports a usage error; returns stderr as one line of words
+    (the message's box and its line wrapping taken out)."""
+    no_bug(result)
+    assert result.exit_code == 2, (result.stdout, result.stderr)
+    return " ".join(result.stderr.translate(_BOX).split())
+
+
+_BOX = {ord(c): " " for c in "│╭╮╰╯─"}
+
+
 def rpd_file(
     path: Path,
     robots: list[str],

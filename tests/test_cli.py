@@ -19,7 +19,7 @@ import pytest
 import sqlalchemy as sa
 import typer
 import typer.main
-from helpers import RPDSTORE, no_bug, ok, one_error
+from helpers import RPDSTORE, no_bug, ok, one_error, usage_error
 from typer.testing import CliRunner, Result
 
 from rpdstore.cli import app
@@ -170,7 +170,6 @@ def test_user_errors_are_one_line_exit_1(db: str, tmp_path: Path) -> None:
         (["shape", "-r", "SENA"], ["'SENA'", "'shape_2D'"]),
         (["select", "Nobody"], ["'Nobody'", "'Picasso'"]),
         (["export", str(tmp_path / "x.db"), "-r", "Sancho"], ["'Picasso'", "--select"]),
-        (["export", str(tmp_path / "x.db"), "--format", "yaml"], ["'yaml'", "xml, binary or gzip"]),
         (["export", str(tmp_path / "no" / "x.db")], ["does not exist"]),
         (["import", str(tmp_path / "missing.db")], ["missing.db", "no such file"]),
         # The same robots from another file: a conflict naming both files.
@@ -208,6 +207,67 @@ def test_usage_errors_exit_2(db: str) -> None:
         no_bug(result)
         assert result.exit_code == 2, (args, result.stderr)
         assert result.stderr.strip()
+
+
+def _placeholders(command: Any) -> list[str]:
+    """A value for each required argument of ``command``, so only the option is wrong."""
+    return [
+        "1" if p.type.name == "integer" else "x"
+        for p in command.params
+        if p.param_type_name == "argument" and p.required
+    ]
+
+
+def test_every_choice_option_refuses_a_bad_value_as_a_usage_error(tmp_path: Path) -> None:
+    root = typer.main.get_command(app)
+    found = set()
+    for path, is_group in _commands(root):
+        if is_group:
+            continue
+        command: Any = root
+        for name in path:
+            command = command.commands[name]
+        for p in command.params:
+            choices = getattr(p.type, "choices", None)
+            if p.param_type_name != "option" or not choices:
+                continue
+            found.add((" ".join(path), p.opts[0]))
+            args = [*path, *_placeholders(command), p.opts[0], "bogus"]
+            text = usage_error(invoke("--db", tmp_path / "none.sqlite", *args))
+            assert f"Invalid value for '{p.opts[0]}'" in text, (args, text)
+            assert "'bogus' is not one of " + ", ".join(map(repr, choices)) in text, text
+            assert "|".join(choices) in " ".join(ok(invoke(*path, "--help")).split())
+    assert found == {
+        ("import", "--on-conflict"),
+        ("export", "--format"),
+        ("sync", "--prefer"),
+        ("sync", "--on-conflict"),
+    }
+    assert list(tmp_path.iterdir()) == []  # refused before any store was opened
+
+
+def test_the_cli_choices_are_the_librarys() -> None:
+    from typing import get_args
+
+    from rpdstore import pipeline, plot, sync
+    from rpdstore.cli import _options
+
+    assert get_args(_options.OnConflictChoice) == pipeline.ON_CONFLICT
+    assert get_args(_options.FormatChoice) == get_args(pipeline.Format)
+    assert get_args(_options.PreferChoice) == get_args(sync.Side)
+    for suffix in _options.PICTURE_SUFFIXES:
+        plot._format(Path("picture" + suffix.upper()))  # what plot draws, in any case
+
+
+def test_a_picture_of_another_suffix_is_a_usage_error(db: str, tmp_path: Path) -> None:
+    for args in (
+        ["plot", "Picasso", "-o", tmp_path / "p.gif"],
+        ["report", "run", "no-such-report", "--chart", tmp_path / "p.jpg"],
+        ["report", "run", "fleet-summary", "--chart", tmp_path / "p"],
+    ):
+        text = usage_error(invoke("--db", db, *args))
+        assert ".png or .svg" in text and str(args[-1]) in text, text
+    assert list(tmp_path.glob("p*")) == []
 
 
 # -- where the store is ------------------------------------------------------------------

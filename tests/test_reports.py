@@ -20,7 +20,7 @@ from typing import Any
 
 import devices_sample
 import pytest
-from helpers import ok, one_error, row_counts, rpd_file
+from helpers import ok, one_error, row_counts, rpd_file, usage_error
 from lxml import etree
 from typer.testing import CliRunner, Result
 
@@ -610,8 +610,8 @@ def test_plot_without_shape_warns(drift_fleet: str, tmp_path: Path) -> None:
 
 def test_plot_errors(sample: str, tmp_path: Path) -> None:
     out = tmp_path / "g.gif"
-    line = one_error(invoke("--db", sample, "plot", "Guide", "-o", out))
-    assert "'.gif'" in line and ".png or .svg" in line
+    text = usage_error(invoke("--db", sample, "plot", "Guide", "-o", out))
+    assert "'.gif'" in text and ".png or .svg" in text
     assert not out.exists()
     line = one_error(
         invoke("--db", sample, "plot", "Guide", "-o", "g.svg", "--joint", "2=5"), code=2

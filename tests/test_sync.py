@@ -6,7 +6,7 @@ import json
 from pathlib import Path
 
 import pytest
-from helpers import no_bug, ok, one_error, rpd_file
+from helpers import no_bug, ok, one_error, rpd_file, usage_error
 from typer.testing import CliRunner, Result
 
 import rpdstore.sync
@@ -347,8 +347,10 @@ def test_a_failed_file_write_leaves_file_and_store_as_they_were(
 
 def test_usage_errors(db: tuple[str, Path]) -> None:
     url, path = db
-    one_error(run("--db", url, "sync", path, "--prefer", "nobody"), code=2)
-    one_error(run("--db", url, "sync", path, "--on-conflict", "maybe"), code=2)
+    text = usage_error(run("--db", url, "sync", path, "--prefer", "nobody"))
+    assert "'nobody' is not one of 'store', 'file'" in text
+    text = usage_error(run("--db", url, "sync", path, "--on-conflict", "maybe"))
+    assert "'maybe' is not one of 'error', 'skip', 'replace'" in text
 
 
 def test_deployment_files_link_as_they_are_and_follow_the_store(

@@ -12,6 +12,7 @@ import typer
 
 from rpdstore.cli._context import store_of
 from rpdstore.cli._errors import cli_errors
+from rpdstore.cli._options import check_picture
 from rpdstore.cli._output import emit_json, emit_table
 from rpdstore.errors import UsageError
 
@@ -116,7 +117,11 @@ def run(
     as_json: JsonRowsFlag = False,
     chart: Annotated[
         Path | None,
-        typer.Option("--chart", help="Also draw the report's chart to this .png or .svg."),
+        typer.Option(
+            "--chart",
+            help="Also draw the report's chart to this .png or .svg.",
+            callback=check_picture,
+        ),
     ] = None,
 ) -> None:
     """Run a built-in report, read-only; a table by default.
@@ -154,10 +159,13 @@ def sql(
 def plot(
     ctx: typer.Context,
     robot: Annotated[
-        str | None, typer.Argument(help="A robot [default: the selected one].")
+        str | None, typer.Argument(help="A robot.", show_default="the selected one")
     ] = None,
     out: Annotated[
-        Path, typer.Option("--output", "-o", help="The picture to write: .png or .svg.")
+        Path,
+        typer.Option(
+            "--output", "-o", help="The picture to write: .png or .svg.", callback=check_picture
+        ),
     ] = Path("robot.png"),
     joint: Annotated[
         list[str] | None,

@@ -8,7 +8,8 @@ from typing import TYPE_CHECKING, Annotated
 import typer
 
 from rpdstore.cli._context import store_of
-from rpdstore.cli._errors import cli_errors, fail
+from rpdstore.cli._errors import cli_errors
+from rpdstore.cli._options import OnConflictChoice, PreferChoice
 from rpdstore.cli._output import ActorOption, JsonFlag, MessageOption, emit_json, emit_text
 
 if TYPE_CHECKING:
@@ -37,7 +38,7 @@ def sync(
     ctx: typer.Context,
     paths: Annotated[
         list[Path] | None,
-        typer.Argument(help="Legacy files and folders [default: every linked file]."),
+        typer.Argument(help="Legacy files and folders.", show_default="every linked file"),
     ] = None,
     glob: Annotated[
         str, typer.Option("--glob", help="In folders, sync the files matching this pattern.")
@@ -46,15 +47,12 @@ def sync(
         bool, typer.Option("--dry-run", help="Print the plan; write nothing.")
     ] = False,
     prefer: Annotated[
-        str | None,
-        typer.Option("--prefer", help="Settle conflicts: store or file wins."),
+        PreferChoice | None,
+        typer.Option("--prefer", help="Settle conflicts: this side wins."),
     ] = None,
     on_conflict: Annotated[
-        str,
-        typer.Option(
-            "--on-conflict",
-            help="For files not linked yet (imported first): error, skip or replace.",
-        ),
+        OnConflictChoice,
+        typer.Option("--on-conflict", help="For files not linked yet (imported first)."),
     ] = "error",
     force: Annotated[
         bool,
@@ -79,12 +77,6 @@ def sync(
 
     Example: rpdstore sync deploy/ --dry-run
     """
-    if prefer not in (None, "store", "file"):
-        raise fail(f"--prefer must be store or file, not {prefer!r}", 2)
-    from rpdstore.pipeline import ON_CONFLICT
-
-    if on_conflict not in ON_CONFLICT:
-        raise fail(f"--on-conflict must be error, skip or replace, not {on_conflict!r}", 2)
 
     def report(f: FileSync) -> None:
         if json:
@@ -99,7 +91,7 @@ def sync(
             paths or [],
             pattern=glob,
             dry_run=dry_run,
-            prefer=prefer,  # type: ignore[arg-type]
+            prefer=prefer,
             on_conflict=on_conflict,
             actor=actor,
             message=message,

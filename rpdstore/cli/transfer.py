@@ -9,6 +9,7 @@ import typer
 
 from rpdstore.cli._context import store_of
 from rpdstore.cli._errors import cli_errors, fail
+from rpdstore.cli._options import FormatChoice, OnConflictChoice
 from rpdstore.cli._output import ActorOption, MessageOption, emit_text
 from rpdstore.errors import RpdstoreError
 
@@ -25,11 +26,8 @@ def import_(
         str, typer.Option("--glob", help="In folders, import the files matching this pattern.")
     ] = "*",
     on_conflict: Annotated[
-        str,
-        typer.Option(
-            "--on-conflict",
-            help="A robot already in the store (or in an earlier file): error, skip or replace.",
-        ),
+        OnConflictChoice,
+        typer.Option("--on-conflict", help="A robot already in the store (or in an earlier file)."),
     ] = "error",
     replace: Annotated[
         bool, typer.Option("--replace", help="Same as --on-conflict replace.")
@@ -56,11 +54,8 @@ def import_(
     Example: rpdstore import fleet/ --glob '*.db' --on-conflict replace
     """
     from rpdstore.cli._progress import ImportReporter
-    from rpdstore.pipeline import ON_CONFLICT
 
-    policy = "replace" if replace else on_conflict
-    if policy not in ON_CONFLICT:
-        raise fail(f"--on-conflict must be error, skip or replace, not {policy!r}", 2)
+    policy: OnConflictChoice = "replace" if replace else on_conflict
     if dry_run:
         _dry_run(ctx, paths, glob, policy)
         return
@@ -115,9 +110,12 @@ def export(
         Path | None, typer.Argument(help="The legacy file to write (not with --per-robot).")
     ] = None,
     fmt: Annotated[
-        str | None,
+        FormatChoice | None,
         typer.Option(
-            "--format", "-f", help="xml, binary or gzip (default: from the name, else xml)."
+            "--format",
+            "-f",
+            help="The legacy format to write.",
+            show_default="from the name: .gz gzip, .bin binary, else xml",
         ),
     ] = None,
     robot: Annotated[
