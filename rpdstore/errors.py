@@ -109,9 +109,7 @@ class ListenError(RpdstoreError):
         self.reason = reason
         self.fix = fix
         shown = f"[{host}]" if ":" in host else host
-        super().__init__(
-            f"cannot listen on {shown}:{port}: {reason}" + (f"; {fix}" if fix else "")
-        )
+        super().__init__(f"cannot listen on {shown}:{port}: {reason}" + (f"; {fix}" if fix else ""))
 
 
 class UsageError(RpdstoreError):

@@ -363,22 +363,27 @@ def test_serve_with_a_bad_token_file_is_one_line_before_binding(
 def test_serve_read_only_says_so_and_takes_no_token(
     store: Store, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    """What the command prints and hands to uvicorn (whose run() is replaced: no bind)."""
-    import uvicorn
+    """What the command prints and hands to the server (whose run() is replaced: no serving)."""
     from typer.testing import CliRunner
 
+    import rpdstore.server
     from rpdstore.cli import app
 
     if not str(store.url).startswith("sqlite"):
         pytest.skip("the CLI path is the same on every backend")
     served: list[object] = []
-    monkeypatch.setattr(uvicorn, "run", lambda asgi_app, **kw: served.append(asgi_app))
+    monkeypatch.setattr(rpdstore.server, "run", lambda asgi_app, *a: served.append(asgi_app))
     token_file = tmp_path / "token"
     result = CliRunner().invoke(
-        app, ["--db", store.display, "serve", "--read-only", "--token-file", str(token_file)]
-    )
+        app,
+        ["--db", store.display, "serve", "--read-only", "--port", "0",
+         "--token-file", str(token_file)],
+    )  # fmt: skip
     assert result.exit_code == 0, result.output
     assert "read-only: writes are refused" in result.stdout and not token_file.exists()
-    with TestClient(served[0], base_url=BASE) as client:  # type: ignore[arg-type]
+    # --port 0 bound a free port, which the first line names (and the Host check expects)
+    base = result.stdout.split(" on ", 1)[1].split("/api/v1", 1)[0]
+    assert base.startswith("http://127.0.0.1:") and not base.endswith(":0")
+    with TestClient(served[0], base_url=base) as client:  # type: ignore[arg-type]
         r = client.put("/api/v1/robots/Guide/params/a", json={"value": "1"}, headers=AUTH)
         assert r.status_code == 403

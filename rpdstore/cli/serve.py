@@ -16,7 +16,9 @@ def serve(
     host: Annotated[str, typer.Option(help="The address to bind (only this host by default).")] = (
         "127.0.0.1"
     ),
-    port: Annotated[int, typer.Option(help="The TCP port.")] = 8642,
+    port: Annotated[
+        int, typer.Option(min=0, max=65535, help="The TCP port (0: any free port, printed).")
+    ] = 8642,
     token_file: Annotated[
         Path | None,
         typer.Option(
@@ -34,25 +36,36 @@ def serve(
     logs in once through the link printed at start.  Requests whose Host header
     is not the bound name are refused (DNS rebinding).
 
+    Ctrl-C (SIGINT) or SIGTERM stops it: requests in flight finish (a /changes
+    long-poll within its wait; a second Ctrl-C does not wait), it prints
+    'rpdstore serve: stopped (SIGINT)' and exits 0, because stopping is how a
+    server's run ends (exit 0 is what systemd takes for a clean stop; 130 or 143
+    would read as a failure).  A port in use is one error line, exit 1.
+
     Example: rpdstore serve --port 8642  (then: curl localhost:8642/api/v1/robots)
     """
-    import uvicorn
+    with cli_errors():  # Ctrl-C during the imports: one line, as for any command
+        from rpdstore.server import asgi, listen, run, stop_on_signals
+        from rpdstore.server.auth import default_token_file, load_or_create_token
 
-    from rpdstore.server import asgi
-    from rpdstore.server.auth import default_token_file, load_or_create_token
-
-    with cli_errors(), store_of(ctx) as store:
-        store.robots()  # a missing or old store: one clear line before binding
-        token: str | None = None
-        path = token_file or default_token_file()
-        if not read_only:
-            token, created = load_or_create_token(path)
-        shown = f"[{host}]" if ":" in host else host
-        url = f"http://{shown}:{port}"
-        typer.echo(f"serving {store.display} on {url}/api/v1 (Ctrl-C stops)")
-        if token is None:
-            typer.echo("read-only: writes are refused")
-        else:
-            typer.echo(f"write token in {path}{' (new)' if created else ''}")
-            typer.echo(f"editor: {url}/login (paste the token; or {url}/login?token=...)")
-        uvicorn.run(asgi(store, host, port, token), host=host, port=port, log_level="warning")
+        with store_of(ctx) as store, stop_on_signals() as stop:
+            store.robots()  # a missing or old store: one clear line before binding
+            # Bound before anything is printed or the token file made: a port in
+            # use is one line and nothing else, and uvicorn serves on this socket.
+            with listen(host, port) as sock:
+                port = sock.getsockname()[1]  # --port 0: the one bound
+                token: str | None = None
+                path = token_file or default_token_file()
+                if not read_only:
+                    token, created = load_or_create_token(path)
+                shown = f"[{host}]" if ":" in host else host
+                url = f"http://{shown}:{port}"
+                typer.echo(f"serving {store.display} on {url}/api/v1 (Ctrl-C stops)")
+                if token is None:
+                    typer.echo("read-only: writes are refused")
+                else:
+                    typer.echo(f"write token in {path}{' (new)' if created else ''}")
+                    typer.echo(f"editor: {url}/login (paste the token; or {url}/login?token=...)")
+                run(asgi(store, host, port, token), sock, stop)
+    why = f" ({stop.received.name})" if stop.received is not None else ""
+    typer.echo(f"rpdstore serve: stopped{why}")
