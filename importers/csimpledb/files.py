@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import shlex
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -21,6 +22,8 @@ from .reader import FastPathScan, FastPathUnavailable, read_xml, read_xml_file, 
 from .writer import write_xml
 
 FORMATS: tuple[Format, ...] = ("xml", "binary", "gzip")
+#: The first 16 bytes of every SQLite 3 database, an rpdstore store among them.
+SQLITE_MAGIC = b"SQLite format 3\0"
 
 
 @dataclass(frozen=True, slots=True)
@@ -59,16 +62,34 @@ def read_bytes(path: str | os.PathLike[str]) -> bytes:
     except IsADirectoryError:
         raise InputError(p, "is a directory, not a legacy RPD file") from None
     except PermissionError:
-        raise InputError(p, "permission denied") from None
+        if p.is_dir():  # opening a folder we may not read fails before EISDIR
+            raise InputError(p, "folder cannot be listed: permission denied") from None
+        raise InputError(p, "cannot be read: permission denied") from None
     except OSError as e:
         raise InputError(p, f"cannot read: {e.strerror}") from None
+
+
+def container(head: bytes, path: str | os.PathLike[str] | None = None) -> Format:
+    """The format of a file that starts with ``head``; an InputError for a SQLite database.
+
+    A store passed where a legacy file belongs would otherwise be read as XML and
+    fail on its binary bytes with MRPT's "WideChar" message, which says nothing.
+    """
+    if head.startswith(SQLITE_MAGIC):
+        db = f"--db {shlex.quote(os.fspath(path))}" if path is not None else "--db"
+        raise InputError(
+            path,
+            "is a SQLite database (an rpdstore store?), not a legacy CSimpleDatabase "
+            f"file; open a store with {db}",
+        )
+    return detect_format(head)
 
 
 def decode(
     data: bytes, path: str | os.PathLike[str] | None = None
 ) -> tuple[Format, LegacyDocument]:
     """Detect the container and read it the way MRPT would."""
-    fmt = detect_format(data)
+    fmt = container(data, path)
     if fmt == "gzip":
         inner = gunzip(data, os.fspath(path) if path is not None else None)
         return fmt, read_binary(inner, os.fspath(path) if path is not None else None)
@@ -98,7 +119,7 @@ def scan_file(path: str | os.PathLike[str]) -> tuple[LegacySource, FastPathScan]
     except OSError:
         read_bytes(p)  # raises the one-line InputError for this kind of failure
         raise
-    fmt = detect_format(head) if size else "xml"
+    fmt = container(head, p) if size else "xml"
     return LegacySource(os.fspath(path), fmt, digest.hexdigest(), size), scan
 
 
