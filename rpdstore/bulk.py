@@ -64,15 +64,26 @@ def expand(paths: Sequence[str | os.PathLike[str]], pattern: str = "*") -> Itera
     (a leading '.') are passed over.  A path that does not exist is yielded as is
     so that importing it reports the error.
     """
+    # A folder that cannot be listed is yielded too, where it would have been
+    # walked: reading it reports why (os.walk alone passes over it in silence).
+    unlisted: list[Path] = []
+
+    def not_listed(error: OSError) -> None:
+        unlisted.append(Path(error.filename))
+
     for p in map(Path, paths):
         if not p.is_dir():
             yield p
             continue
-        for root, dirs, files in os.walk(p):
+        for root, dirs, files in os.walk(p, onerror=not_listed):
+            yield from unlisted
+            unlisted.clear()
             dirs[:] = sorted(d for d in dirs if not d.startswith("."))
             for name in sorted(files):
                 if not name.startswith(".") and fnmatch.fnmatch(name, pattern):
                     yield Path(root) / name
+        yield from unlisted
+        unlisted.clear()
 
 
 def import_paths(

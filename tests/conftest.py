@@ -35,6 +35,33 @@ BACKENDS = ("sqlite", "postgresql")
 NewStore = Callable[[str], str]
 
 
+#: Modules whose tests are marked ``slow``: each runs real processes or servers for
+#: seconds (the fast inner loop, ``pytest -m "not slow and not pg and not browser"``,
+#: skips them; CI runs everything).
+SLOW_MODULES = frozenset(
+    {
+        "test_schemathesis",  # fuzzes every route of the OpenAPI spec
+        "test_read_only_access",  # rpdstore as user nobody, a process per command
+        "test_interrupts",  # signals to real imports
+        "test_serve_cli",  # real servers started and stopped
+    }
+)
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Marks from where a test runs: ``pg`` (the PostgreSQL case of a store test),
+    ``browser`` (tests/test_browser.py) and ``slow`` (SLOW_MODULES)."""
+    for item in items:
+        callspec = getattr(item, "callspec", None)
+        if callspec is not None and callspec.params.get("backend") == "postgresql":
+            item.add_marker(pytest.mark.pg)
+        module = item.module.__name__.rpartition(".")[2] if item.module is not None else ""
+        if module == "test_browser":
+            item.add_marker(pytest.mark.browser)
+        if module in SLOW_MODULES:
+            item.add_marker(pytest.mark.slow)
+
+
 def pytest_sessionstart(session: pytest.Session) -> None:
     """With ``$RPDSTORE_TEST_PG_URL`` set, a server that cannot be reached stops the run.
 

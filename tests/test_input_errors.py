@@ -113,16 +113,10 @@ def test_diff_with_an_unreadable_file_is_one_line(shared: Path) -> None:
     assert only_error(as_nobody(shared, "diff", "store", "a.db")) == f"error: a.db: {DENIED}"
 
 
-# Typer's Path arguments check readability themselves (readable=True by default)
-# and stop the whole command with a usage error (exit 2) before rpdstore sees
-# the path; the fix is readable=False on those arguments, in the CLI modules.
-TYPER_CHECKS = (
-    "Typer refuses the unreadable PATH as a usage error (exit 2) before rpdstore reads it: "
-    "needs readable=False on the argument"
-)
+# Typer's Path arguments would check readability themselves and stop the whole
+# command with a usage error (exit 2): the commands declare readable=False.
 
 
-@pytest.mark.xfail(strict=True, reason=f"{TYPER_CHECKS} (rpdstore/cli/transfer.py)")
 def test_an_unreadable_file_named_fails_alone(shared: Path) -> None:
     legacy(shared / "a.db", 0o000)
     legacy(shared / "b.db")
@@ -131,7 +125,6 @@ def test_an_unreadable_file_named_fails_alone(shared: Path) -> None:
     assert robots_in(shared)  # b.db was imported
 
 
-@pytest.mark.xfail(strict=True, reason=f"{TYPER_CHECKS} (rpdstore/cli/legacy.py)")
 def test_legacy_dump_of_an_unreadable_file_is_one_line(shared: Path) -> None:
     legacy(shared / "a.db", 0o000)
     done = as_nobody(shared, "legacy", "dump", "a.db")
@@ -139,11 +132,6 @@ def test_legacy_dump_of_an_unreadable_file_is_one_line(shared: Path) -> None:
     assert done.stdout == ""
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="bulk.expand walks folders with os.walk, which passes over a folder it cannot "
-    "list without a word: needs os.walk(onerror=...) yielding that folder (rpdstore/bulk.py)",
-)
 def test_a_folder_that_cannot_be_listed_fails_alone(shared: Path) -> None:
     legacy(shared / "fleet" / "b.db")
     legacy(shared / "fleet" / "locked" / "a.db")

@@ -152,7 +152,15 @@ def connect_read_only(path: Path, *, wait: float = DEFAULT_WAIT) -> sqlite3.Conn
     try:
         # isolation_level=None: pysqlite emits no BEGIN; each statement is its
         # own read transaction unless the caller begins one.
-        conn = sqlite3.connect(read_only_uri(path), uri=True, isolation_level=None, timeout=wait)
+        # check_same_thread=False, as SQLAlchemy's pysqlite does for files: the
+        # HTTP server answers from a thread pool on one read-only connection.
+        conn = sqlite3.connect(
+            read_only_uri(path),
+            uri=True,
+            isolation_level=None,
+            timeout=wait,
+            check_same_thread=False,
+        )
     except sqlite3.Error as e:
         raise (error_for(e, path, shown) or StoreError(f"store {shown}: {e}")) from None
     return conn
