@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 import subprocess
 from collections.abc import Callable, Iterator
@@ -289,6 +290,39 @@ def test_db_option_env_and_default(tmp_path: Path, backend: str, new_store: NewS
     assert ok(invoke("--db", by_option, "selected", env={"RPDSTORE_DB": str(by_env)})) == "A\n"
 
 
+def test_db_option_after_the_command_wins(tmp_path: Path, new_store: NewStore) -> None:
+    a, b = new_store("a"), new_store("b")
+    ok(invoke("--db", a, "import", rpd_file(tmp_path / "a.db", ["A"], "A")))
+    ok(invoke("import", rpd_file(tmp_path / "b.db", ["B"], "B"), "--db", b))  # also for writes
+    assert ok(invoke("selected", "--db", b)) == "B\n"
+    assert ok(invoke("--db", a, "selected")) == "A\n"
+    assert ok(invoke("--db", a, "selected", "--db", b)) == "B\n"
+    assert ok(invoke("selected", "--db", b, env={"RPDSTORE_DB": str(a)})) == "B\n"
+    assert ok(invoke("--db", b, "selected", env={"RPDSTORE_DB": str(a)})) == "B\n"
+    # In groups, and in a group's default command (param NAME is param get NAME).
+    assert ok(invoke("--db", a, "param", "wheels", "-r", "B", "--db", b)) == "4\n"
+    assert ok(invoke("--db", a, "param", "get", "wheels", "--db", b, "-r", "B")) == "4\n"
+    ok(invoke("--db", a, "param", "set", "wheels", "6", "-r", "B", "--db", b))
+    assert ok(invoke("--db", b, "param", "wheels", "-r", "B")) == "6\n"
+    assert "at head" in ok(invoke("db", "check", "--db", b))
+
+
+def test_every_command_that_opens_a_store_takes_db_after_it() -> None:
+    root = typer.main.get_command(app)
+    # db copy names both of its stores; legacy and report list open none; serve's
+    # module is another's (rpdstore/cli/serve.py): there --db goes before the command.
+    no_store = {"db copy", "legacy dump", "legacy sample", "report list", "serve"}
+    for path, is_group in _commands(root):
+        name = " ".join(path)
+        if is_group or name in no_store:
+            continue
+        command: Any = root
+        for part in path:
+            command = command.commands[part]
+        assert any("--db" in p.opts for p in command.params), name
+        assert "--db" in ok(invoke(*path, "--help")), name
+
+
 def test_reading_a_missing_store_creates_nothing(tmp_path: Path) -> None:
     # SQLite only: a SQLite store is a file, which a read must not create.  A
     # PostgreSQL store is a database (or schema) that is always "there".
@@ -494,6 +528,39 @@ def test_every_command_has_help_with_an_example() -> None:
                 assert sub in out, (path, sub)
         else:
             assert "Example:" in out, path
+
+
+def test_version() -> None:
+    from importlib.metadata import version
+
+    assert ok(invoke("--version")) == f"rpdstore {version('rpdstore')}\n"
+    assert ok(invoke("--version", "robots")) == f"rpdstore {version('rpdstore')}\n"  # eager
+    assert "--version" in ok(invoke("--help"))
+
+
+_BOX = {ord(c): " " for c in "│╭╮╰╯─"}
+
+
+def test_help_shows_every_bracket_its_text_has() -> None:
+    # Rich reads "[word ...]" in help as markup and drops it: the global --db's
+    # default went missing so.  Defaults are said with show_default instead.
+    out = " ".join(ok(invoke("--help")).translate(_BOX).split())
+    assert "[default: (./rpdstore.sqlite)]" in out and "[env var: RPDSTORE_DB]" in out
+    root = typer.main.get_command(app)
+    checked = 0
+    for path, _is_group in [((), True), *_commands(root)]:
+        command: Any = root
+        for part in path:
+            command = command.commands[part]
+        texts = [command.help or ""] + [getattr(p, "help", None) or "" for p in command.params]
+        shown = " ".join(ok(invoke(*path, "--help")).translate(_BOX).split())
+        for text in texts:
+            for bracket in re.findall(r"\[[^\]]*\]", text):
+                assert " ".join(bracket.split()) in shown, (path, bracket)
+                checked += 1
+    assert checked > 0  # e.g. settings MODULE [ALIAS]
+    shown = " ".join(ok(invoke("robot", "add", "--help")).translate(_BOX).split())
+    assert "[default: (OS user)]" in shown
 
 
 # -- the real executable ---------------------------------------------------------------------

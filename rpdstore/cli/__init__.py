@@ -31,6 +31,14 @@ app = typer.Typer(
 )
 
 
+def _version(value: bool) -> None:
+    if value:
+        from importlib.metadata import version
+
+        typer.echo(f"rpdstore {version('rpdstore')}")
+        raise typer.Exit()
+
+
 @app.callback()
 def _global(
     ctx: typer.Context,
@@ -39,12 +47,20 @@ def _global(
         typer.Option(
             "--db",
             envvar="RPDSTORE_DB",
-            help="Store: a SQLite path or a SQLAlchemy URL [default: ./rpdstore.sqlite].",
+            help="Store: a SQLite path or a SQLAlchemy URL (also after the command).",
+            # As text, not in the help: rich reads "[default: ...]" there as markup.
+            show_default="./rpdstore.sqlite",
         ),
     ] = None,
     wait: Annotated[
         float, typer.Option("--wait", help="Seconds to wait for another writer before 'busy'.")
     ] = 5.0,
+    version: Annotated[
+        bool,
+        typer.Option(
+            "--version", callback=_version, is_eager=True, help="Print rpdstore's version and exit."
+        ),
+    ] = False,
 ) -> None:
     ctx.obj = Options(db=db_, wait=wait)
 

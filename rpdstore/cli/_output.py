@@ -21,7 +21,7 @@ RobotOption = Annotated[
 
 ActorOption = Annotated[
     str | None,
-    typer.Option("--actor", help="Who makes this change, for the history [default: OS user]."),
+    typer.Option("--actor", help="Who makes this change, for the history.", show_default="OS user"),
 ]
 MessageOption = Annotated[
     str | None, typer.Option("--message", "-m", help="Why: recorded with the changeset.")

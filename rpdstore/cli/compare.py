@@ -8,6 +8,7 @@ import typer
 
 from rpdstore.cli._context import store_of
 from rpdstore.cli._errors import cli_errors
+from rpdstore.cli._options import DbOption
 from rpdstore.cli._output import JsonFlag, emit_json, emit_text
 
 
@@ -16,6 +17,7 @@ def diff(
     a: Annotated[str, typer.Argument(help="A legacy file, store or store:ROBOT.")],
     b: Annotated[str, typer.Argument(help="The other side, the same kinds.")],
     json: JsonFlag = False,
+    db: DbOption = None,
 ) -> None:
     """Show what changes from A to B, robot by robot; exit 0 if equal, 3 if not.
 

@@ -8,6 +8,7 @@ import typer
 
 from rpdstore.cli._context import Options, store_of
 from rpdstore.cli._errors import cli_errors, fail
+from rpdstore.cli._options import DbOption
 
 # The db commands import rpdstore.db (SQLAlchemy, Alembic) when they run, not when
 # the CLI loads: 'rpdstore --help' and the read commands need neither.
@@ -28,7 +29,7 @@ def _wait(ctx: typer.Context) -> float:
 
 
 @app.command()
-def upgrade(ctx: typer.Context) -> None:
+def upgrade(ctx: typer.Context, db: DbOption = None) -> None:
     """Create the store or migrate it to the newest schema.
 
     Example: rpdstore --db fleet.sqlite db upgrade
@@ -65,7 +66,7 @@ def _revisions(ctx: typer.Context) -> tuple[str, str | None, str]:
 
 
 @app.command()
-def current(ctx: typer.Context) -> None:
+def current(ctx: typer.Context, db: DbOption = None) -> None:
     """Print the store's schema revision and the code's head revision.
 
     Example: rpdstore db current
@@ -85,7 +86,7 @@ def current(ctx: typer.Context) -> None:
 
 
 @app.command()
-def check(ctx: typer.Context) -> None:
+def check(ctx: typer.Context, db: DbOption = None) -> None:
     """Exit 0 if the store is at head, 3 if it needs 'rpdstore db upgrade'.
 
     Example: rpdstore db check || rpdstore db upgrade

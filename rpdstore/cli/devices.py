@@ -8,6 +8,7 @@ import typer
 
 from rpdstore.cli._context import store_of
 from rpdstore.cli._errors import cli_errors
+from rpdstore.cli._options import DbOption
 from rpdstore.cli._output import JsonFlag, RobotOption, emit_json, emit_table
 from rpdstore.errors import UsageError
 
@@ -23,6 +24,7 @@ def devices(
     ] = None,
     robot: RobotOption = None,
     json: JsonFlag = False,
+    db: DbOption = None,
 ) -> None:
     """List the robot's logical devices: type, base, pose relative to the base, module.
 
@@ -84,6 +86,7 @@ def pose(
     ] = None,
     robot: RobotOption = None,
     json: JsonFlag = False,
+    db: DbOption = None,
 ) -> None:
     """Print DEVICE's pose in the robot frame, composing its chain of bases (CPose3D).
 

@@ -17,6 +17,7 @@ from rpdstore.cli import services
 from rpdstore.cli._context import store_of
 from rpdstore.cli._errors import cli_errors, fail
 from rpdstore.cli._groups import with_default
+from rpdstore.cli._options import DbOption
 from rpdstore.cli._output import (
     ActorOption,
     AllFlag,
@@ -57,7 +58,11 @@ def _report(done: Edited) -> None:
 
 @robot_app.command("add")
 def robot_add(
-    ctx: typer.Context, name: Name, actor: ActorOption = None, message: MessageOption = None
+    ctx: typer.Context,
+    name: Name,
+    actor: ActorOption = None,
+    message: MessageOption = None,
+    db: DbOption = None,
 ) -> None:
     """Add a robot with no parameters or settings yet.
 
@@ -74,6 +79,7 @@ def robot_remove(
     all_robots: AllFlag = False,
     actor: ActorOption = None,
     message: MessageOption = None,
+    db: DbOption = None,
 ) -> None:
     """Remove robots with their parameters, settings and tables (revertable).
 
@@ -92,6 +98,7 @@ def robot_rename(
     new: Annotated[str, typer.Argument(help="The new name.")],
     actor: ActorOption = None,
     message: MessageOption = None,
+    db: DbOption = None,
 ) -> None:
     """Rename a robot; its tables, selection and provenance follow.
 
@@ -108,6 +115,7 @@ def robot_copy(
     new: Annotated[str, typer.Argument(help="The copy's name.")],
     actor: ActorOption = None,
     message: MessageOption = None,
+    db: DbOption = None,
 ) -> None:
     """Copy a robot under a new name (parameters, settings and its tables).
 
@@ -130,6 +138,7 @@ def param_set(
     with_module: WithModuleOption = None,
     actor: ActorOption = None,
     message: MessageOption = None,
+    db: DbOption = None,
 ) -> None:
     """Set a global parameter (the record getParam reads; added if missing).
 
@@ -160,6 +169,7 @@ def param_unset(
     with_module: WithModuleOption = None,
     actor: ActorOption = None,
     message: MessageOption = None,
+    db: DbOption = None,
 ) -> None:
     """Remove a global parameter (every record of that name, as getParam matches it).
 
@@ -198,6 +208,7 @@ def settings_set(
     allow_named_alias: NamedAlias = False,
     actor: ActorOption = None,
     message: MessageOption = None,
+    db: DbOption = None,
 ) -> None:
     """Set (or add) the whole text of settings table MODULE:ALIAS (UTF-8, kept byte for byte).
 
@@ -234,6 +245,7 @@ def settings_remove(
     with_module: WithModuleOption = None,
     actor: ActorOption = None,
     message: MessageOption = None,
+    db: DbOption = None,
 ) -> None:
     """Remove settings table MODULE:ALIAS.
 
@@ -274,6 +286,7 @@ def settings_set_key(
     all_robots: AllFlag = False,
     actor: ActorOption = None,
     message: MessageOption = None,
+    db: DbOption = None,
 ) -> None:
     """Set one key inside the text of MODULE:ALIAS, on every chosen robot that has it.
 

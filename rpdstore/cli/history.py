@@ -8,6 +8,7 @@ import typer
 
 from rpdstore.cli._context import store_of
 from rpdstore.cli._errors import cli_errors
+from rpdstore.cli._options import DbOption
 from rpdstore.cli._output import (
     ActorOption,
     JsonFlag,
@@ -26,6 +27,7 @@ def history(
         str | None, typer.Option("--robot", "-r", help="Only changesets touching this robot.")
     ] = None,
     json: JsonFlag = False,
+    db: DbOption = None,
 ) -> None:
     """List the changesets, newest first: when, who, what command, why, how much.
 
@@ -55,7 +57,9 @@ def history(
         )
 
 
-def show(ctx: typer.Context, changeset: Changeset, json: JsonFlag = False) -> None:
+def show(
+    ctx: typer.Context, changeset: Changeset, json: JsonFlag = False, db: DbOption = None
+) -> None:
     """Show one changeset: its details and exactly what it changed (before -> after).
 
     Example: rpdstore show 3
@@ -86,6 +90,7 @@ def revert(
     ] = False,
     actor: ActorOption = None,
     message: MessageOption = None,
+    db: DbOption = None,
 ) -> None:
     """Undo a changeset, as a new changeset.
 

@@ -12,7 +12,7 @@ import typer
 
 from rpdstore.cli._context import store_of
 from rpdstore.cli._errors import cli_errors
-from rpdstore.cli._options import check_picture
+from rpdstore.cli._options import DbOption, check_picture
 from rpdstore.cli._output import emit_json, emit_table
 from rpdstore.errors import UsageError
 
@@ -123,6 +123,7 @@ def run(
             callback=check_picture,
         ),
     ] = None,
+    db: DbOption = None,
 ) -> None:
     """Run a built-in report, read-only; a table by default.
 
@@ -144,6 +145,7 @@ def sql(
     param: ParamOption = None,
     as_csv: CsvFlag = False,
     as_json: JsonRowsFlag = False,
+    db: DbOption = None,
 ) -> None:
     """Run your own SQL on a read-only connection: any write is refused, nothing changes.
 
@@ -171,6 +173,7 @@ def plot(
         list[str] | None,
         typer.Option("--joint", "-j", help="ID=VALUE: draw with this joint position."),
     ] = None,
+    db: DbOption = None,
 ) -> None:
     """Draw a top view of ROBOT: its 2D shape and every device at its pose, with labels.
 

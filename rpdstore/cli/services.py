@@ -8,6 +8,7 @@ import typer
 
 from rpdstore.cli._context import store_of
 from rpdstore.cli._errors import cli_errors
+from rpdstore.cli._options import DbOption
 from rpdstore.cli._output import (
     ActorOption,
     JsonFlag,
@@ -27,7 +28,7 @@ def _answering(store: Store, robot: str | None) -> str:
     return robot if robot is not None else store.robot_name()
 
 
-def robots(ctx: typer.Context, json: JsonFlag = False) -> None:
+def robots(ctx: typer.Context, json: JsonFlag = False, db: DbOption = None) -> None:
     """List the robots in RPD_list order; the selected one is marked.
 
     Example: rpdstore robots --json
@@ -44,7 +45,7 @@ def robots(ctx: typer.Context, json: JsonFlag = False) -> None:
         emit_table(["robot", "selected"], [(n, "*" if n == selected else "") for n in names])
 
 
-def selected(ctx: typer.Context, json: JsonFlag = False) -> None:
+def selected(ctx: typer.Context, json: JsonFlag = False, db: DbOption = None) -> None:
     """Print the selected robot (RPD_Server's getRobotName).
 
     Example: rpdstore selected
@@ -59,6 +60,7 @@ def select(
     name: Annotated[str, typer.Argument(help="A robot in the store.")],
     actor: ActorOption = None,
     message: MessageOption = None,
+    db: DbOption = None,
 ) -> None:
     """Make NAME the selected robot (written as selected_RPD on export); one changeset.
 
@@ -77,6 +79,7 @@ def param(
     ],
     robot: RobotOption = None,
     json: JsonFlag = False,
+    db: DbOption = None,
 ) -> None:
     """Print a global parameter of the robot (RPD_Server's getParam).
 
@@ -102,6 +105,7 @@ def settings(
     alias: Annotated[str, typer.Argument(help="The alias (blank means 0).")] = "",
     robot: RobotOption = None,
     json: JsonFlag = False,
+    db: DbOption = None,
 ) -> None:
     """Print the settings block of a module and alias (RPD_Server's getSettingsForModule).
 
@@ -129,10 +133,11 @@ def settings_get(
     key: Annotated[str, typer.Argument(help="A key of the settings block (any case).")],
     section: Annotated[
         str | None,
-        typer.Option("--section", "-s", help="The [section]; needed if several hold the key."),
+        typer.Option("--section", "-s", help="The key's section; needed if several hold it."),
     ] = None,
     robot: RobotOption = None,
     json: JsonFlag = False,
+    db: DbOption = None,
 ) -> None:
     """Print one key of a settings block, read as MRPT's CConfigFile reads it.
 
@@ -162,6 +167,7 @@ def aliases(
     module: Annotated[str, typer.Argument(help="A module, e.g. HAD_SONAR.")],
     robot: RobotOption = None,
     json: JsonFlag = False,
+    db: DbOption = None,
 ) -> None:
     """Print how many aliases (settings tables) a module has (MODULE:num_alias).
 
@@ -182,7 +188,9 @@ def aliases(
             emit_text(str(len(names)))
 
 
-def shape(ctx: typer.Context, robot: RobotOption = None, json: JsonFlag = False) -> None:
+def shape(
+    ctx: typer.Context, robot: RobotOption = None, json: JsonFlag = False, db: DbOption = None
+) -> None:
     """Print the robot's 2D footprint polygon (from shape_2D).
 
     Example: rpdstore shape --json

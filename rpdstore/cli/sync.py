@@ -9,7 +9,7 @@ import typer
 
 from rpdstore.cli._context import store_of
 from rpdstore.cli._errors import cli_errors
-from rpdstore.cli._options import OnConflictChoice, PreferChoice
+from rpdstore.cli._options import DbOption, OnConflictChoice, PreferChoice
 from rpdstore.cli._output import ActorOption, JsonFlag, MessageOption, emit_json, emit_text
 
 if TYPE_CHECKING:
@@ -61,6 +61,7 @@ def sync(
     json: JsonFlag = False,
     actor: ActorOption = None,
     message: MessageOption = None,
+    db: DbOption = None,
 ) -> None:
     """Two-way sync of linked legacy files with the store.
 

@@ -9,7 +9,7 @@ import typer
 
 from rpdstore.cli._context import store_of
 from rpdstore.cli._errors import cli_errors, fail
-from rpdstore.cli._options import FormatChoice, OnConflictChoice
+from rpdstore.cli._options import DbOption, FormatChoice, OnConflictChoice
 from rpdstore.cli._output import ActorOption, MessageOption, emit_text
 from rpdstore.errors import RpdstoreError
 
@@ -42,6 +42,7 @@ def import_(
     ] = False,
     actor: ActorOption = None,
     message: MessageOption = None,
+    db: DbOption = None,
 ) -> None:
     """Import legacy RPD files and folders (recursively), each file in one transaction.
 
@@ -141,6 +142,7 @@ def export(
             "--force", help="Overwrite a file linked for sync; its link follows the export."
         ),
     ] = False,
+    db: DbOption = None,
 ) -> None:
     """Write the store (or some robots) as a legacy file that MRPT reads.
 
