@@ -107,15 +107,23 @@ def plot_robot(
     atomic_write(out, _render(draw, fmt))
 
 
-def plot_counts(title: str, counts: Mapping[str, int], out: Path) -> None:
+def plot_counts(
+    title: str,
+    counts: Mapping[str, int],
+    out: Path,
+    *,
+    xlabel: str | None = None,
+    ylabel: str = "devices",
+) -> None:
     """Draw a bar chart of device type -> count into ``out``, bars in ``counts``' order.
 
-    Raises :class:`OutputError` like :func:`plot_robot`.
+    ``xlabel``, ``ylabel``: what the axes show.  Raises :class:`OutputError`
+    like :func:`plot_robot`.
     """
     fmt = _format(out)
 
     def draw(fig: Figure) -> None:
-        _draw_counts(fig, title, counts)
+        _draw_counts(fig, title, counts, xlabel, ylabel)
 
     atomic_write(out, _render(draw, fmt))
 
@@ -282,12 +290,16 @@ def _draw_robot(
         text.set_parse_math(False)
 
 
-def _draw_counts(fig: Figure, title: str, counts: Mapping[str, int]) -> None:
+def _draw_counts(
+    fig: Figure, title: str, counts: Mapping[str, int], xlabel: str | None, ylabel: str
+) -> None:
     from matplotlib.ticker import MaxNLocator
 
     ax: Axes = fig.add_subplot()
     ax.set_title(title, parse_math=False)
-    ax.set_ylabel("devices")
+    ax.set_ylabel(ylabel, parse_math=False)
+    if xlabel is not None:
+        ax.set_xlabel(xlabel, parse_math=False)
     ax.yaxis.set_major_locator(MaxNLocator(integer=True))
     names = list(counts)
     if not names:

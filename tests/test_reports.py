@@ -235,6 +235,28 @@ def test_device_inventory_chart(sample: str, tmp_path: Path) -> None:
         assert str(n) in texts  # the bar's label
 
 
+def test_a_chart_says_what_it_shows_and_that_it_was_written(sample: str, tmp_path: Path) -> None:
+    svg = tmp_path / "c.svg"
+    totals: Counter[str] = Counter()
+    for _, counts in sample_inventory().values():
+        totals.update(counts)
+    line = f"wrote {svg} (bar chart of the sum of count per type, {len(totals)} bars)\n"
+    result = invoke("--db", sample, "report", "run", "device-inventory", "--chart", svg)
+    assert "Devices per robot" in ok(result)  # the table, as without --chart
+    assert result.stderr == line  # on stderr: --csv and --json output stay clean
+    texts = svg_texts(svg)
+    assert f"device-inventory ({sample}): sum of count per type" in texts  # the title
+    assert {"type", "count"} <= set(texts)  # the axes
+    out = ok(invoke("--db", sample, "report", "run", "device-inventory", "--chart", svg, "--csv"))
+    assert out.splitlines()[0].startswith("robot,")
+    # --quiet: the chart and its line, no table.
+    svg.unlink()
+    result = invoke("--db", sample, "report", "run", "device-inventory", "--chart", svg, "-q")
+    assert ok(result) == "" and result.stderr == line and svg.exists()
+    line = one_error(invoke("--db", sample, "report", "run", "device-inventory", "-q"), code=2)
+    assert line == "error: --quiet goes with --chart: it leaves out the table"
+
+
 def test_chart_on_a_report_without_one(sample: str, tmp_path: Path) -> None:
     out = tmp_path / "c.png"
     line = one_error(

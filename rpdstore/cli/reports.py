@@ -123,20 +123,35 @@ def run(
             callback=check_picture,
         ),
     ] = None,
+    quiet: Annotated[
+        bool,
+        typer.Option("--quiet", "-q", help="With --chart: no table, only the chart and its line."),
+    ] = False,
     db: DbOption = None,
 ) -> None:
     """Run a built-in report, read-only; a table by default.
+
+    With --chart FILE it also draws the report's bar chart, titled with the
+    report, the store and the columns plotted, and says so on standard error
+    ('wrote FILE (bar chart of ...)'), so that --csv or --json output stays
+    clean; --quiet leaves out the table, so that line is all it prints.
 
     Example: rpdstore report run settings-key --param module=HAD_GPS --param key=baud_rate
     """
     with cli_errors(), store_of(ctx) as store:
         _one_format(as_csv, as_json)
+        if quiet and chart is None:
+            raise UsageError("--quiet goes with --chart: it leaves out the table")
         ran = store.report(name, _params(param))
+        drawn = None
         if chart is not None:
             from rpdstore import reports
 
-            reports.draw_chart(ran, f"{store.display}: {ran.report.title}", chart)
-        _emit(ran.table, as_csv=as_csv, as_json=as_json, title=ran.report.title)
+            drawn = reports.draw_chart(ran, chart, store.display)
+        if not quiet:
+            _emit(ran.table, as_csv=as_csv, as_json=as_json, title=ran.report.title)
+        if drawn is not None:
+            typer.echo(f"wrote {chart} ({drawn})", err=True)
 
 
 def sql(

@@ -164,10 +164,21 @@ def run(url: str, name: str, params: Mapping[str, str] | None = None) -> Ran:
     return Ran(report, raw, table)
 
 
-def draw_chart(ran: Ran, title: str, out: Path) -> None:
-    """Draw the report's bar chart (its ``-- chart:`` columns) of ``ran`` to ``out``."""
+def draw_chart(ran: Ran, out: Path, store: str) -> str:
+    """Draw the report's bar chart (its ``-- chart:`` columns) of ``ran`` to ``out``.
+
+    The title names the report, the ``store`` and what is plotted
+    (``device-inventory (fleet.sqlite): sum of count per type``); returns what
+    was drawn, for the caller to say: ``bar chart of the sum of count per type, 5 bars``.
+    """
     from rpdstore import plot  # matplotlib only when drawing
 
     if ran.report.chart is None:
         raise UsageError(f"report {ran.report.name!r} has no chart")
-    plot.plot_counts(title, chart_counts(ran.raw, ran.report.chart), out)
+    label, value = ran.report.chart
+    counts = chart_counts(ran.raw, ran.report.chart)
+    what = f"sum of {value} per {label}"
+    title = f"{ran.report.name} ({store}): {what}"
+    plot.plot_counts(title, counts, out, xlabel=label, ylabel=value)
+    n = len(counts)
+    return f"bar chart of the {what}, {n} bar{'s' if n != 1 else ''}"
