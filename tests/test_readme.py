@@ -368,6 +368,7 @@ EXPECT = {
         ("inventory.png",),
     ),
     "docs/postgresql.md": Expect(("rpdstore db copy fleet.sqlite postgresql+psycopg://",)),
+    "docs/http-api.md": Expect(("python block",)),
     "docs/python-api.md": Expect(("python block",), ("out.db", "then.db", "guide.svg")),
 }
 
