@@ -8,9 +8,6 @@ from collections.abc import Sequence
 from typing import Annotated, Any
 
 import typer
-from rich.console import Console
-from rich.table import Table
-from rich.text import Text
 
 JsonFlag = Annotated[bool, typer.Option("--json", help="Print JSON instead of text.")]
 RobotOption = Annotated[
@@ -49,6 +46,11 @@ def emit_text(text: str) -> None:
 def emit_table(
     columns: Sequence[str], rows: Sequence[Sequence[Any]], title: str | None = None
 ) -> None:
+    # rich loads here, not with the CLI: a command that prints a line needs none of it.
+    from rich.console import Console
+    from rich.table import Table
+    from rich.text import Text
+
     # Text, not markup: data such as "[gps]" would otherwise be read as a style tag.
     table = Table(title=None if title is None else Text(title))
     for c in columns:

@@ -15,7 +15,9 @@ app = typer.Typer(no_args_is_help=True, help="Inspect legacy CSimpleDatabase fil
 
 @app.command()
 def dump(
-    file: Annotated[Path, typer.Argument(help="A legacy file (XML, binary or gzip).")],
+    file: Annotated[
+        Path, typer.Argument(help="A legacy file (XML, binary or gzip).", readable=False)
+    ],
 ) -> None:
     """Print what MRPT would read from FILE, as JSON in the test vectors' shape.
 

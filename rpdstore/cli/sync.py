@@ -38,7 +38,9 @@ def sync(
     ctx: typer.Context,
     paths: Annotated[
         list[Path] | None,
-        typer.Argument(help="Legacy files and folders.", show_default="every linked file"),
+        typer.Argument(
+            help="Legacy files and folders.", show_default="every linked file", readable=False
+        ),
     ] = None,
     glob: Annotated[
         str, typer.Option("--glob", help="In folders, sync the files matching this pattern.")

@@ -20,7 +20,10 @@ if TYPE_CHECKING:
 def import_(
     ctx: typer.Context,
     paths: Annotated[
-        list[Path], typer.Argument(help="Legacy files (XML, binary or gzip) and folders.")
+        list[Path],
+        # readable=False: an unreadable file is that file's one-line error, and
+        # the other files are still imported (Typer would stop the whole run).
+        typer.Argument(help="Legacy files (XML, binary or gzip) and folders.", readable=False),
     ],
     glob: Annotated[
         str, typer.Option("--glob", help="In folders, import the files matching this pattern.")
