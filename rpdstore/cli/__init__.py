@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from typing import Annotated
+import sys
+from typing import Annotated, TextIO, cast
 
 import typer
 
@@ -21,6 +22,7 @@ from rpdstore.cli import (
 )
 from rpdstore.cli._context import Options
 from rpdstore.cli._errors import stop_on_sigterm
+from rpdstore.cli._pipe import ReaderMayLeave
 
 app = typer.Typer(
     name="rpdstore",
@@ -95,4 +97,6 @@ for _cmd in (
 
 def main() -> None:
     stop_on_sigterm()  # SIGTERM ends a command as Ctrl-C does: one line, exit 143
+    if sys.stdout is not None:  # rpdstore robots | head -1: no broken pipe, the command's exit
+        sys.stdout = cast(TextIO, ReaderMayLeave(sys.stdout))
     app()
