@@ -416,9 +416,17 @@ def _merge(
         if write is not None:
             raise RemovalError(os.fspath(path), from_store, from_file)
         notes += (f"{RemovalError.plan(from_store, from_file)}: needs --force",)
-    removes = {"removes_from_store": from_store, "removes_from_file": from_file}
+    planned = FileSync(
+        os.fspath(path),
+        status,
+        store_diff,
+        file_diff,
+        notes=notes,
+        removes_from_store=from_store,
+        removes_from_file=from_file,
+    )
     if write is None:
-        return FileSync(os.fspath(path), status, store_diff, file_diff, notes=notes, **removes)
+        return planned
     rec = h.Recorder()
     h.put_state(conn, to_store, rec)
     cs = rec.commit(conn, command="sync", actor=actor, message=message or f"sync {os.fspath(path)}")
@@ -440,9 +448,7 @@ def _merge(
         # Before the commit: if the commit then fails, the next sync sees the
         # file changed (with the store's changes in it) and merges them cleanly.
         write(new_bytes)
-    return FileSync(
-        os.fspath(path), status, store_diff, file_diff, changeset=cs, notes=notes, **removes
-    )
+    return dataclasses.replace(planned, changeset=cs)
 
 
 def _removals(

@@ -261,11 +261,12 @@ def test_the_cli_choices_are_the_librarys() -> None:
 
 
 def test_a_picture_of_another_suffix_is_a_usage_error(db: str, tmp_path: Path) -> None:
-    for args in (
+    cases: list[list[str | Path]] = [
         ["plot", "Picasso", "-o", tmp_path / "p.gif"],
         ["report", "run", "no-such-report", "--chart", tmp_path / "p.jpg"],
         ["report", "run", "fleet-summary", "--chart", tmp_path / "p"],
-    ):
+    ]
+    for args in cases:
         text = usage_error(invoke("--db", db, *args))
         assert ".png or .svg" in text and str(args[-1]) in text, text
     assert list(tmp_path.glob("p*")) == []
