@@ -29,7 +29,7 @@ from typing import Any
 
 import pytest
 import sqlalchemy as sa
-from helpers import RPDSTORE, no_bug, ok, one_error, row_counts, rpd_file
+from helpers import RPDSTORE, no_bug, ok, one_error, row_counts, rpd_file, usage_error
 from typer.testing import CliRunner, Result
 
 import rpdstore
@@ -311,8 +311,9 @@ def test_a_folder_with_no_matching_file_is_a_one_line_error(
 
 def test_unknown_on_conflict_is_a_usage_error(tmp_path: Path, store_url: str) -> None:
     f = wheels_file(tmp_path / "a.db", ["A"])
-    line = one_error(invoke("--db", store_url, "import", f, "--on-conflict", "merge"), 2)
-    assert "'merge'" in line
+    # A choice Typer checks: its usage error (exit 2) names the value and the choices.
+    line = usage_error(invoke("--db", store_url, "import", f, "--on-conflict", "merge"))
+    assert "'merge' is not one of 'error', 'skip', 'replace'" in line
 
 
 # -- each file its own transaction -----------------------------------------------------

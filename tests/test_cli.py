@@ -546,7 +546,8 @@ def test_help_shows_every_bracket_its_text_has() -> None:
     # Rich reads "[word ...]" in help as markup and drops it: the global --db's
     # default went missing so.  Defaults are said with show_default instead.
     out = " ".join(ok(invoke("--help")).translate(_BOX).split())
-    assert "[default: (./rpdstore.sqlite)]" in out and "[env var: RPDSTORE_DB]" in out
+    # Click's plain help joins them: "[env var: RPDSTORE_DB; default: (./rpdstore.sqlite)]".
+    assert "default: (./rpdstore.sqlite)]" in out and "[env var: RPDSTORE_DB" in out
     root = typer.main.get_command(app)
     checked = 0
     for path, _is_group in [((), True), *_commands(root)]:

@@ -1,4 +1,8 @@
-"""The ``rpdstore`` command: a thin layer over the library (one Typer sub-app per file)."""
+"""The ``rpdstore`` command: a thin layer over the library (one Typer sub-app per file).
+
+The root holds the global options; its sub-commands live in the modules
+named by ``rpdstore.cli._lazy.COMMANDS``.
+"""
 
 from __future__ import annotations
 
@@ -7,25 +11,17 @@ from typing import Annotated, TextIO, cast
 
 import typer
 
-from rpdstore.cli import (
-    compare,
-    db,
-    devices,
-    edit,
-    history,
-    legacy,
-    reports,
-    serve,
-    services,
-    sync,
-    transfer,
-)
 from rpdstore.cli._context import Options
 from rpdstore.cli._errors import stop_on_sigterm
+from rpdstore.cli._lazy import LazyGroup
 from rpdstore.cli._pipe import ReaderMayLeave
 
+# The sub-commands are listed in rpdstore.cli._lazy.COMMANDS and built when used;
+# help is plain text (Click's), which prints in a fraction of rich's time.
 app = typer.Typer(
     name="rpdstore",
+    cls=LazyGroup,
+    rich_markup_mode=None,
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
@@ -65,34 +61,6 @@ def _global(
     ] = False,
 ) -> None:
     ctx.obj = Options(db=db_, wait=wait)
-
-
-app.add_typer(db.app, name="db")
-app.add_typer(legacy.app, name="legacy")
-app.command("import")(transfer.import_)
-app.command("export")(transfer.export)
-app.command("diff")(compare.diff)
-app.command("sync")(sync.sync)
-app.add_typer(edit.robot_app, name="robot")
-app.add_typer(edit.param_app, name="param")
-app.add_typer(edit.settings_app, name="settings")
-app.add_typer(reports.app, name="report")
-app.command("sql")(reports.sql)
-app.command("plot")(reports.plot)
-app.command("serve")(serve.serve)
-for _cmd in (
-    services.robots,
-    services.selected,
-    services.select,
-    services.aliases,
-    services.shape,
-    devices.devices,
-    devices.pose,
-    history.history,
-    history.show,
-    history.revert,
-):
-    app.command()(_cmd)
 
 
 def main() -> None:
