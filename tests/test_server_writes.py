@@ -308,6 +308,20 @@ def test_patch_keys_cannot_inject_lines(store: Store, http: TestClient) -> None:
     assert store.settings_for_module("HAD_GPS", "0", "Guide") == before
 
 
+def test_patch_of_a_key_the_text_lacks_needs_its_section(store: Store, http: TestClient) -> None:
+    # Added before the first section, MRPT would read it as a key of no section.
+    before = store.settings_for_module("HAD_GPS", "0", "Guide")
+    url, h = "/api/v1/robots/Guide/settings/HAD_GPS/0", {**AUTH, "If-Match": "*"}
+    r = http.patch(url, json={"key": "parity", "value": "N"}, headers=h)
+    assert r.status_code == 400, r.text
+    error = r.json()["error"]
+    assert "'Guide:HAD_GPS:0' has no key 'parity'" in error and "'gps'" in error
+    assert store.settings_for_module("HAD_GPS", "0", "Guide") == before
+    r = http.patch(url, json={"key": "parity", "value": "N", "section": "gps"}, headers=h)
+    assert r.status_code == 200, r.text
+    assert store.setting("HAD_GPS", "0", "parity", "gps", "Guide").value == "N"
+
+
 def test_adding_a_sensor_never_overwrites_existing_settings(store: Store, http: TestClient) -> None:
     before = store.settings_for_module("HAD_GPS", "0", "Guide")
     body = {"type": "gps", "module": "HAD_GPS", "alias": "0",
