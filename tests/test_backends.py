@@ -17,9 +17,9 @@ from typing import Any
 
 import pytest
 import sqlalchemy as sa
+from helpers import RPDSTORE
 from hypothesis import given
 from hypothesis import strategies as st
-from helpers import RPDSTORE
 from typer.testing import CliRunner
 
 import rpdstore
