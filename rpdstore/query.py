@@ -22,6 +22,7 @@ from rpdstore.devices import LogicalDevice
 from rpdstore.errors import NotFoundError, ShapeError, UsageError
 from rpdstore.model import Shape2D
 from rpdstore.pose import Pose3D, compose_steps, motion_step
+from rpdstore.suggest import did_you_mean
 
 #: The meta-parameters RPD_Server computes instead of storing.
 ROBOT_NAME = "robot_name"
@@ -272,7 +273,9 @@ class Queries:
         if robot is None:
             return self.robot_name()
         if self._robot_id.first(self.raw, robot=robot) is None:
-            raise NotFoundError(f"unknown robot {robot!r}; {robot_listing(self.robots())}")
+            from rpdstore.db.load import unknown_robot  # the error path may load more
+
+            raise unknown_robot(robot, self.robots())
         return robot
 
     # -- services ----------------------------------------------------------------------
@@ -288,14 +291,18 @@ class Queries:
         who = self._check_robot(robot)
         aliases = self._aliases(who, module)
         if not aliases:
-            modules = self._modules(who)
-            raise NotFoundError(
-                f"robot {who!r} has no module {module!r}; "
-                + (f"its modules: {', '.join(modules)}" if modules else "it has no modules")
-            )
+            raise self._no_module(who, module)
         raise NotFoundError(
             f"robot {who!r} module {module!r} has no alias {alias!r}; "
-            f"its aliases: {', '.join(aliases)}"
+            f"its aliases: {', '.join(aliases)}{did_you_mean(alias, aliases)}"
+        )
+
+    def _no_module(self, who: str, module: str) -> NotFoundError:
+        modules = self._modules(who)
+        return NotFoundError(
+            f"robot {who!r} has no module {module!r}; "
+            + (f"its modules: {', '.join(modules)}" if modules else "it has no modules")
+            + did_you_mean(module, modules)
         )
 
     def alias_count(self, module: str, robot: str | None = None) -> int:
@@ -305,12 +312,7 @@ class Queries:
         )
         if n:
             return int(n)
-        who = self._check_robot(robot)
-        modules = self._modules(who)
-        raise NotFoundError(
-            f"robot {who!r} has no module {module!r}; "
-            + (f"its modules: {', '.join(modules)}" if modules else "it has no modules")
-        )
+        raise self._no_module(self._check_robot(robot), module)
 
     def aliases(self, module: str, robot: str | None = None) -> list[str]:
         """The aliases of ``module``, in numeric order (an unknown module raises)."""
@@ -334,10 +336,12 @@ class Queries:
         if value is not None:
             return str(value)
         who = self._check_robot(robot)
-        names = ", ".join(dict.fromkeys(k for k, _ in self._params(who))) or "none"
+        known = list(dict.fromkeys(k for k, _ in self._params(who)))
+        listed = ", ".join(known) or "none"
         raise NotFoundError(
-            f"robot {who!r} has no parameter {name!r}; its parameters: {names} "
+            f"robot {who!r} has no parameter {name!r}; its parameters: {listed} "
             f"(and the computed {ROBOT_NAME}, <module>{NUM_ALIAS})"
+            + did_you_mean(name, [*known, ROBOT_NAME])
         )
 
     def shape_2d(self, robot: str | None = None) -> Shape2D:
@@ -367,6 +371,7 @@ class Queries:
             raise NotFoundError(
                 f"settings {where} have no key {key!r}{in_section}; "
                 + (f"its keys: {', '.join(keys)}" if keys else "they hold no keys")
+                + did_you_mean(key, keys)
             )
         if len(found) > 1:
             sections = ", ".join(f"[{e.section}]" for e in found)

@@ -75,3 +75,27 @@ def test_a_name_like_none_gets_no_suggestion(db: str) -> None:
 def test_an_unknown_report_suggests_the_closest(db: str) -> None:
     line = one_error(run("--db", db, "report", "run", "fleet-sumary"))
     assert line.endswith("; did you mean 'fleet-summary'?"), line
+
+
+def test_the_services_suggest_the_module_parameter_alias_and_key_meant(tmp_path: Path) -> None:
+    from importlib.resources import files
+
+    from rpdstore import NotFoundError, open_store
+
+    with open_store(tmp_path / "s.sqlite") as store:
+        store.import_file(Path(str(files("rpdstore.data").joinpath("sample.db"))))
+        cases = [
+            (lambda: store.get_param("shape2d"), "did you mean 'shape_2D'?"),
+            (lambda: store.settings_for_module("HAD_SONARR", "1", "Sancho"), "'HAD_SONAR'?"),
+            (lambda: store.alias_count("had_sonr", "Sancho"), "did you mean 'HAD_SONAR'?"),
+            (lambda: store.setting("HAD_SONAR", "1", "COM_prt", robot="Sancho"), "'COM_port'?"),
+            (lambda: store.get_param("robot_nam"), "did you mean 'robot_name'?"),
+            (lambda: store.robot_name() and store.shape_2d("sancho"), "did you mean 'Sancho'?"),
+        ]
+        for call, hint in cases:
+            with pytest.raises(NotFoundError) as e:
+                call()
+            assert str(e.value).endswith(hint), str(e.value)
+        with pytest.raises(NotFoundError) as e:
+            store.get_param("completely_else")
+        assert "did you mean" not in str(e.value)
