@@ -310,9 +310,8 @@ def test_db_option_after_the_command_wins(tmp_path: Path, new_store: NewStore) -
 
 def test_every_command_that_opens_a_store_takes_db_after_it() -> None:
     root = typer.main.get_command(app)
-    # db copy names both of its stores; legacy and report list open none; serve's
-    # module is another's (rpdstore/cli/serve.py): there --db goes before the command.
-    no_store = {"db copy", "legacy dump", "legacy sample", "report list", "serve"}
+    # db copy names both of its stores; legacy and report list open none.
+    no_store = {"db copy", "legacy dump", "legacy sample", "report list"}
     for path, is_group in _commands(root):
         name = " ".join(path)
         if is_group or name in no_store:

@@ -9,6 +9,7 @@ import typer
 
 from rpdstore.cli._context import store_of
 from rpdstore.cli._errors import cli_errors
+from rpdstore.cli._options import DbOption
 
 
 def serve(
@@ -29,6 +30,7 @@ def serve(
     read_only: Annotated[
         bool, typer.Option("--read-only", help="Serve reads only: every write answers 403.")
     ] = False,
+    db: DbOption = None,
 ) -> None:
     """Serve the RPD_Server services over HTTP (/api/v1/...), the write API and the editor (/).
 
