@@ -38,7 +38,7 @@ from rpdstore.db.links import Link, links, put_link
 from rpdstore.db.load import Source, opaque_owners, robot_ids
 from rpdstore.diff import FleetDiff, diff_fleets
 from rpdstore.edit import refuse_written_names
-from rpdstore.errors import ConflictError, InputError, RemovalError, RpdstoreError
+from rpdstore.errors import ConflictError, InputError, Interrupted, RemovalError, RpdstoreError
 from rpdstore.history import describe
 from rpdstore.importers.csimpledb.files import decode, encode, read_bytes, read_fleet
 from rpdstore.importers.csimpledb.mapping import document_to_fleet, fleet_to_document
@@ -166,41 +166,49 @@ def sync_paths(
         last = h.last_changes(conn, since)
     files = [Path(p) for p in known] if not paths else list(expand(paths, pattern))
     result = SyncResult()
-    for path in files:
-        resolved = str(path.resolve())
-        try:
-            link = known.get(resolved)
-            if link is None:
-                outcome = _link_new(
-                    engine,
-                    path,
-                    dry_run=dry_run,
-                    on_conflict=on_conflict,
-                    actor=actor,
-                    message=message,
-                )
-            else:
-                outcome = _sync_one(
-                    engine,
-                    path,
-                    link,
-                    last,
-                    dry_run=dry_run,
-                    prefer=prefer,
-                    actor=actor,
-                    message=message,
-                    force=force,
-                )
-        except RpdstoreError as e:
-            outcome = FileSync(os.fspath(path), "failed", error=str(e))
-        if outcome.changeset is not None:
-            # This file changed the store: files later in the run that share its
-            # robots must see that (one query, only after a write).
-            with read_connection(engine) as conn:
-                last.update(h.last_changes(conn, since))
-        result.files.append(outcome)
-        if progress is not None:
-            progress(outcome)
+    try:
+        for path in files:
+            resolved = str(path.resolve())
+            try:
+                link = known.get(resolved)
+                if link is None:
+                    outcome = _link_new(
+                        engine,
+                        path,
+                        dry_run=dry_run,
+                        on_conflict=on_conflict,
+                        actor=actor,
+                        message=message,
+                    )
+                else:
+                    outcome = _sync_one(
+                        engine,
+                        path,
+                        link,
+                        last,
+                        dry_run=dry_run,
+                        prefer=prefer,
+                        actor=actor,
+                        message=message,
+                        force=force,
+                    )
+            except RpdstoreError as e:
+                outcome = FileSync(os.fspath(path), "failed", error=str(e))
+            if outcome.changeset is not None:
+                # This file changed the store: files later in the run that share its
+                # robots must see that (one query, only after a write).
+                with read_connection(engine) as conn:
+                    last.update(h.last_changes(conn, since))
+            result.files.append(outcome)
+            if progress is not None:
+                progress(outcome)
+    except KeyboardInterrupt as e:
+        # Ctrl-C or SIGTERM: the file in progress rolled back; the ones before stay synced.
+        done = sum(f.status != "failed" for f in result.files)
+        raise Interrupted(
+            f"{done} of {len(files)} file{'s' if len(files) != 1 else ''} synced; "
+            "the rest unchanged"
+        ) from e
     return result
 
 

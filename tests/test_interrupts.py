@@ -124,3 +124,18 @@ def test_a_failing_import_into_a_new_store_still_removes_it(tmp_path: Path) -> N
     with open_store(db) as store, pytest.raises(RpdstoreError, match=r"bad\.db"):
         store.import_file(bad)
     assert not db.exists()
+
+
+def test_an_interrupted_sync_keeps_the_files_it_synced(tmp_path: Path) -> None:
+    files = [rpd_file(tmp_path / f"{n}.db", [n]) for n in ("A", "B", "C")]
+    db = tmp_path / "new.sqlite"
+    seen: list[object] = []
+
+    def progress(outcome: object) -> None:
+        seen.append(outcome)
+        if len(seen) == 2:
+            raise KeyboardInterrupt
+
+    with open_store(db) as store, pytest.raises(Interrupted, match="2 of 3 files synced"):
+        store.sync(files, progress=progress)
+    assert robots(db) == ["A", "B"]
