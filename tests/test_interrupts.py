@@ -1,8 +1,10 @@
 """Ctrl-C and SIGTERM never lose committed work, and end with one line.
 
-A FIFO among the files to import blocks the import on a file of our choosing
-(opening it waits for a writer), so the signal arrives at a known point: after
-the files before it committed, while that one is being read.
+A FIFO among the files to import blocks the import on a file of our choosing,
+so the signal arrives at a known point: after the files before it committed,
+while that one is being read.  The test knows the import reached it when it
+can open the FIFO's writing end (which needs a reader), and holds it open
+without writing, so the import waits in its read.
 """
 
 from __future__ import annotations
@@ -49,13 +51,15 @@ def start_import(db: Path, paths: list[Path]) -> subprocess.Popen[str]:
     )
 
 
-def wait_for(predicate: object, timeout: float = 30.0) -> None:
+def reader_waiting(fifo: Path, timeout: float = 60.0) -> int:
+    """Once a process opened ``fifo`` to read: our writing end, held open (close it after)."""
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
-        if callable(predicate) and predicate():
-            return
-        time.sleep(0.05)
-    raise AssertionError("timed out")
+        try:
+            return os.open(fifo, os.O_WRONLY | os.O_NONBLOCK)
+        except OSError:  # ENXIO: nobody reads it yet
+            time.sleep(0.02)
+    raise AssertionError(f"nothing opened {fifo}")
 
 
 @pytest.mark.parametrize(("sig", "code"), [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
@@ -69,13 +73,15 @@ def test_a_signal_during_a_bulk_import_keeps_the_files_committed(
     d = rpd_file(tmp_path / "d.db", ["D"])
     db = tmp_path / "new.sqlite"  # a new store: the cleanup must not remove it
     proc = start_import(db, [a, b, fifo, d])
+    writer = reader_waiting(fifo)
     try:
-        wait_for(lambda: changesets(db) == 2)
-        time.sleep(0.3)  # now blocked opening the FIFO
+        assert changesets(db) == 2
+        time.sleep(0.2)  # into its read, which waits for our bytes
         proc.send_signal(sig)
         out, err = proc.communicate(timeout=30)
     finally:
         proc.kill()
+        os.close(writer)
     assert proc.returncode == code, err
     assert "Traceback" not in out + err
     assert err.splitlines() == ["interrupted: 2 of 4 files imported; the rest unchanged"]
@@ -87,13 +93,15 @@ def test_a_signal_before_anything_is_committed_leaves_no_store(tmp_path: Path) -
     os.mkfifo(fifo)
     db = tmp_path / "new.sqlite"
     proc = start_import(db, [fifo])
+    writer = reader_waiting(fifo)
     try:
-        wait_for(db.exists)  # the store is created before the file is read
-        time.sleep(0.3)
+        assert db.exists()  # created before the file is read
+        time.sleep(0.2)
         proc.send_signal(signal.SIGINT)
         _, err = proc.communicate(timeout=30)
     finally:
         proc.kill()
+        os.close(writer)
     assert proc.returncode == 130, err
     assert err.splitlines() == ["interrupted: 0 of 1 file imported; the rest unchanged"]
     assert not db.exists()
