@@ -55,7 +55,7 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
         callspec = getattr(item, "callspec", None)
         if callspec is not None and callspec.params.get("backend") == "postgresql":
             item.add_marker(pytest.mark.pg)
-        module = item.module.__name__.rpartition(".")[2] if item.module is not None else ""
+        module = item.path.stem
         if module == "test_browser":
             item.add_marker(pytest.mark.browser)
         if module in SLOW_MODULES:

@@ -71,7 +71,7 @@ def make_store(folder: Path) -> Path:
     return db
 
 
-READS = [
+READS: list[tuple[list[str | Path], str]] = [
     (["selected"], "Picasso"),
     (["param", "shape_2D"], "[ -0.30 -0.30 0.30 0.30; -0.20 0.20 0.20 -0.20 ]"),
     (["param", "HAD_SONAR:num_alias", "--robot", "Sancho"], "3"),

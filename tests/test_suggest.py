@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -84,7 +85,7 @@ def test_the_services_suggest_the_module_parameter_alias_and_key_meant(tmp_path:
 
     with open_store(tmp_path / "s.sqlite") as store:
         store.import_file(Path(str(files("rpdstore.data").joinpath("sample.db"))))
-        cases = [
+        cases: list[tuple[Callable[[], object], str]] = [
             (lambda: store.get_param("shape2d"), "did you mean 'shape_2D'?"),
             (lambda: store.settings_for_module("HAD_SONARR", "1", "Sancho"), "'HAD_SONAR'?"),
             (lambda: store.alias_count("had_sonr", "Sancho"), "did you mean 'HAD_SONAR'?"),
