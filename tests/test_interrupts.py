@@ -108,9 +108,11 @@ def test_a_signal_before_anything_is_committed_leaves_no_store(tmp_path: Path) -
     assert list(tmp_path.iterdir()) == [fifo]  # no -wal or -shm left either
 
 
-def test_an_interrupted_bulk_import_in_the_library_keeps_what_it_committed(
-    tmp_path: Path,
+@pytest.mark.parametrize("command", ["import_paths", "sync"])
+def test_an_interrupted_run_in_the_library_keeps_what_it_committed(
+    tmp_path: Path, command: str
 ) -> None:
+    """Ctrl-C after the second of three files: the two are in the store, and it says so."""
     files = [rpd_file(tmp_path / f"{n}.db", [n]) for n in ("A", "B", "C")]
     db = tmp_path / "new.sqlite"
     seen: list[object] = []
@@ -120,8 +122,9 @@ def test_an_interrupted_bulk_import_in_the_library_keeps_what_it_committed(
         if len(seen) == 2:
             raise KeyboardInterrupt
 
-    with open_store(db) as store, pytest.raises(Interrupted, match="2 of 3 files imported"):
-        store.import_paths(files, progress=progress)
+    done = "imported" if command == "import_paths" else "synced"
+    with open_store(db) as store, pytest.raises(Interrupted, match=f"2 of 3 files {done}"):
+        getattr(store, command)(files, progress=progress)
     assert robots(db) == ["A", "B"]
 
 
@@ -132,18 +135,3 @@ def test_a_failing_import_into_a_new_store_still_removes_it(tmp_path: Path) -> N
     with open_store(db) as store, pytest.raises(RpdstoreError, match=r"bad\.db"):
         store.import_file(bad)
     assert not db.exists()
-
-
-def test_an_interrupted_sync_keeps_the_files_it_synced(tmp_path: Path) -> None:
-    files = [rpd_file(tmp_path / f"{n}.db", [n]) for n in ("A", "B", "C")]
-    db = tmp_path / "new.sqlite"
-    seen: list[object] = []
-
-    def progress(outcome: object) -> None:
-        seen.append(outcome)
-        if len(seen) == 2:
-            raise KeyboardInterrupt
-
-    with open_store(db) as store, pytest.raises(Interrupted, match="2 of 3 files synced"):
-        store.sync(files, progress=progress)
-    assert robots(db) == ["A", "B"]
