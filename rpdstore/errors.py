@@ -155,11 +155,13 @@ class SectionNeededError(EditError):
         )
 
 
-class Interrupted(RpdstoreError):
+class Interrupted(KeyboardInterrupt):
     """Ctrl-C or SIGTERM stopped a command; the message says what was kept.
 
-    Raised by commands that commit in steps (a bulk import: one transaction per
-    file), so the user learns which steps are in the store.  Exit 130.
+    Raised by calls that commit in steps (a bulk import or a sync: one
+    transaction per file), so the user learns which steps are in the store.
+    A KeyboardInterrupt, not an RpdstoreError: code that handles rpdstore's
+    errors must not swallow a Ctrl-C.  Exit 130 (143 after SIGTERM) in the CLI.
     """
 
 

@@ -154,6 +154,8 @@ class DevicePose:
 
 #: (to the database, from the database) for text the driver sees; None: as is.
 TextCodec = tuple[Callable[[str], str], Callable[[str], str]]
+#: The one-line error for a driver error about the store itself (None: not one).
+Translate = Callable[[Exception], Exception | None]
 _PLACEHOLDER = re.compile(r":(\w+)")
 
 
@@ -164,10 +166,26 @@ class _Prepared:
     codec here (the NUL escape on PostgreSQL) in both directions.
     """
 
-    def __init__(self, sql: str, *, pyformat: bool, codec: TextCodec | None) -> None:
+    def __init__(
+        self, sql: str, *, pyformat: bool, codec: TextCodec | None, translate: Translate | None
+    ) -> None:
         # sqlite3 takes :name itself; psycopg wants %(name)s.
         self.sql = _PLACEHOLDER.sub(r"%(\1)s", sql) if pyformat else sql
         self.codec = codec
+        self.translate = translate
+
+    def _run(self, raw: Any, params: dict[str, Any], one: bool) -> Any:
+        cur = raw.cursor()
+        try:
+            cur.execute(self.sql, self._args(params))
+            return cur.fetchone() if one else cur.fetchall()
+        except Exception as e:  # the driver's error: ours if the store's own, else as is
+            known = self.translate(e) if self.translate is not None else None
+            if known is None:
+                raise
+            raise known from e
+        finally:
+            cur.close()
 
     def _args(self, params: dict[str, Any]) -> dict[str, Any]:
         if self.codec is None:
@@ -176,24 +194,14 @@ class _Prepared:
         return {k: to_db(v) if isinstance(v, str) else v for k, v in params.items()}
 
     def all(self, raw: Any, **params: Any) -> list[tuple[Any, ...]]:
-        cur = raw.cursor()
-        try:
-            cur.execute(self.sql, self._args(params))
-            rows = cur.fetchall()
-        finally:
-            cur.close()
+        rows = self._run(raw, params, one=False)
         if self.codec is None:
             return [tuple(r) for r in rows]
         back = self.codec[1]
         return [tuple(back(v) if isinstance(v, str) else v for v in r) for r in rows]
 
     def first(self, raw: Any, **params: Any) -> Any:
-        cur = raw.cursor()
-        try:
-            cur.execute(self.sql, self._args(params))
-            row = cur.fetchone()
-        finally:
-            cur.close()
+        row = self._run(raw, params, one=True)
         if row is None:
             return None
         value = row[0]
@@ -222,11 +230,14 @@ class Queries:
         *,
         codec: TextCodec | None = None,
         track_commits: bool = False,
+        translate: Translate | None = None,
     ) -> None:
         self.raw = raw
 
         def prepared(sql: str) -> _Prepared:
-            return _Prepared(sql, pyformat=dialect == "postgresql", codec=codec)
+            return _Prepared(
+                sql, pyformat=dialect == "postgresql", codec=codec, translate=translate
+            )
 
         lower = _postgresql_lower if dialect == "postgresql" else _sqlite_lower
         self._selected = prepared(_SELECTED)
@@ -420,9 +431,13 @@ class Queries:
         want = ini.fold(type.strip())
         return [d for d in self.all_logical_devices(robot) if ini.fold(d.type) == want]
 
+    def _data_version(self) -> int:
+        return int(self.raw.execute("PRAGMA data_version").fetchone()[0])
+
     def _device_links(self, robot: str | None) -> _Links:
+        version = None
         if self._sqlite:
-            version = self.raw.execute("PRAGMA data_version").fetchone()[0]
+            version = self._data_version()
             if version != self._links_version:
                 self._links_cache.clear()
                 self._links_version = version
@@ -431,7 +446,9 @@ class Queries:
                 return cached
         rows = self._links[robot is not None].all(self.raw, **self._rkw(robot))
         links: _Links = {r[0]: (r[1], r[2], (r[3], r[4], r[5], r[6], r[7], r[8])) for r in rows}
-        if self._sqlite and links:
+        # Kept only if no commit came between the version read and the rows (a
+        # Store shared by threads could otherwise file old links under a new version).
+        if self._sqlite and links and self._data_version() == version == self._links_version:
             self._links_cache[robot] = links
         return links
 

@@ -18,6 +18,7 @@ import contextlib
 import os
 from collections.abc import Iterator
 from pathlib import Path
+from sqlite3 import Connection, Error
 from types import TracebackType
 from typing import TYPE_CHECKING
 
@@ -53,6 +54,10 @@ class StoreCore:
         self._writable = False
         self._stack = contextlib.ExitStack()
         self._queries: Queries | None = None
+        #: The services' own sqlite3 connection (a store named by a path), and
+        #: the file's signature when that connection is immutable.
+        self._raw: Connection | None = None
+        self._watched: tuple[int, int, int] | None = None
 
     # -- lifecycle ---------------------------------------------------------------------
 
@@ -64,7 +69,14 @@ class StoreCore:
     ) -> None:
         self.close()
 
+    def _close_raw(self) -> None:
+        if self._raw is not None:
+            self._raw.close()
+            self._raw = None
+            self._queries = None
+
     def close(self) -> None:
+        self._close_raw()
         self._stack.close()
         self._queries = None
         if self._engine is not None:
@@ -111,13 +123,25 @@ class StoreCore:
     @property
     def queries(self) -> Queries:
         """The RPD_Server services on one autocommit driver connection."""
+        # An immutable connection (a folder this user cannot write) never sees the
+        # file change: once it has, read it anew (rpdstore.db.direct).
+        path, watched = self._path, self._watched
+        if self._raw is not None and path and watched and direct.changed(path, watched):
+            self._close_raw()
         if self._queries is None:
             from rpdstore.query import Queries
 
             if self._path is not None:
-                raw = direct.open_current(self._path, wait=self.wait)
-                self._stack.callback(raw.close)
-                self._queries = Queries(raw, "sqlite", track_commits=True)
+                path, shown = self._path, str(self._path)
+                self._watched = direct.signature(path) if direct.immutable(path) else None
+                self._raw = direct.open_current(path, wait=self.wait)
+
+                def translate(e: Exception) -> Exception | None:
+                    return direct.error_for(e, path, shown) if isinstance(e, Error) else None
+
+                self._queries = Queries(
+                    self._raw, "sqlite", track_commits=True, translate=translate
+                )
             else:
                 from rpdstore.db import engine as db_engine
 

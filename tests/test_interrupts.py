@@ -135,3 +135,37 @@ def test_a_failing_import_into_a_new_store_still_removes_it(tmp_path: Path) -> N
     with open_store(db) as store, pytest.raises(RpdstoreError, match=r"bad\.db"):
         store.import_file(bad)
     assert not db.exists()
+
+
+LONG_QUERY = (
+    "WITH RECURSIVE c(x) AS (SELECT 1 UNION ALL SELECT x + 1 FROM c) SELECT count(*) FROM c"
+)
+
+
+@pytest.mark.parametrize(("sig", "code"), [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_a_signal_stops_a_long_query_inside_sqlite(
+    tmp_path: Path, sig: signal.Signals, code: int
+) -> None:
+    """Python runs signal handlers between bytecodes; a long SQLite call has none, so the
+    connections' progress handler lets them in."""
+    db = tmp_path / "s.sqlite"
+    with open_store(db) as store:
+        store.add_robot("A")
+    env = {k: v for k, v in os.environ.items() if k != "RPDSTORE_DB"}
+    proc = subprocess.Popen(
+        [str(RPDSTORE), "--db", str(db), "sql", LONG_QUERY],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+    )
+    try:
+        time.sleep(1.5)  # well into the query, which never ends by itself
+        assert proc.poll() is None
+        proc.send_signal(sig)
+        out, err = proc.communicate(timeout=20)
+    finally:
+        proc.kill()
+    assert proc.returncode == code, err
+    assert "Traceback" not in out + err
+    assert err.splitlines() == ["interrupted: stopped before the end; nothing half-done was kept"]

@@ -195,15 +195,51 @@ def test_write_problem_names_what_stops_a_write(tmp_path: Path) -> None:
     assert direct.write_problem(db) == "the file is not writable for you"
 
 
-def test_read_only_uri_is_immutable_only_where_no_writer_can_be(tmp_path: Path) -> None:
+def test_a_read_connection_cannot_write_and_leaves_no_side_files(tmp_path: Path) -> None:
+    """Where you may write, reads open read-write but query_only: SQLite can then remove
+    the -wal and -shm files when the last connection closes (a mode=ro one cannot, and
+    a reader's leftovers would lock the owner out)."""
     db = make_store(tmp_path)
-    assert direct.read_only_uri(db).endswith("?mode=ro")  # a writable folder: no immutable
-    conn = sqlite3.connect(direct.read_only_uri(db), uri=True)
+    assert direct.read_only_uri(db).endswith("?mode=rw")  # writable: not mode=ro
+    conn = direct.connect_read_only(db)
     try:
         with pytest.raises(sqlite3.OperationalError, match="readonly"):
             conn.execute("DELETE FROM robot")
     finally:
         conn.close()
+    with open_store(db) as store:
+        store.robot_name()
+        store.history()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["fleet.sqlite"]
+
+
+@needs_root
+def test_a_long_lived_reader_in_a_closed_folder_sees_the_owners_writes(shared: Path) -> None:
+    """An immutable connection never sees the file change: the store opens it anew."""
+    db = make_store(shared)
+    db.chmod(0o644)
+    reader = (
+        "import sys, rpdstore\n"
+        f"s = rpdstore.open_store({str(db)!r})\n"
+        "print(s.get_param('shape_2D'), s.revision(), flush=True)\n"
+        "sys.stdin.readline()\n"
+        "print(s.get_param('shape_2D'), s.revision(), flush=True)\n"
+    )
+    proc = subprocess.Popen(
+        [*NOBODY, sys.executable, "-c", reader],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        text=True,
+        cwd=shared,
+    )
+    assert proc.stdin is not None and proc.stdout is not None
+    before = proc.stdout.readline().split()
+    with open_store(db) as store:  # the owner (root) writes meanwhile
+        store.set_param("shape_2D", "[0 1 1; 0 0 1]", robots=["Picasso"])
+        revision = store.revision()
+    out, _ = proc.communicate("go\n", timeout=60)
+    assert before[-1] != str(revision)
+    assert out.split() == ["[0", "1", "1;", "0", "0", "1]", str(revision)]
 
 
 def test_schema_head_is_alembics_head() -> None:

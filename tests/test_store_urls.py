@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+import sqlite3
 import subprocess
 import sys
 from pathlib import Path
@@ -66,3 +68,30 @@ def test_the_library_raises_store_error_for_a_malformed_url() -> None:
     with open_store("postgresql+psycopg://u:pw@h:x/db") as store, pytest.raises(StoreError) as e:
         store.robots()
     assert "its port is not a number" in str(e.value) and "pw" not in str(e.value)
+
+
+def test_a_fifo_given_as_the_store_is_refused_not_waited_on(tmp_path: Path) -> None:
+    fifo = tmp_path / "store.sqlite"
+    os.mkfifo(fifo)
+    for args in (["selected"], ["history"], ["select", "A"]):
+        line = one_error(RUNNER.invoke(app, ["--db", str(fifo), *args]))
+        assert line == f"error: store {fifo} is not a regular file; give the path of a store file"
+
+
+def test_a_damaged_store_is_one_line(tmp_path: Path) -> None:
+    db = tmp_path / "s.sqlite"
+    with open_store(db) as store:
+        store.add_robot("A")
+        store.set_param("p", "1", robots=["A"])
+        store.select("A")
+    conn = sqlite3.connect(db)
+    (root,) = conn.execute(
+        "SELECT rootpage FROM sqlite_master WHERE name = 'global_param'"
+    ).fetchone()
+    (size,) = conn.execute("PRAGMA page_size").fetchone()
+    conn.close()
+    with db.open("r+b") as f:  # the parameters' table page, overwritten
+        f.seek((root - 1) * size)
+        f.write(b"\xff" * size)
+    line = one_error(RUNNER.invoke(app, ["--db", str(db), "param", "p"]))
+    assert line.startswith(f"error: store {db} is damaged (database disk image is malformed)")

@@ -8,6 +8,7 @@ rolled back by then, and whatever had been committed stays.
 from __future__ import annotations
 
 import signal
+import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
 from types import FrameType
@@ -26,7 +27,13 @@ class Terminated(KeyboardInterrupt):
     """SIGTERM, raised where Ctrl-C's KeyboardInterrupt would be, so the same cleanup runs."""
 
 
+#: Set once SIGTERM arrived: the Terminated raised inside SQLite's progress
+#: handler (rpdstore.db.direct.interruptible) comes back as a KeyboardInterrupt.
+_sigterm = threading.Event()
+
+
 def _terminate(signum: int, frame: FrameType | None) -> None:
+    _sigterm.set()
     raise Terminated()
 
 
@@ -37,7 +44,7 @@ def stop_on_sigterm() -> None:
 
 def _interrupted(what: str, cause: BaseException | None) -> typer.Exit:
     typer.echo(f"interrupted: {what}", err=True)
-    return typer.Exit(143 if isinstance(cause, Terminated) else 130)
+    return typer.Exit(143 if isinstance(cause, Terminated) or _sigterm.is_set() else 130)
 
 
 @contextmanager
@@ -49,11 +56,11 @@ def cli_errors() -> Iterator[None]:
     """
     try:
         yield
+    except Interrupted as e:  # a command that commits in steps says which are kept
+        raise _interrupted(str(e), e.__cause__) from None
     except KeyboardInterrupt as e:
         # The step in progress rolled back with its transaction.
         raise _interrupted("stopped before the end; nothing half-done was kept", e) from None
-    except Interrupted as e:  # a command that commits in steps says which are kept
-        raise _interrupted(str(e), e.__cause__) from None
     except UsageError as e:  # asked wrongly (exit 2, like a bad option)
         raise fail(str(e), 2) from None
     except RpdstoreError as e:

@@ -7,17 +7,28 @@ Nothing here imports more than the standard library.
 
 Read-only access is a first-class way to use a store:
 
-* every read connection is ``mode=ro``: it never creates, writes or changes
-  the journal mode of the file, so a store you may read but not write (a
-  mode-444 file, a file of another user) reads as any other;
+* no read connection can write: ``PRAGMA query_only`` on every one, and where
+  this user may not write the file or its folder, ``mode=ro`` too, so a store
+  you may read but not write (a mode-444 file, a file of another user) reads as
+  any other.  Where you may write both, the connection is opened read-write
+  (``mode=rw``, never creating the file) all the same: only such a connection
+  can remove the ``-wal`` and ``-shm`` files SQLite makes beside the store when
+  it is the last to close, and a reader's leftovers, owned by the reader, would
+  lock the store's owner out of writing;
 * when the store's folder is not writable for you and no ``-wal`` file
   exists, the connection is also ``immutable=1``: SQLite then takes no locks
   and creates no ``-shm`` file (which it could not).  The price is that such a
   reader does not see a writer: if the owner writes the store meanwhile, a read
   may see a mix of before and after, or fail with "database disk image is
-  malformed".  A folder you cannot write is a store somebody else maintains:
-  read it when nobody writes, or ask for write access to the folder (a
-  ``-shm`` file beside the store then coordinates readers and writers);
+  malformed".  :func:`changed` tells a long-lived reader that the file changed,
+  so that it opens it again instead of serving what it read before.  A folder
+  you cannot write is a store somebody else maintains: read it when nobody
+  writes, or ask for write access to the folder (a ``-shm`` file beside the
+  store then coordinates readers and writers);
+* a long query can be stopped: every connection gets a progress handler that
+  lets Python run its signal handlers (Ctrl-C, SIGTERM) while SQLite works, and
+  the statement then ends as ``SQLITE_INTERRUPT`` (:func:`error_for` raises
+  KeyboardInterrupt for it);
 * a write on a store you may not write is refused before anything starts,
   with one line saying why (:func:`write_problem`).
 """
@@ -98,18 +109,74 @@ def check_writable(path: Path) -> None:
         raise read_only_error(path, why)
 
 
+def immutable(path: Path) -> bool:
+    """Whether a read-only connection opens ``path`` ``immutable=1`` (see the module doc)."""
+    return not _writable(path.parent) and not Path(f"{path}-wal").exists()
+
+
 def read_only_uri(path: Path) -> str:
-    """The URI filename a read-only connection opens ``path`` with (see the module doc)."""
+    """The URI filename a read connection opens ``path`` with (see the module doc).
+
+    The connection must then run :func:`prepare_read_only`.
+    """
+    if _writable(path) and _writable(path.parent):
+        return f"{path.as_uri()}?mode=rw"
     uri = f"{path.as_uri()}?mode=ro"
-    if not _writable(path.parent) and not Path(f"{path}-wal").exists():
+    if immutable(path):
         uri += "&immutable=1"
     return uri
+
+
+#: SQLite virtual-machine steps between two calls of the progress handler
+#: (about a millisecond of work): often enough for Ctrl-C, too rare to cost.
+PROGRESS_STEPS = 100_000
+
+
+def _let_signals_run() -> int:
+    # Python runs pending signal handlers between bytecodes, and a long SQLite
+    # call has none: this call gives it some.  A handler that raises (Ctrl-C)
+    # makes it fail, which SQLite takes as "interrupt the statement".
+    return 0
+
+
+def interruptible(conn: sqlite3.Connection) -> None:
+    """Let Ctrl-C and SIGTERM stop a long statement on ``conn`` (see the module doc)."""
+    conn.set_progress_handler(_let_signals_run, PROGRESS_STEPS)
+
+
+def prepare_read_only(conn: sqlite3.Connection) -> None:
+    """What every read connection runs first: no writes, and interruptible."""
+    conn.execute("PRAGMA query_only = ON")
+    interruptible(conn)
+
+
+def signature(path: Path) -> tuple[int, int, int] | None:
+    """What :func:`changed` compares: the file's inode, size and modification time."""
+    try:
+        st = path.stat()
+    except OSError:
+        return None
+    return (st.st_ino, st.st_size, st.st_mtime_ns)
+
+
+def changed(path: Path, seen: tuple[int, int, int] | None) -> bool:
+    """Whether the file at ``path`` changed since its :func:`signature` was ``seen``."""
+    return signature(path) != seen
 
 
 def error_for(error: sqlite3.Error, path: Path | None, shown: str) -> StoreError | None:
     """The one-line error for a SQLite error about the store itself (None: not one of those)."""
     code = getattr(error, "sqlite_errorcode", 0)
     primary = code & 0xFF  # strip the extended part
+    if primary == sqlite3.SQLITE_INTERRUPT:
+        # A signal handler stopped the statement (interruptible): Ctrl-C or SIGTERM.
+        raise KeyboardInterrupt from error
+    if primary == sqlite3.SQLITE_CORRUPT:
+        return StoreError(
+            f"store {shown} is damaged (database disk image is malformed); if its owner was "
+            "writing it while you read it from a folder you cannot write, retry, else restore "
+            "it from a copy"
+        )
     if primary == sqlite3.SQLITE_NOTADB:
         # E.g. --db pointed at a legacy .db file (XML), which is no store.
         return StoreError(
@@ -132,6 +199,18 @@ def error_for(error: sqlite3.Error, path: Path | None, shown: str) -> StoreError
         return StoreError(f"store {shown} is a directory; give the path of a store file")
     if primary == sqlite3.SQLITE_CANTOPEN and path is not None and not os.access(path, os.R_OK):
         return StoreError(f"store {shown} is not readable for you (permission denied)")
+    if primary == sqlite3.SQLITE_CANTOPEN and path is not None:
+        for suffix in ("-wal", "-shm"):
+            side = Path(f"{path}{suffix}")
+            if side.exists() and not os.access(side, os.R_OK):
+                return StoreError(f"store {shown}: {side.name} is not readable for you")
+        if Path(f"{path}-wal").exists() and not _writable(path.parent):
+            return StoreError(
+                f"store {shown} has a -wal file (writes not yet folded into the store) and "
+                "its folder is not writable for you, so SQLite cannot read them; ask its "
+                "owner to open it once (any rpdstore command folds them in), or copy the "
+                "store with its -wal file into a folder you can write"
+            )
     if primary == sqlite3.SQLITE_CANTOPEN:
         return StoreError(f"store {shown} cannot be opened; give the path of a store file")
     return None
@@ -147,13 +226,15 @@ def connect_read_only(path: Path, *, wait: float = DEFAULT_WAIT) -> sqlite3.Conn
         raise StoreError(f"no store at {shown}: import a file first or run 'rpdstore db upgrade'")
     if path.is_dir():
         raise StoreError(f"store {shown} is a directory; give the path of a store file")
+    if not path.is_file():  # a FIFO or a device: opening it could wait forever
+        raise StoreError(f"store {shown} is not a regular file; give the path of a store file")
     if not os.access(path, os.R_OK):
         raise StoreError(f"store {shown} is not readable for you (permission denied)")
     try:
         # isolation_level=None: pysqlite emits no BEGIN; each statement is its
         # own read transaction unless the caller begins one.
-        # check_same_thread=False, as SQLAlchemy's pysqlite does for files: the
-        # HTTP server answers from a thread pool on one read-only connection.
+        # check_same_thread=False, as SQLAlchemy's pysqlite does for files: a
+        # library user may share one Store between threads.
         conn = sqlite3.connect(
             read_only_uri(path),
             uri=True,
@@ -163,6 +244,7 @@ def connect_read_only(path: Path, *, wait: float = DEFAULT_WAIT) -> sqlite3.Conn
         )
     except sqlite3.Error as e:
         raise (error_for(e, path, shown) or StoreError(f"store {shown}: {e}")) from None
+    prepare_read_only(conn)
     return conn
 
 

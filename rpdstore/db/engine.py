@@ -30,7 +30,7 @@ from sqlalchemy import Connection, Dialect, Engine, Table, create_engine, event,
 from sqlalchemy.engine import URL, ExceptionContext
 from sqlalchemy.exc import ArgumentError, NoSuchModuleError, OperationalError
 from sqlalchemy.ext.compiler import compiles
-from sqlalchemy.pool import ConnectionPoolEntry
+from sqlalchemy.pool import ConnectionPoolEntry, NullPool
 from sqlalchemy.sql.compiler import SQLCompiler
 from sqlalchemy.sql.functions import GenericFunction
 from sqlalchemy.types import Text
@@ -89,7 +89,9 @@ def parse_url(url: str) -> URL:
 
 def _without_password(url: str) -> str:
     """A URL SQLAlchemy cannot parse, for a message: anything between ':' and '@' hidden."""
-    return re.sub(r"(://[^:/@]*:)[^@/]*@", r"\1***@", url)
+    # Up to the last '@' before the query: a password may hold '/' (base64) or '@'.
+    head, mark, query = url.partition("?")
+    return re.sub(r"(://[^:/@]*:).*@", r"\1***@", head) + mark + query
 
 
 def sqlite_path(url: str) -> Path | None:
@@ -152,9 +154,15 @@ def make_engine(
     except ImportError as e:
         # The URL names a driver this installation lacks (psycopg for PostgreSQL).
         raise StoreError(missing_driver(url, e)) from None
+    path = sqlite_path(url)
+    options: dict[str, Any] = {}
+    if read_only and path is not None and direct.immutable(path):
+        # An immutable connection never sees the file change: none is kept for
+        # the next call (a long-lived server would serve what it read first).
+        options["poolclass"] = NullPool
     # pysqlite's ``timeout`` is SQLite's busy timeout: how long to retry a lock.
-    engine = create_engine(sa_url, connect_args={"timeout": wait})
-    _install_sqlite_hooks(engine, sqlite_path(url), create=create, read_only=read_only)
+    engine = create_engine(sa_url, connect_args={"timeout": wait}, **options)
+    _install_sqlite_hooks(engine, path, create=create, read_only=read_only)
     return engine
 
 
@@ -214,7 +222,9 @@ def _install_sqlite_hooks(
         # also survives power loss; NORMAL would save that one fsync per
         # transaction but could silently lose the last imports on power loss.
         if read_only:
+            direct.prepare_read_only(dbapi_connection)  # query_only, interruptible
             return  # setting the journal mode writes the file; a writer set it
+        direct.interruptible(dbapi_connection)
         dbapi_connection.execute("PRAGMA journal_mode = WAL").fetchall()
         dbapi_connection.execute("PRAGMA synchronous = FULL")
 

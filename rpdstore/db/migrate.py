@@ -196,6 +196,9 @@ def open_engine(
     path = sqlite_path(url)
     if path is not None and create and not path.parent.is_dir():
         raise StoreError(f"cannot create store {path}: folder {path.parent} does not exist")
+    if path is not None and path.exists() and not path.is_file() and not path.is_dir():
+        # A FIFO or a device: SQLite's open() could wait on it forever.
+        raise StoreError(f"store {path} is not a regular file; give the path of a store file")
     if path is not None and not create and not path.is_file():
         raise StoreError(f"no store at {path}: import a file first or run 'rpdstore db upgrade'")
     if path is not None and not read_only:

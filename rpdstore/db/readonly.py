@@ -37,7 +37,7 @@ from typing import TYPE_CHECKING, Any, cast
 
 from sqlalchemy import Engine
 
-from rpdstore.db.direct import read_only_uri
+from rpdstore.db.direct import prepare_read_only, read_only_uri
 from rpdstore.db.engine import DEFAULT_WAIT, display_name, make_engine, sqlite_path, unescape_nul
 from rpdstore.errors import InputError, StoreError
 
@@ -220,7 +220,7 @@ def _run_sqlite(path: Path, sql: str, values: dict[str, Any]) -> ResultTable:
     except sqlite3.Error as e:
         raise _sqlite_error(e, denied, shown, sql) from None
     try:
-        conn.execute("PRAGMA query_only = ON")
+        prepare_read_only(conn)  # query_only, and Ctrl-C stops a long query
         conn.setlimit(sqlite3.SQLITE_LIMIT_ATTACHED, 0)
         for function in _TABLE_FUNCTIONS:
             conn.execute(f"SELECT * FROM {function}('[]')").fetchall()
@@ -244,6 +244,8 @@ def _sqlite_error(
         return _refused(shown, f"{what} with {_first_word(sql)}" if "schema" in what else what)
     # The store-level failures word their messages as engine.py's do.
     code = getattr(e, "sqlite_errorcode", 0) & 0xFF
+    if code == sqlite3.SQLITE_INTERRUPT:  # Ctrl-C or SIGTERM stopped the query
+        raise KeyboardInterrupt from e
     if code == sqlite3.SQLITE_NOTADB:
         return StoreError(
             f"{shown} is not an rpdstore store (not a SQLite database); "
