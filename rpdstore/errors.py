@@ -174,6 +174,18 @@ def _names(what: str, names: Sequence[str], limit: int = 5) -> str:
     return f"{what} {shown}{more}"
 
 
+class EditedLinkedFileError(ConflictError):
+    """``export --per-robot`` over deployment files edited since their last sync."""
+
+    def __init__(self, paths: Sequence[str]) -> None:
+        self.paths = tuple(paths)
+        super().__init__(
+            f"{_names('files', self.paths)} linked for sync changed since the last sync: "
+            "exporting would lose those edits; run 'rpdstore sync' on them first, or pass "
+            "--force to overwrite them"
+        )
+
+
 class LinkedFileError(ConflictError):
     """An export over a legacy file the store is linked to for sync, without ``force``.
 

@@ -37,7 +37,14 @@ from rpdstore.db.load import (
     without,
 )
 from rpdstore.diff import FleetDiff, diff_fleets
-from rpdstore.errors import ConflictError, ExportError, InputError, LinkedFileError, NotFoundError
+from rpdstore.errors import (
+    ConflictError,
+    EditedLinkedFileError,
+    ExportError,
+    InputError,
+    LinkedFileError,
+    NotFoundError,
+)
 from rpdstore.filenames import deployment_names, inside
 from rpdstore.importers.csimpledb.files import encode, read_fleet, scan_file
 from rpdstore.importers.csimpledb.mapping import (
@@ -502,6 +509,7 @@ def export_per_robot(
     *,
     fmt: str | None = None,
     robots: list[str] | None = None,
+    force: bool = False,
 ) -> list[DeployedFile]:
     """One legacy file per robot in ``folder``, each selecting its own robot.
 
@@ -511,7 +519,10 @@ def export_per_robot(
     come from robot names through ``rpdstore.filenames`` (safe, distinct, inside
     ``folder``).  A file that would not change is not rewritten; each written
     file is replaced atomically.  Files of robots no longer in the store are
-    left alone.
+    left alone.  A file linked for sync that was edited since its last sync
+    (its bytes are not those the link recorded) would lose those edits: the
+    export is refused before any file is written (:class:`EditedLinkedFileError`)
+    unless ``force``.
     """
     chosen = format_for("", fmt)
     target = Path(folder)
@@ -526,7 +537,7 @@ def export_per_robot(
             fleet = load_fleet(conn, robots or None)
         names = deployment_names([r.name for r in fleet.robots], SUFFIX[chosen])
         bound = fleet.bound()
-        out = []
+        planned: list[tuple[str, Path, bytes | None]] = []  # None: unchanged
         for r in fleet.robots:
             path = inside(target, names[r.name])
             _refuse_store_path(engine, path)
@@ -535,12 +546,37 @@ def export_per_robot(
                 data = encode(fleet_to_document(one), chosen)
             except InputError as e:
                 raise e.with_path(path) from None
-            if _same_bytes(path, data):
-                out.append(DeployedFile(r.name, path, False))
-                continue
-            atomic_write(path, data)
-            out.append(DeployedFile(r.name, path, True))
+            planned.append((r.name, path, None if _same_bytes(path, data) else data))
+        if not force:
+            _refuse_edited_links(engine, [p for _, p, new in planned if new is not None])
+        out = []
+        for name, path, new in planned:
+            if new is not None:
+                atomic_write(path, new)
+            out.append(DeployedFile(name, path, new is not None))
     return out
+
+
+def _refuse_edited_links(engine: Engine, paths: list[Path]) -> None:
+    """Refuse to overwrite linked files edited since their last sync (their edits would go)."""
+    resolved = {str(p.resolve()): p for p in paths}
+    with read_connection(engine) as conn:
+        known = links(conn, list(resolved))
+    edited = [
+        resolved[k]
+        for k, link in known.items()
+        if _sha256_of(resolved[k]) not in (None, link.sha256)
+    ]
+    if edited:
+        raise EditedLinkedFileError([os.fspath(p) for p in edited])
+
+
+def _sha256_of(path: Path) -> str | None:
+    try:
+        with path.open("rb") as f:
+            return hashlib.file_digest(f, "sha256").hexdigest()
+    except OSError:
+        return None
 
 
 def _refuse_store_path(engine: Engine, out: Path) -> None:

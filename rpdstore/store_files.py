@@ -193,8 +193,9 @@ class FileMethods(StoreCore):
         *,
         fmt: str | None = None,
         robots: list[str] | None = None,
+        force: bool = False,
     ) -> list[pipeline.DeployedFile]:
         """One deployment file per robot in ``folder`` (see ``pipeline.export_per_robot``)."""
         from rpdstore import pipeline
 
-        return pipeline.export_per_robot(self.engine(), folder, fmt=fmt, robots=robots)
+        return pipeline.export_per_robot(self.engine(), folder, fmt=fmt, robots=robots, force=force)

@@ -204,7 +204,7 @@ def sync_paths(
                 progress(outcome)
     except KeyboardInterrupt as e:
         # Ctrl-C or SIGTERM: the file in progress rolled back; the ones before stay synced.
-        done = sum(f.status != "failed" for f in result.files)
+        done = sum(f.status not in ("failed", "conflict") for f in result.files)
         raise Interrupted(
             f"{done} of {len(files)} file{'s' if len(files) != 1 else ''} synced; "
             "the rest unchanged"
@@ -480,9 +480,24 @@ def _removals(
         for n in link.robots
         if base.get(("robot", n)) is None and merged.get(("robot", n)) is not None and n not in file
     ]
-    if len(from_file) <= len(renamed_to):
-        from_file = ()
+    # Only a robot's own old name is excused: the removal from the file of a robot
+    # whose base is what a new name now holds in the store (a rename, and nothing
+    # else of it changed).  Anything less sure is a removal, which takes --force.
+    new_states = [store[n] for n in renamed_to if n in store]
+    from_file = tuple(
+        name
+        for name in from_file
+        if not any(_same_but_name(base.get(("robot", name)), s) for s in new_states)
+    )
     return from_store, from_file
+
+
+def _same_but_name(old: h.State, new: h.RobotState) -> bool:
+    """Whether robot state ``old`` is ``new`` under another name."""
+    if not isinstance(old, h.RobotState):
+        return False
+    renamed = dataclasses.replace(old.robot, name=new.robot.name)
+    return renamed == new.robot and old.opaque == new.opaque
 
 
 def _refuse_clashes(

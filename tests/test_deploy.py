@@ -17,7 +17,7 @@ from typer.testing import CliRunner
 
 import rpdstore
 from rpdstore.cli import app
-from rpdstore.errors import ExportError
+from rpdstore.errors import EditedLinkedFileError, ExportError
 from rpdstore.filenames import MAX_STEM_BYTES, deployment_names, inside, safe_stem
 from rpdstore.importers.csimpledb.files import read_legacy
 
@@ -153,6 +153,40 @@ def test_unchanged_files_are_not_rewritten(tmp_path: Path, store_url: str) -> No
     assert [(f.robot, f.written) for f in changed] == [("B", True)]
     assert sorted(p.name for p in out.iterdir()) == ["A.bin.gz", "B.bin.gz", "C.bin.gz"]
     assert not list(out.glob(".*"))  # no temporary files left
+
+
+def test_linked_files_edited_on_the_robot_are_not_overwritten_without_force(
+    tmp_path: Path, store_url: str
+) -> None:
+    """A deployment file synced once and edited since: its edits would be lost."""
+    out = tmp_path / "d"
+    with rpdstore.open_store(store_url) as store:
+        store.import_file(rpd(tmp_path / "f.db", ["A", "B"]))
+        store.export_per_robot(out)
+        store.sync([out])  # links d/A.db and d/B.db
+        store.set_param("wheels", "8", robots=["A", "B"])
+        edited = out / "A.db"
+        edited.write_bytes(edited.read_bytes().replace(b"</value>", b"-edited</value>", 1))
+        before = {p.name: p.read_bytes() for p in out.iterdir()}
+        with pytest.raises(EditedLinkedFileError, match=r"A\.db"):
+            store.export_per_robot(out)
+        assert {p.name: p.read_bytes() for p in out.iterdir()} == before  # none written
+        written = store.export_per_robot(out, force=True)
+    assert [(f.robot, f.written) for f in written] == [("A", True), ("B", True)]
+    assert b"-edited" not in edited.read_bytes()
+
+
+def test_linked_files_unchanged_since_their_sync_are_redeployed(
+    tmp_path: Path, store_url: str
+) -> None:
+    out = tmp_path / "d"
+    with rpdstore.open_store(store_url) as store:
+        store.import_file(rpd(tmp_path / "f.db", ["A"]))
+        store.export_per_robot(out)
+        store.sync([out])
+        store.set_param("wheels", "8", robots=["A"])
+        assert [f.written for f in store.export_per_robot(out)] == [True]
+    assert b"<value>8</value>" in (out / "A.db").read_bytes()
 
 
 def test_hostile_robot_names_cannot_escape(tmp_path: Path, store_url: str) -> None:

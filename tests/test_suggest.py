@@ -9,6 +9,7 @@ import pytest
 from helpers import ok, one_error, rpd_file
 from typer.testing import CliRunner, Result
 
+from rpdstore import suggest
 from rpdstore.cli import app
 from rpdstore.suggest import did_you_mean
 
@@ -100,3 +101,14 @@ def test_the_services_suggest_the_module_parameter_alias_and_key_meant(tmp_path:
         with pytest.raises(NotFoundError) as e:
             store.get_param("completely_else")
         assert "did you mean" not in str(e.value)
+
+
+def test_a_fleet_of_thousands_is_searched_near_the_name_only() -> None:
+    """difflib over every name of a 20,000-robot fleet took a second per unknown robot
+    (and held the server's event loop for it); the neighbours in sorted order suffice,
+    whether the typo is at the end or at the start of the name."""
+    names = [f"robot-{i:05d}" for i in range(20_000)]
+    assert did_you_mean("robt-12345", names) == "; did you mean 'robot-12345'?"
+    assert did_you_mean("xrobot-00042", names) == "; did you mean 'robot-00042'?"
+    assert did_you_mean("zzz", names) == ""
+    assert len(suggest._nearby("robot-12345", names)) <= suggest.COMPARED

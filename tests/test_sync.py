@@ -390,6 +390,25 @@ def test_a_robot_renamed_in_the_store_is_renamed_in_its_files(
     assert "1 unchanged" in ok(run("--db", store_url, "sync", path))
 
 
+def test_a_rename_does_not_excuse_another_robots_removal_from_the_file(
+    store_url: str, tmp_path: Path
+) -> None:
+    """A renamed in the store (and deleted from the file meanwhile), B removed in the store:
+    writing B's removal into the file still takes --force."""
+    path = rpd_file(tmp_path / "f.db", ["A", "B", "C"], params={"A": [("k", "1")]})
+    ok(run("--db", store_url, "import", path))
+    ok(run("--db", store_url, "robot", "rename", "A", "A2"))
+    ok(run("--db", store_url, "robot", "remove", "B"))
+    rpd_file(path, ["B", "C"])
+    before = path.read_bytes()
+    line = one_error(run("--db", store_url, "sync", path))
+    assert "'B'" in line and "'A'" not in line and "--force" in line
+    assert path.read_bytes() == before
+    ok(run("--db", store_url, "sync", path, "--force"))
+    _src, fleet = read_fleet(path)
+    assert "B" not in [r.name for r in fleet.robots]
+
+
 def test_a_merge_keeps_repeated_parameters_in_their_order(store_url: str, tmp_path: Path) -> None:
     params = [("a", "1"), ("b", "2"), ("a", "3")]
     path = rpd_file(tmp_path / "a.db", ["A"], params={"A": params})

@@ -142,7 +142,9 @@ def export(
     force: Annotated[
         bool,
         typer.Option(
-            "--force", help="Overwrite a file linked for sync; its link follows the export."
+            "--force",
+            help="Overwrite a file linked for sync (its link follows the export); with "
+            "--per-robot, overwrite linked files edited since their last sync.",
         ),
     ] = False,
     db: DbOption = None,
@@ -166,7 +168,7 @@ def export(
         raise fail("--select does not go with --per-robot: each file selects its own robot", 2)
     with cli_errors(), store_of(ctx) as store:
         if per_robot is not None:
-            files = store.export_per_robot(per_robot, fmt=fmt, robots=robot)
+            files = store.export_per_robot(per_robot, fmt=fmt, robots=robot, force=force)
             written = sum(1 for f in files if f.written)
             typer.echo(
                 f"{per_robot}: {len(files)} robot files, {written} written, "
