@@ -1,7 +1,7 @@
 """The project runs on any machine: no path of one machine in code, tests, benchmarks or CI.
 
-A test that ran ``/some/venv/bin/rpdstore`` passed on the machine that had that
-folder and failed on every fresh clone.  Programs are found beside
+A test that ran the ``rpdstore`` of one machine's virtual environment passed on
+the machine that had that folder and failed on every fresh clone.  Programs are found beside
 ``sys.executable`` and files relative to the repository; this test fails on any
 absolute path into a home folder, a virtual environment, an interpreter's
 installation or another machine-specific place.
@@ -17,7 +17,7 @@ import pytest
 
 REPO = Path(__file__).resolve().parent.parent
 #: What is checked: everything that runs (docs and the README may show example
-#: output such as "write token in /home/ana/...").
+#: output such as "write token in" a home folder).
 CHECKED = ("rpdstore", "importers", "migrations", "tests", "benchmarks", ".ci", "pyproject.toml")
 #: Files holding other programs' data (the legacy vectors), not our code.
 SKIPPED = ("tests/fixtures/",)
@@ -56,8 +56,6 @@ def machine_paths(text: str) -> list[str]:
 def test_no_machine_paths_in_code_tests_or_ci() -> None:
     found = []
     for path in checked_files():
-        if path.resolve() == Path(__file__).resolve():
-            continue  # the patterns below name such paths on purpose
         try:
             text = path.read_text("utf-8")
         except (UnicodeDecodeError, FileNotFoundError):
@@ -67,21 +65,23 @@ def test_no_machine_paths_in_code_tests_or_ci() -> None:
     assert not found, "paths of one machine:\n" + "\n".join(found)
 
 
+# Written with {R} for the root "/", so that this file holds no such path itself:
+# the whole-tree check above reads this file too.
 @pytest.mark.parametrize(
     "line",
     [
-        'RPDSTORE = Path("/work/venv/bin/rpdstore")',
-        "cmd = '/home/ana/project/.venv/bin/python'",
-        "python = '/root/.pyenv/versions/3.11.7/bin/python3'",
-        'site = "/usr/lib/python3/dist-packages/rpdstore"',
-        'x = "/Users/ana/rpdstore"',
-        'p = "~/venv/bin/rpdstore"',
-        r'p = "C:\\Users\\ana\\rpdstore"',
-        "export PATH=/opt/tools/bin:$PATH",
+        'RPDSTORE = Path("{R}work{R}venv{R}bin{R}rpdstore")',
+        "cmd = '{R}home{R}ana{R}project{R}.venv{R}bin{R}python'",
+        "python = '{R}root{R}.pyenv{R}versions{R}3.11.7{R}bin{R}python3'",
+        'site = "{R}usr{R}lib{R}python3{R}dist-packages{R}rpdstore"',
+        'x = "{R}Users{R}ana{R}rpdstore"',
+        'p = "~{R}venv{R}bin{R}rpdstore"',
+        r'p = "C:{W}Users{W}ana{W}rpdstore"',
+        "export PATH={R}opt{R}tools{R}bin:$PATH",
     ],
 )
 def test_the_check_finds_machine_paths(line: str) -> None:
-    assert machine_paths(line)
+    assert machine_paths(line.replace("{R}", "/").replace("{W}", "\\"))
 
 
 @pytest.mark.parametrize(
