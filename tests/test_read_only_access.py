@@ -260,3 +260,25 @@ def test_reading_loads_neither_sqlalchemy_nor_alembic(tmp_path: Path) -> None:
     )
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert done.stdout.strip() == "[]"
+
+
+@needs_root
+def test_a_stranded_wal_in_a_closed_folder_says_what_to_do(shared: Path, tmp_path: Path) -> None:
+    """A copy taken while a writer had writes only in its -wal: SQLite needs a -shm to read
+    them, which it cannot create in a folder you cannot write."""
+    db = make_store(tmp_path)
+    writer = sqlite3.connect(db)
+    writer.execute("PRAGMA wal_autocheckpoint = 0")
+    writer.execute("UPDATE robot SET name = name")
+    writer.commit()
+    shutil.copy(db, shared / db.name)
+    shutil.copy(f"{db}-wal", shared / f"{db.name}-wal")
+    writer.close()
+    copy = shared / db.name
+    for p in (copy, Path(f"{copy}-wal")):
+        p.chmod(0o644)
+    done = as_nobody("--db", copy, "selected", cwd=shared)
+    assert done.returncode == 1
+    lines = done.stderr.splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"error: store {copy} has a -wal file"), lines
+    assert "ask its owner to open it once" in lines[0]

@@ -193,27 +193,39 @@ def error_for(error: sqlite3.Error, path: Path | None, shown: str) -> StoreError
         return StoreError(
             f"store {shown} is busy: another process is writing it; retry or pass --wait SECONDS"
         )
-    if primary == sqlite3.SQLITE_CANTOPEN and path is not None and not path.exists():
-        return StoreError(f"no store at {shown}: import a file first or run 'rpdstore db upgrade'")
-    if primary == sqlite3.SQLITE_CANTOPEN and path is not None and path.is_dir():
-        return StoreError(f"store {shown} is a directory; give the path of a store file")
-    if primary == sqlite3.SQLITE_CANTOPEN and path is not None and not os.access(path, os.R_OK):
-        return StoreError(f"store {shown} is not readable for you (permission denied)")
-    if primary == sqlite3.SQLITE_CANTOPEN and path is not None:
-        for suffix in ("-wal", "-shm"):
-            side = Path(f"{path}{suffix}")
-            if side.exists() and not os.access(side, os.R_OK):
-                return StoreError(f"store {shown}: {side.name} is not readable for you")
-        if Path(f"{path}-wal").exists() and not _writable(path.parent):
-            return StoreError(
-                f"store {shown} has a -wal file (writes not yet folded into the store) and "
-                "its folder is not writable for you, so SQLite cannot read them; ask its "
-                "owner to open it once (any rpdstore command folds them in), or copy the "
-                "store with its -wal file into a folder you can write"
-            )
     if primary == sqlite3.SQLITE_CANTOPEN:
-        return StoreError(f"store {shown} cannot be opened; give the path of a store file")
+        found = open_problem(path, shown) if path is not None else None
+        return found or StoreError(f"store {shown} cannot be opened; give the path of a store file")
     return None
+
+
+def open_problem(path: Path, shown: str) -> StoreError | None:
+    """Why the store file at ``path`` cannot be opened to read, if it can be told."""
+    if not path.exists():
+        return StoreError(f"no store at {shown}: import a file first or run 'rpdstore db upgrade'")
+    if path.is_dir():
+        return StoreError(f"store {shown} is a directory; give the path of a store file")
+    if not path.is_file():  # a FIFO or a device: opening it could wait forever
+        return StoreError(f"store {shown} is not a regular file; give the path of a store file")
+    if not os.access(path, os.R_OK):
+        return StoreError(f"store {shown} is not readable for you (permission denied)")
+    for suffix in ("-wal", "-shm"):
+        side = Path(f"{path}{suffix}")
+        if side.exists() and not os.access(side, os.R_OK):
+            return StoreError(f"store {shown}: {side.name} is not readable for you")
+    if Path(f"{path}-wal").exists() and not _writable(path.parent) and _stranded(path):
+        return StoreError(
+            f"store {shown} has a -wal file (writes not yet folded into the store) and "
+            "its folder is not writable for you, so SQLite cannot read them; ask its "
+            "owner to open it once (any rpdstore command folds them in), or copy the "
+            "store with its -wal file into a folder you can write"
+        )
+    return None
+
+
+def _stranded(path: Path) -> bool:
+    # A -wal needs a -shm to be read; in a folder you cannot write, SQLite cannot make one.
+    return not Path(f"{path}-shm").exists()
 
 
 def connect_read_only(path: Path, *, wait: float = DEFAULT_WAIT) -> sqlite3.Connection:
@@ -222,14 +234,9 @@ def connect_read_only(path: Path, *, wait: float = DEFAULT_WAIT) -> sqlite3.Conn
     Never creates anything.  Errors are one-line :class:`StoreError`\\ s.
     """
     shown = str(path)
-    if not path.exists():
-        raise StoreError(f"no store at {shown}: import a file first or run 'rpdstore db upgrade'")
-    if path.is_dir():
-        raise StoreError(f"store {shown} is a directory; give the path of a store file")
-    if not path.is_file():  # a FIFO or a device: opening it could wait forever
-        raise StoreError(f"store {shown} is not a regular file; give the path of a store file")
-    if not os.access(path, os.R_OK):
-        raise StoreError(f"store {shown} is not readable for you (permission denied)")
+    problem = open_problem(path, shown)
+    if problem is not None:
+        raise problem
     try:
         # isolation_level=None: pysqlite emits no BEGIN; each statement is its
         # own read transaction unless the caller begins one.

@@ -81,10 +81,15 @@ def parse_url(url: str) -> URL:
     except (ArgumentError, ValueError) as e:
         if "invalid literal for int()" in str(e):  # SQLAlchemy's int(port)
             e = ValueError("its port is not a number")
-        raise StoreError(
-            f"cannot use store URL {_without_password(url)!r}: {e}; give a file path (SQLite) "
-            "or postgresql+psycopg://USER@HOST:PORT/DATABASE"
-        ) from None
+        raise unusable_url(url, e) from None
+
+
+def unusable_url(url: str, problem: Exception) -> StoreError:
+    """The one line for a store URL SQLAlchemy cannot parse or has no dialect for."""
+    return StoreError(
+        f"cannot use store URL {_without_password(url)!r}: {problem}; give a file path "
+        "(SQLite) or postgresql+psycopg://USER@HOST:PORT/DATABASE"
+    )
 
 
 def _without_password(url: str) -> str:
@@ -145,12 +150,8 @@ def make_engine(
             return engine
         if not _is_sqlite(sa_url):
             return create_engine(sa_url)
-    except (ArgumentError, NoSuchModuleError, ValueError) as e:
-        # A URL SQLAlchemy cannot use (unknown scheme, a port that is no number).
-        raise StoreError(
-            f"cannot use store URL {display_name(url)!r}: {e}; give a file path (SQLite) or "
-            "postgresql+psycopg://USER@HOST:PORT/DATABASE"
-        ) from None
+    except (ArgumentError, NoSuchModuleError) as e:  # no dialect of that name
+        raise unusable_url(url, e) from None
     except ImportError as e:
         # The URL names a driver this installation lacks (psycopg for PostgreSQL).
         raise StoreError(missing_driver(url, e)) from None

@@ -37,8 +37,8 @@ from typing import TYPE_CHECKING, Any, cast
 
 from sqlalchemy import Engine
 
-from rpdstore.db.direct import prepare_read_only, read_only_uri
-from rpdstore.db.engine import DEFAULT_WAIT, display_name, make_engine, sqlite_path, unescape_nul
+from rpdstore.db.direct import connect_read_only, error_for
+from rpdstore.db.engine import display_name, make_engine, sqlite_path, unescape_nul
 from rpdstore.errors import InputError, StoreError
 
 if TYPE_CHECKING:
@@ -205,22 +205,11 @@ def _sqlite_action(action: int, arg1: str | None, arg2: str | None) -> str:
 
 def _run_sqlite(path: Path, sql: str, values: dict[str, Any]) -> ResultTable:
     shown = str(path)
-    if not path.exists():
-        raise StoreError(f"no store at {shown}: import a file first or run 'rpdstore db upgrade'")
-    if path.is_dir():
-        raise StoreError(f"store {shown} is a directory; give the path of a store file")
     denied: list[str] = []
+    # Never creates or writes the file (query_only; mode=ro where you may not
+    # write it), each statement its own read transaction, Ctrl-C stops a long one.
+    conn = connect_read_only(path)
     try:
-        # mode=ro: never creates the file, never writes it (and immutable=1 in a
-        # folder this user cannot write: rpdstore.db.direct); isolation_level=None:
-        # pysqlite emits no BEGIN, so the statement is its own read transaction.
-        conn = sqlite3.connect(
-            read_only_uri(path), uri=True, isolation_level=None, timeout=DEFAULT_WAIT
-        )
-    except sqlite3.Error as e:
-        raise _sqlite_error(e, denied, shown, sql) from None
-    try:
-        prepare_read_only(conn)  # query_only, and Ctrl-C stops a long query
         conn.setlimit(sqlite3.SQLITE_LIMIT_ATTACHED, 0)
         for function in _TABLE_FUNCTIONS:
             conn.execute(f"SELECT * FROM {function}('[]')").fetchall()
@@ -231,32 +220,24 @@ def _run_sqlite(path: Path, sql: str, values: dict[str, Any]) -> ResultTable:
         columns = tuple(d[0] for d in cursor.description)
         return ResultTable(columns, cursor.fetchall())
     except sqlite3.Error as e:
-        raise _sqlite_error(e, denied, shown, sql) from None
+        raise _sqlite_error(e, denied, path, sql) from None
     finally:
         conn.close()
 
 
 def _sqlite_error(
-    e: sqlite3.Error, denied: list[str], shown: str, sql: str
+    e: sqlite3.Error, denied: list[str], path: Path, sql: str
 ) -> InputError | StoreError:
+    shown = str(path)
     if denied:
         what = denied[0]
         return _refused(shown, f"{what} with {_first_word(sql)}" if "schema" in what else what)
-    # The store-level failures word their messages as engine.py's do.
     code = getattr(e, "sqlite_errorcode", 0) & 0xFF
-    if code == sqlite3.SQLITE_INTERRUPT:  # Ctrl-C or SIGTERM stopped the query
-        raise KeyboardInterrupt from e
-    if code == sqlite3.SQLITE_NOTADB:
-        return StoreError(
-            f"{shown} is not an rpdstore store (not a SQLite database); "
-            "to read a legacy file, use 'rpdstore import' or 'rpdstore legacy dump'"
-        )
-    if code == sqlite3.SQLITE_BUSY:
-        return StoreError(f"store {shown} is busy: another process is writing it; retry")
-    if code == sqlite3.SQLITE_CANTOPEN:
-        return StoreError(f"store {shown} cannot be opened; give the path of a store file")
-    if code == sqlite3.SQLITE_READONLY:  # a write the authorizer let by: mode=ro held
+    if code == sqlite3.SQLITE_READONLY:  # a write the authorizer let by: query_only held
         return _refused(shown, f"write the store with {_first_word(sql)}")
+    store_level = error_for(e, path, shown)  # Ctrl-C, a damaged store, busy ...: as elsewhere
+    if store_level is not None:
+        return store_level
     if isinstance(e, sqlite3.ProgrammingError) and "one statement at a time" in str(e):
         return _several(shown)
     return InputError(shown, _one_line(str(e)))
