@@ -35,9 +35,9 @@ SHAPE_PARAM = "shape_2D"
 # (PostgreSQL right after a bulk import has no statistics and hash-joined all
 # 20,000 robots: 2.4 ms instead of 0.2 ms), it is one primary-key or index lookup.
 _SELECTED_ID = "(SELECT selection.robot_id FROM selection)"
-_NAMED_ID = "(SELECT robot.id FROM robot WHERE robot.name = :robot)"
-_SELECTED = f"SELECT robot.name FROM robot WHERE robot.id = {_SELECTED_ID}"
 _ROBOT_ID = "SELECT robot.id FROM robot WHERE robot.name = :robot"
+_NAMED_ID = f"({_ROBOT_ID})"
+_SELECTED = f"SELECT robot.name FROM robot WHERE robot.id = {_SELECTED_ID}"
 _REVISION = "SELECT coalesce(max(changeset.id), 0) FROM changeset"
 _ROBOTS = "SELECT robot.name FROM robot ORDER BY robot.position"
 
