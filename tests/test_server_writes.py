@@ -335,7 +335,7 @@ def test_adding_a_sensor_never_overwrites_existing_settings(store: Store, http: 
 
 
 def test_the_host_check_brackets_ipv6_literals() -> None:
-    from rpdstore.server import allowed_hosts
+    from rpdstore.server.hosts import allowed_hosts
 
     assert "[fe80::1]:8642" in allowed_hosts("fe80::1", 8642)
     assert "[::1]:8642" in allowed_hosts("::1", 8642)

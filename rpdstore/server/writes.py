@@ -31,6 +31,7 @@ from rpdstore.edit import NewDevice
 from rpdstore.errors import NotFoundError, RpdstoreError, StaleError, UsageError
 from rpdstore.history import Reverted
 from rpdstore.server.auth import Auth
+from rpdstore.server.problems import status_of
 from rpdstore.store import Edited, Store
 
 API = "/api/v1"
@@ -533,8 +534,6 @@ def add_write_routes(app: Any, store: Store, auth: Auth | None) -> None:
 
 
 def _failed(e: RpdstoreError) -> JSONResponse:
-    from rpdstore.server import status_of
-
     return _error(status_of(e), str(e))
 
 

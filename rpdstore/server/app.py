@@ -1,0 +1,43 @@
+"""The HTTP app: the read, change, write and editor routes over one store."""
+
+from __future__ import annotations
+
+from fastapi import FastAPI
+
+from rpdstore.server._asgi import ASGIApp
+from rpdstore.server.auth import Auth
+from rpdstore.server.changes import add_change_routes
+from rpdstore.server.editor import add_editor_routes
+from rpdstore.server.hosts import HostCheck, allowed_hosts
+from rpdstore.server.reads import add_read_routes
+from rpdstore.server.writes import add_write_routes
+from rpdstore.store import Store
+
+API = "/api/v1"
+
+
+def create_app(store: Store, token: str | None = None) -> FastAPI:
+    """The HTTP app over ``store`` (an open :class:`~rpdstore.store.Store`).
+
+    ``token``: the bearer token writes need (None: the server is read-only).
+    """
+    app = FastAPI(
+        title="rpdstore",
+        summary="RPD_Server over HTTP: robot descriptors from the fleet store",
+        version="1",
+        openapi_url=f"{API}/openapi.json",
+        docs_url=None,
+        redoc_url=None,
+    )
+    add_read_routes(app, store)
+    add_change_routes(app, store)
+    auth = Auth(token) if token is not None else None
+    add_write_routes(app, store, auth)
+    add_editor_routes(app, store, auth)
+    app.state.auth = auth
+    return app
+
+
+def asgi(store: Store, host: str, port: int, token: str | None = None) -> ASGIApp:
+    """The app as served: wrapped in the Host check for ``host``:``port``."""
+    return HostCheck(create_app(store, token), allowed_hosts(host, port))

@@ -1,0 +1,140 @@
+"""Starting and stopping the server (``rpdstore serve``): the socket, signals, uvicorn."""
+
+from __future__ import annotations
+
+import asyncio
+import errno
+import signal
+import socket
+import threading
+from collections.abc import Iterator
+from contextlib import contextmanager
+from types import FrameType
+from typing import TYPE_CHECKING
+
+from rpdstore.errors import ListenError
+from rpdstore.server._asgi import ASGIApp, Message, Receive, Scope, Send
+
+if TYPE_CHECKING:
+    import uvicorn
+
+
+#: The signals that stop the server: Ctrl-C, and what kill and systemd send.
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+def listen(host: str, port: int) -> socket.socket:
+    """A socket bound to ``host``:``port`` (port 0: any free one), bound as uvicorn binds.
+
+    ``serve`` binds before it prints anything or creates the token file, so a
+    port in use is one line and nothing else; handing this very socket to
+    uvicorn leaves no moment in which another process could take the port.
+    """
+    # As uvicorn's Config.bind_socket: IPv6 for an address with ':', and
+    # SO_REUSEADDR so that a restart need not wait out the old connections'
+    # TIME_WAIT (a port somebody listens on is still refused).
+    family = socket.AF_INET6 if ":" in host else socket.AF_INET
+    sock = socket.socket(family, socket.SOCK_STREAM)
+    try:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        sock.bind((host, port))
+    except OSError as e:  # socket.gaierror too: a name that does not resolve
+        sock.close()
+        reason = e.strerror or str(e)
+        fix = None
+        if e.errno == errno.EADDRINUSE:
+            fix = "stop the server on it or choose another --port (0: any free port)"
+        raise ListenError(host, port, reason[:1].lower() + reason[1:], fix) from None
+    return sock
+
+
+class Stop:
+    """What stopped the server: the first SIGINT or SIGTERM (:func:`stop_on_signals`)."""
+
+    def __init__(self) -> None:
+        self.received: signal.Signals | None = None
+        self.server: uvicorn.Server | None = None
+
+    def handle(self, signum: int, frame: FrameType | None) -> None:
+        if self.received is None:
+            self.received = signal.Signals(signum)
+        if self.server is not None:
+            self.server.should_exit = True
+
+
+@contextmanager
+def stop_on_signals() -> Iterator[Stop]:
+    """Inside, SIGINT and SIGTERM stop the server (or keep it from starting), not the process.
+
+    Python's defaults would end ``serve`` with a KeyboardInterrupt traceback
+    (SIGINT) or kill it without a word (SIGTERM).  While uvicorn serves, its own
+    handlers take over: it finishes the requests in flight, then raises the
+    signal again, which lands here and is recorded.
+
+    On leaving, the previous handlers come back, unless a signal was received:
+    then the process is stopping, and these signals are ignored from there on,
+    so that a second Ctrl-C pressed while it exits cannot kill it halfway (at
+    interpreter shutdown Python puts SIGINT back to "kill", exit status 130).
+    """
+    stop = Stop()
+    if threading.current_thread() is not threading.main_thread():
+        yield stop  # only the main thread may set handlers (and gets signals)
+        return
+    previous = {s: signal.signal(s, stop.handle) for s in STOP_SIGNALS}
+    try:
+        yield stop
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler if stop.received is None else signal.SIG_IGN)
+
+
+def run(app: ASGIApp, sock: socket.socket, stop: Stop) -> None:
+    """Serve ``app`` on the bound ``sock`` until a signal stops it (see :class:`Stop`)."""
+    import uvicorn
+
+    if stop.received is not None:
+        return  # a signal came while starting: do not start
+    server = uvicorn.Server(uvicorn.Config(_forced_stop_is_503(app, stop), log_level="warning"))
+    stop.server = server
+    server.run(sockets=[sock])
+    if not server.started and stop.received is None:
+        # Only a signal ends uvicorn's loop; this is a failure it has logged.
+        raise RuntimeError("uvicorn stopped before it started serving (see its log above)")
+
+
+_STOPPING = b'{"error":"the server was stopped"}'
+
+
+def _forced_stop_is_503(app: ASGIApp, stop: Stop) -> ASGIApp:
+    """``app``, whose requests cut short by a forced stop (a second Ctrl-C) end in a 503.
+
+    asyncio then cancels every task still running: requests (a /changes
+    long-poll), which uvicorn would log as 'Exception in ASGI application'
+    tracebacks, and the lifespan task, which Starlette would report as a failed
+    shutdown, with a traceback.  Neither is a failure: the stop was asked for.
+    """
+
+    def forced() -> bool:
+        return stop.server is not None and stop.server.force_exit
+
+    async def wrapped(scope: Scope, receive: Receive, send: Send) -> None:
+        started = False
+
+        async def tracked(message: Message) -> None:
+            nonlocal started
+            if message["type"] == "lifespan.shutdown.failed" and forced():
+                return  # the cancellation below, not a failure of the app
+            started = started or message["type"] == "http.response.start"
+            await send(message)
+
+        try:
+            await app(scope, receive, tracked)
+        except asyncio.CancelledError:
+            if not forced():
+                raise
+            if scope["type"] == "http" and not started:
+                headers = [(b"content-type", b"application/json"), (b"connection", b"close")]
+                await send({"type": "http.response.start", "status": 503, "headers": headers})
+                await send({"type": "http.response.body", "body": _STOPPING})
+
+    return wrapped
