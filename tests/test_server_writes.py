@@ -291,11 +291,17 @@ def test_the_robot_resource_carries_no_selection_its_etag_would_miss(
 def test_an_ambiguous_path_is_refused_not_misrouted(store: Store, http: TestClient) -> None:
     """Review finding: DELETE of robot 'Scout/params/model' deleted Scout's model."""
     store.copy_robot("Guide", "Scout/params/model")
-    r = http.delete("/api/v1/robots/Scout%2Fparams%2Fmodel",
-                    headers={**AUTH, "If-Match": "*"})  # fmt: skip
+    # Sent with '/' as itself, the path names both: refused.
+    r = http.delete("/api/v1/robots/Scout/params/model", headers={**AUTH, "If-Match": "*"})
     assert r.status_code == 409 and "as well" in r.json()["error"]
     assert store.get_param("model", "Scout") == "PatrolBot"
     assert "Scout/params/model" in store.robots()
+    # Percent-encoded, '%2F' is part of the name (server.names): it names one robot.
+    r = http.delete("/api/v1/robots/Scout%2Fparams%2Fmodel",
+                    headers={**AUTH, "If-Match": "*"})  # fmt: skip
+    assert r.status_code == 200, r.text
+    assert "Scout/params/model" not in store.robots()
+    assert store.get_param("model", "Scout") == "PatrolBot"
 
 
 def test_patch_keys_cannot_inject_lines(store: Store, http: TestClient) -> None:

@@ -9,6 +9,7 @@ from rpdstore.server.auth import Auth
 from rpdstore.server.changes import add_change_routes
 from rpdstore.server.editor import add_editor_routes
 from rpdstore.server.hosts import HostCheck, allowed_hosts
+from rpdstore.server.names import JSON, ExactNames
 from rpdstore.server.reads import add_read_routes
 from rpdstore.server.writes import add_write_routes
 from rpdstore.store import Store
@@ -28,7 +29,9 @@ def create_app(store: Store, token: str | None = None) -> FastAPI:
         openapi_url=f"{API}/openapi.json",
         docs_url=None,
         redoc_url=None,
+        default_response_class=JSON,
     )
+    app.add_middleware(ExactNames)
     add_read_routes(app, store)
     add_change_routes(app, store)
     auth = Auth(token) if token is not None else None

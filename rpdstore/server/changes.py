@@ -6,8 +6,9 @@ import asyncio
 import time
 
 from fastapi import FastAPI, Query
-from fastapi.responses import JSONResponse, Response
+from fastapi.responses import Response
 
+from rpdstore.server.names import JSON
 from rpdstore.store import Store
 
 API = "/api/v1"
@@ -33,6 +34,4 @@ def add_change_routes(app: FastAPI, store: Store) -> None:
         while rev <= since and time.monotonic() < deadline:
             await asyncio.sleep(POLL)
             rev = store.revision()
-        return JSONResponse(
-            {"revision": rev, "changed": rev > since}, headers={"ETag": f'"r{rev}"'}
-        )
+        return JSON({"revision": rev, "changed": rev > since}, headers={"ETag": f'"r{rev}"'})

@@ -401,7 +401,7 @@ def add_editor_routes(app: FastAPI, store: Store, auth: Auth | None) -> None:
         r.delete_cookie(COOKIE, path="/")
         return r
 
-    @app.get("/robots/{robot:path}", include_in_schema=False)
+    @app.get("/robots/{robot:rpath}", include_in_schema=False)
     async def robot_page(request: Request, robot: str) -> Response:
         try:
             view = store.robot_view(robot)
@@ -494,7 +494,7 @@ def add_editor_routes(app: FastAPI, store: Store, auth: Auth | None) -> None:
             i += 1
         return out
 
-    @app.post("/robots/{robot:path}/params", include_in_schema=False)
+    @app.post("/robots/{robot:rpath}/params", include_in_schema=False)
     async def save_params(request: Request, robot: str) -> Response:
         def act(form: dict[str, str], view: RobotView, ex: Expect) -> Any:
             new = _params_of(form)
@@ -525,7 +525,7 @@ def add_editor_routes(app: FastAPI, store: Store, auth: Auth | None) -> None:
                 raise
             return raw
 
-    @app.post("/robots/{robot:path}/settings", include_in_schema=False)
+    @app.post("/robots/{robot:rpath}/settings", include_in_schema=False)
     async def save_settings(request: Request, robot: str) -> Response:
         def act(form: dict[str, str], view: RobotView, ex: Expect) -> Any:
             module, alias = form.get("module", ""), form.get("alias", "")
@@ -562,7 +562,7 @@ def add_editor_routes(app: FastAPI, store: Store, auth: Auth | None) -> None:
             message=lambda f: f"{f.get('module')}:{f.get('alias')} saved",
         )
 
-    @app.post("/robots/{robot:path}/sensors", include_in_schema=False)
+    @app.post("/robots/{robot:rpath}/sensors", include_in_schema=False)
     async def add_sensor(request: Request, robot: str) -> Response:
         def act(form: dict[str, str], view: RobotView, ex: Expect) -> Any:
             device = sensor_device(form)
@@ -594,7 +594,7 @@ def add_editor_routes(app: FastAPI, store: Store, auth: Auth | None) -> None:
             message=lambda f: f"sensor {f.get('type', '')} added",
         )
 
-    @app.post("/robots/{robot:path}/devices/{device_id}/remove", include_in_schema=False)
+    @app.post("/robots/{robot:rpath}/devices/{device_id}/remove", include_in_schema=False)
     async def remove_device(request: Request, robot: str, device_id: int) -> Response:
         return await robot_post(
             request,
@@ -606,7 +606,7 @@ def add_editor_routes(app: FastAPI, store: Store, auth: Auth | None) -> None:
             message=lambda f: f"device {device_id} removed",
         )
 
-    @app.post("/robots/{robot:path}/manage", include_in_schema=False)
+    @app.post("/robots/{robot:rpath}/manage", include_in_schema=False)
     async def manage(request: Request, robot: str) -> Response:
         """Select, copy, rename or remove the robot (``action``)."""
 

@@ -6,13 +6,14 @@ from collections.abc import Callable
 from typing import Any
 
 from fastapi import FastAPI, Query, Request
-from fastapi.responses import JSONResponse, PlainTextResponse, Response
+from fastapi.responses import Response
 
 from rpdstore.errors import (
     RpdstoreError,
     UsageError,
 )
 from rpdstore.query import normal_alias
+from rpdstore.server.names import JSON, Text, query_arg
 from rpdstore.server.problems import status_of
 from rpdstore.server.writes import robot_etag
 from rpdstore.store import Store
@@ -46,10 +47,10 @@ def add_read_routes(app: FastAPI, store: Store) -> None:
         try:
             body = make()
         except RpdstoreError as e:
-            return JSONResponse({"error": str(e)}, status_code=status_of(e), headers={"ETag": etag})
+            return JSON({"error": str(e)}, status_code=status_of(e), headers={"ETag": etag})
         if text:
-            return PlainTextResponse(body, headers={"ETag": etag})
-        return JSONResponse(body, headers={"ETag": etag})
+            return Text(body, headers={"ETag": etag})
+        return JSON(body, headers={"ETag": etag})
 
     Robot = Query(default=None, description="The robot; without it, the selected one.")
     read: dict[int | str, dict[str, Any]] = {
@@ -69,11 +70,12 @@ def add_read_routes(app: FastAPI, store: Store) -> None:
         return answer(request, lambda: {"robots": store.robots()})
 
     @app.get(
-        f"{API}/params/{{name}}",
+        f"{API}/params/{{name:name}}",
         summary="A global parameter or meta-parameter (getParam)",
         responses=read,
     )
     async def param(request: Request, name: str, robot: str | None = Robot) -> Response:
+        robot = query_arg(request, "robot", robot)
         return answer(
             request,
             lambda: {
@@ -84,13 +86,14 @@ def add_read_routes(app: FastAPI, store: Store) -> None:
         )
 
     @app.get(
-        f"{API}/settings/{{module}}/{{alias}}",
+        f"{API}/settings/{{module:name}}/{{alias:name}}",
         summary="A module's settings block (getSettingsForModule); text/plain gives the .ini",
         responses=read,
     )
     async def settings(
         request: Request, module: str, alias: str, robot: str | None = Robot
     ) -> Response:
+        robot = query_arg(request, "robot", robot)
         if "text/plain" in request.headers.get("accept", ""):
             return answer(
                 request, lambda: store.settings_for_module(module, alias, robot), text=True
@@ -106,11 +109,13 @@ def add_read_routes(app: FastAPI, store: Store) -> None:
         )
 
     @app.get(
-        f"{API}/aliases/{{module}}",
+        f"{API}/aliases/{{module:name}}",
         summary="A module's aliases (<module>:num_alias)",
         responses=read,
     )
     async def aliases(request: Request, module: str, robot: str | None = Robot) -> Response:
+        robot = query_arg(request, "robot", robot)
+
         def make() -> dict[str, Any]:
             names = store.aliases(module, robot)
             return {
@@ -124,6 +129,8 @@ def add_read_routes(app: FastAPI, store: Store) -> None:
 
     @app.get(f"{API}/shape", summary="The robot's 2D footprint (shape_2D)", responses=read)
     async def shape(request: Request, robot: str | None = Robot) -> Response:
+        robot = query_arg(request, "robot", robot)
+
         def make() -> dict[str, Any]:
             s = store.shape_2d(robot)
             return {"robot": robot or store.robot_name(), "x": list(s.x), "y": list(s.y)}
@@ -140,6 +147,9 @@ def add_read_routes(app: FastAPI, store: Store) -> None:
         robot: str | None = Robot,
         type: str | None = Query(default=None, description="Only devices of this type."),
     ) -> Response:
+        robot = query_arg(request, "robot", robot)
+        type = query_arg(request, "type", type)
+
         def make() -> dict[str, Any]:
             found = (
                 store.all_logical_devices(robot)
@@ -161,6 +171,8 @@ def add_read_routes(app: FastAPI, store: Store) -> None:
         robot: str | None = Robot,
         joint: list[str] = Query(default=[], description="ID=VALUE, repeatable."),  # noqa: B008
     ) -> Response:
+        robot = query_arg(request, "robot", robot)
+
         def make() -> dict[str, Any]:
             found = store.logical_device_pose(device_id, _joints(joint), robot)
             return {"robot": robot or store.robot_name(), **found.to_json()}
@@ -168,7 +180,7 @@ def add_read_routes(app: FastAPI, store: Store) -> None:
         return answer(request, make)
 
     @app.get(
-        f"{API}/robots/{{robot:path}}",
+        f"{API}/robots/{{robot:rpath}}",
         summary="Everything about one robot; its ETag is the robot's revision (for If-Match)",
         responses=read,
     )
@@ -176,11 +188,11 @@ def add_read_routes(app: FastAPI, store: Store) -> None:
         try:
             view = store.robot_view(robot)
         except RpdstoreError as e:
-            return JSONResponse({"error": str(e)}, status_code=status_of(e))
+            return JSON({"error": str(e)}, status_code=status_of(e))
         etag = robot_etag(view.revision)
         if request.headers.get("if-none-match") == etag:
             return Response(status_code=304, headers={"ETag": etag})
-        return JSONResponse(view.to_json(), headers={"ETag": etag})
+        return JSON(view.to_json(), headers={"ETag": etag})
 
     @app.get(
         f"{API}/history",
@@ -192,6 +204,7 @@ def add_read_routes(app: FastAPI, store: Store) -> None:
         robot: str | None = Query(default=None, description="Only changesets touching it."),
         limit: int = Query(default=100, ge=1, le=10000),
     ) -> Response:
+        robot = query_arg(request, "robot", robot)
         return answer(
             request,
             lambda: {"changesets": [c.to_json() for c in store.history(robot)[:limit]]},

@@ -18,10 +18,11 @@ from __future__ import annotations
 import glob
 from collections.abc import Callable
 from typing import Any, Literal
+from urllib.parse import unquote
 
 from fastapi import APIRouter, Depends, Header, Request
 from fastapi.concurrency import run_in_threadpool
-from fastapi.responses import JSONResponse, Response
+from fastapi.responses import Response
 from fastapi.security import HTTPBearer
 from pydantic import BaseModel, Field
 
@@ -31,6 +32,7 @@ from rpdstore.edit import NewDevice
 from rpdstore.errors import NotFoundError, RpdstoreError, StaleError, UsageError
 from rpdstore.history import Reverted
 from rpdstore.server.auth import Auth
+from rpdstore.server.names import JSON
 from rpdstore.server.problems import status_of
 from rpdstore.store import Edited, Store
 
@@ -56,9 +58,9 @@ def reverted(r: Reverted) -> Edited:
     return Edited(r.changeset, r.robots)
 
 
-def _error(status: int, message: str, **extra: Any) -> JSONResponse:
+def _error(status: int, message: str, **extra: Any) -> JSON:
     headers = {"WWW-Authenticate": "Bearer"} if status == 401 else None
-    return JSONResponse({"error": message, **extra}, status_code=status, headers=headers)
+    return JSON({"error": message, **extra}, status_code=status, headers=headers)
 
 
 def parse_if_match(header: str | None, prefix: str) -> int | Literal["*"] | None:
@@ -199,7 +201,7 @@ def add_write_routes(app: Any, store: Store, auth: Auth | None) -> None:
     router = APIRouter(prefix=API, dependencies=[Depends(_bearer)])
     guarded = [Depends(_documented_if_match)]
 
-    def refused(request: Request) -> JSONResponse | None:
+    def refused(request: Request) -> JSON | None:
         if auth is None:
             return _error(403, "this server is read-only (started without a write token)")
         if not auth.bearer(request.headers.get("authorization")):
@@ -220,7 +222,7 @@ def add_write_routes(app: Any, store: Store, auth: Auth | None) -> None:
         done = await run_in_threadpool(write)
         tag = etag(done)
         body = Written(changeset=done.changeset, robots=list(done.robots), etag=tag)
-        return JSONResponse(body.model_dump(), status_code=status, headers={"ETag": tag})
+        return JSON(body.model_dump(), status_code=status, headers={"ETag": tag})
 
     async def robot_write(
         request: Request,
@@ -261,7 +263,7 @@ def add_write_routes(app: Any, store: Store, auth: Auth | None) -> None:
 
     def shadowed(request: Request, robot: str) -> str | None:
         """Why the path is ambiguous: the whole rest of it names a robot too."""
-        rest = str(request.scope.get("path", ""))[len(f"{API}/robots/") :]
+        rest = unquote(str(request.scope.get("path", ""))[len(f"{API}/robots/") :])
         if rest != robot and store.has_robot(rest):
             return (
                 f"the path names robot {robot!r} and robot {rest!r} as well; "
@@ -275,10 +277,10 @@ def add_write_routes(app: Any, store: Store, auth: Auth | None) -> None:
         except NotFoundError:
             return 0
 
-    def _stale(e: StaleError, message: str | None = None) -> JSONResponse:
+    def _stale(e: StaleError, message: str | None = None) -> JSON:
         if e.robot is None:
             rev = store.revision()
-            return JSONResponse(
+            return JSON(
                 {"error": message or str(e), "revision": rev},
                 status_code=412,
                 headers={"ETag": store_etag(rev)},
@@ -287,14 +289,14 @@ def add_write_routes(app: Any, store: Store, auth: Auth | None) -> None:
             current: dict[str, Any] | None = store.robot_view(e.robot).to_json()
         except NotFoundError:
             current = None  # removed meanwhile
-        return JSONResponse(
+        return JSON(
             {"error": message or str(e), "current": current},
             status_code=412,
             headers={"ETag": robot_etag(e.current)},
         )
 
     @router.put(
-        "/robots/{robot:path}/params/{name}",
+        "/robots/{robot:rpath}/params/{name:name}",
         summary="Set a global parameter",
         responses=ROBOT_WRITE,
         response_model=Written,
@@ -310,7 +312,7 @@ def add_write_routes(app: Any, store: Store, auth: Auth | None) -> None:
         )
 
     @router.delete(
-        "/robots/{robot:path}/params/{name}",
+        "/robots/{robot:rpath}/params/{name:name}",
         summary="Remove a global parameter",
         responses=ROBOT_WRITE,
         response_model=Written,
@@ -326,7 +328,7 @@ def add_write_routes(app: Any, store: Store, auth: Auth | None) -> None:
         )
 
     @router.put(
-        "/robots/{robot:path}/settings/{module}/{alias}",
+        "/robots/{robot:rpath}/settings/{module:name}/{alias:name}",
         summary="Set (or add) a module alias's settings text",
         responses=ROBOT_WRITE,
         response_model=Written,
@@ -350,7 +352,7 @@ def add_write_routes(app: Any, store: Store, auth: Auth | None) -> None:
         )
 
     @router.patch(
-        "/robots/{robot:path}/settings/{module}/{alias}",
+        "/robots/{robot:rpath}/settings/{module:name}/{alias:name}",
         summary="Set one key of a module alias's settings",
         responses=ROBOT_WRITE,
         response_model=Written,
@@ -375,7 +377,7 @@ def add_write_routes(app: Any, store: Store, auth: Auth | None) -> None:
         )
 
     @router.delete(
-        "/robots/{robot:path}/settings/{module}/{alias}",
+        "/robots/{robot:rpath}/settings/{module:name}/{alias:name}",
         summary="Remove a module alias's settings table",
         responses=ROBOT_WRITE,
         response_model=Written,
@@ -391,7 +393,7 @@ def add_write_routes(app: Any, store: Store, auth: Auth | None) -> None:
         )
 
     @router.post(
-        "/robots/{robot:path}/devices",
+        "/robots/{robot:rpath}/devices",
         summary="Add a logical device (and its module alias's settings): add a sensor",
         responses=ROBOT_WRITE,
         response_model=Written,
@@ -412,7 +414,7 @@ def add_write_routes(app: Any, store: Store, auth: Auth | None) -> None:
         )
 
     @router.delete(
-        "/robots/{robot:path}/devices/{device_id}",
+        "/robots/{robot:rpath}/devices/{device_id}",
         summary="Remove a logical device",
         responses=ROBOT_WRITE,
         response_model=Written,
@@ -426,7 +428,7 @@ def add_write_routes(app: Any, store: Store, auth: Auth | None) -> None:
         )
 
     @router.post(
-        "/robots/{robot:path}/rename",
+        "/robots/{robot:rpath}/rename",
         summary="Rename a robot",
         responses=ROBOT_WRITE,
         response_model=Written,
@@ -441,7 +443,7 @@ def add_write_routes(app: Any, store: Store, auth: Auth | None) -> None:
         )
 
     @router.delete(
-        "/robots/{robot:path}",
+        "/robots/{robot:rpath}",
         summary="Remove a robot",
         responses=ROBOT_WRITE,
         response_model=Written,
@@ -533,7 +535,7 @@ def add_write_routes(app: Any, store: Store, auth: Auth | None) -> None:
     app.include_router(router)
 
 
-def _failed(e: RpdstoreError) -> JSONResponse:
+def _failed(e: RpdstoreError) -> JSON:
     return _error(status_of(e), str(e))
 
 
