@@ -13,6 +13,7 @@ from typing import cast
 from sqlalchemy import Connection
 
 from rpdstore.db import history as h
+from rpdstore.db import timeline
 from rpdstore.diff import FleetDiff, diff_fleets
 from rpdstore.errors import ConflictError
 from rpdstore.merge import Conflict, Prefer, merge_robot, merge_selection, merge_table
@@ -22,7 +23,7 @@ from rpdstore.merge import Conflict, Prefer, merge_robot, merge_selection, merge
 class Shown:
     """``rpdstore show``: a changeset and what it changed (before -> after)."""
 
-    info: h.ChangesetInfo
+    info: timeline.ChangesetInfo
     diff: FleetDiff
 
 
@@ -40,10 +41,10 @@ def _fleets(
 
 
 def show(conn: Connection, cs: int) -> Shown:
-    info = h.changeset(conn, cs)
-    before = h.touched(conn, cs)
-    after = h.states_after(conn, cs, before)
-    b, a = h.states_to_fleet(*_fleets(before)), h.states_to_fleet(*_fleets(after))
+    info = timeline.changeset(conn, cs)
+    before = timeline.touched(conn, cs)
+    after = timeline.states_after(conn, cs, before)
+    b, a = timeline.states_to_fleet(*_fleets(before)), timeline.states_to_fleet(*_fleets(after))
     return Shown(info, diff_fleets(b, a, f"before {cs}", f"after {cs}"))
 
 
@@ -72,10 +73,10 @@ def revert(
     Items a later changeset changed as well are conflicts: refused with a
     ConflictError naming them, unless ``force`` (then ``cs``'s before wins).
     """
-    info = h.changeset(conn, cs)
-    before = h.touched(conn, cs)
-    after = h.states_after(conn, cs, before)
-    now = h.states_after(conn, h.latest(conn), before)
+    info = timeline.changeset(conn, cs)
+    before = timeline.touched(conn, cs)
+    after = timeline.states_after(conn, cs, before)
+    now = timeline.states_after(conn, timeline.latest(conn), before)
     prefer: Prefer = "theirs" if force else None
     target: dict[h.Key, h.State] = {}
     conflicts: list[Conflict] = []

@@ -16,7 +16,7 @@ from sqlalchemy import Connection, Engine
 
 from rpdstore.atomic import atomic_write
 from rpdstore.db.engine import read_connection, sqlite_files, sqlite_path, write_transaction
-from rpdstore.db.history import Recorder, fleet_at, latest
+from rpdstore.db.history import Recorder
 from rpdstore.db.links import Link, links, put_link
 from rpdstore.db.load import (
     Conflicts,
@@ -36,6 +36,7 @@ from rpdstore.db.load import (
     store_has_robots,
     without,
 )
+from rpdstore.db.timeline import fleet_at, latest
 from rpdstore.diff import FleetDiff, diff_fleets
 from rpdstore.errors import (
     ConflictError,

@@ -25,9 +25,9 @@ from rpdstore.store_files import FileMethods
 if TYPE_CHECKING:
     from rpdstore import history as changes
     from rpdstore import ini, reports
-    from rpdstore.db import history as db_history
-    from rpdstore.db.history import Expect
+    from rpdstore.db import timeline
     from rpdstore.db.readonly import ResultTable
+    from rpdstore.db.timeline import Expect
     from rpdstore.devices import LogicalDevice
     from rpdstore.model import Fleet
     from rpdstore.query import DevicePose
@@ -175,13 +175,13 @@ class Store(EditMethods, FileMethods):
 
     # -- history -----------------------------------------------------------------------
 
-    def history(self, robot: str | None = None) -> list[db_history.ChangesetInfo]:
+    def history(self, robot: str | None = None) -> list[timeline.ChangesetInfo]:
         """Changesets, newest first (only those touching ``robot``, if given)."""
         from rpdstore.db import engine as db_engine
-        from rpdstore.db import history as db_history
+        from rpdstore.db import timeline
 
         with db_engine.read_connection(self.engine()) as conn:
-            return db_history.changesets(conn, robot=robot)
+            return timeline.changesets(conn, robot=robot)
 
     def show(self, changeset: int) -> changes.Shown:
         """A changeset and exactly what it changed (before -> after)."""
@@ -213,10 +213,10 @@ class Store(EditMethods, FileMethods):
     def fleet_at(self, changeset: int) -> Fleet:
         """The whole store as it was right after ``changeset``."""
         from rpdstore.db import engine as db_engine
-        from rpdstore.db import history as db_history
+        from rpdstore.db import timeline
 
         with db_engine.read_connection(self.engine()) as conn:
-            return db_history.fleet_at(conn, changeset)
+            return timeline.fleet_at(conn, changeset)
 
     def has_robot(self, robot: str) -> bool:
         """Whether the store has a robot of exactly that name."""
@@ -229,12 +229,12 @@ class Store(EditMethods, FileMethods):
     def robot_revision(self, robot: str) -> int:
         """``robot``'s revision: the newest changeset that touched it (its HTTP ETag)."""
         from rpdstore.db import engine as db_engine
-        from rpdstore.db import history as db_history
+        from rpdstore.db import timeline
         from rpdstore.db.load import robot_id
 
         with db_engine.read_connection(self.engine()) as conn:
             robot_id(conn, robot)
-            return db_history.robot_revisions(conn, [robot])[robot]
+            return timeline.robot_revisions(conn, [robot])[robot]
 
     def fleet_view(self, text: str = "", limit: int = 500) -> FleetView:
         """The robots whose name or model contains ``text``, with counts (the fleet page)."""

@@ -19,7 +19,7 @@ if TYPE_CHECKING:
 
     from rpdstore import edit
     from rpdstore.db import history as db_history
-    from rpdstore.db.history import Expect
+    from rpdstore.db.timeline import Expect
 
 
 @dataclass(frozen=True, slots=True)

@@ -126,13 +126,13 @@ class FileMethods(StoreCore):
         """
         from rpdstore import diff
         from rpdstore.db import engine as db_engine
-        from rpdstore.db import history as db_history
+        from rpdstore.db import timeline
         from rpdstore.db.load import load_fleet
 
         def load(robots: list[str] | None, at: int | None = None) -> Fleet:
             with db_engine.read_connection(self.engine()) as conn:
                 if at is not None:
-                    return db_history.fleet_at(conn, at)
+                    return timeline.fleet_at(conn, at)
                 return load_fleet(conn, robots)
 
         a_name, a_fleet = diff.resolve_side(a, load)

@@ -33,6 +33,7 @@ from sqlalchemy import Connection, Engine
 from rpdstore.atomic import atomic_write
 from rpdstore.bulk import expand
 from rpdstore.db import history as h
+from rpdstore.db import timeline
 from rpdstore.db.engine import read_connection, write_transaction
 from rpdstore.db.links import Link, links, put_link
 from rpdstore.db.load import Source, opaque_owners, robot_ids
@@ -163,7 +164,7 @@ def sync_paths(
     with read_connection(engine) as conn:
         known = links(conn)
         since = min((link.changeset for link in known.values()), default=0)
-        last = h.last_changes(conn, since)
+        last = timeline.last_changes(conn, since)
     files = [Path(p) for p in known] if not paths else list(expand(paths, pattern))
     result = SyncResult()
     try:
@@ -198,7 +199,7 @@ def sync_paths(
                 # This file changed the store: files later in the run that share its
                 # robots must see that (one query, only after a write).
                 with read_connection(engine) as conn:
-                    last.update(h.last_changes(conn, since))
+                    last.update(timeline.last_changes(conn, since))
             result.files.append(outcome)
             if progress is not None:
                 progress(outcome)
@@ -239,7 +240,7 @@ def _link_new(
                         link_for(
                             Source(str(path.resolve()), _sha256(data), source.format),
                             fleet,
-                            h.latest(conn),
+                            timeline.latest(conn),
                         ),
                     )
         if same:
@@ -256,7 +257,7 @@ def _link_new(
         message=message or f"sync {os.fspath(path)} (first import)",
     )
     with read_connection(engine) as conn:
-        cs = h.latest(conn)
+        cs = timeline.latest(conn)
     return FileSync(
         os.fspath(path),
         "linked",
@@ -361,7 +362,7 @@ def _merge(
     table_names = list(dict.fromkeys([*link.tables, *file_tables]))
     keys: list[h.Key] = [("robot", n) for n in robot_names] + [("table", n) for n in table_names]
     linked = {("robot", n) for n in link.robots} | {("table", n) for n in link.tables}
-    base_known = h.states_after(conn, link.changeset, [k for k in keys if k in linked])
+    base_known = timeline.states_after(conn, link.changeset, [k for k in keys if k in linked])
     current_robots = h.robot_states(conn, robot_names)
     current_tables = h.table_states(conn, table_names)
     merged: dict[h.Key, h.State] = {}
@@ -445,7 +446,7 @@ def _merge(
             link.path,
             link.format,
             _sha256(content),
-            cs or h.latest(conn),
+            cs or timeline.latest(conn),
             tuple(r.name for r in new_fleet.robots if r.name not in skipped),
             tuple(o.name for o in new_fleet.opaque if o.robot is None and o.name not in skipped),
             tuple(r.name for r in new_fleet.robots if r.name in skipped)
@@ -547,7 +548,7 @@ def _as_fleets(before: dict[h.Key, h.State], after: dict[h.Key, h.State]) -> tup
         tables = {
             k: cast(h.TableState | None, s) for (scope, k), s in states.items() if scope == "table"
         }
-        return h.states_to_fleet(robots, tables, None)
+        return timeline.states_to_fleet(robots, tables, None)
 
     return fleet(before), fleet(after)
 

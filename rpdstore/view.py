@@ -16,7 +16,7 @@ from sqlalchemy import Connection, Table, func, select
 
 from rpdstore import devices, ini, pose
 from rpdstore.db import history as h
-from rpdstore.db import schema
+from rpdstore.db import schema, timeline
 from rpdstore.db.load import param_t, robot_names, robot_t, selected_name, settings_t, unknown_robot
 from rpdstore.devices import LogicalDevice
 from rpdstore.errors import ShapeError
@@ -98,7 +98,7 @@ def robot_view(conn: Connection, name: str) -> RobotView:
             shape_problem = str(e)
     return RobotView(
         name=name,
-        revision=h.robot_revisions(conn, [name])[name],
+        revision=timeline.robot_revisions(conn, [name])[name],
         selected=selected_name(conn) == name,
         params=robot.params,
         settings=robot.settings,

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from rpdstore.db.history import Expect
+from rpdstore.db.timeline import Expect
 from rpdstore.edit import NewDevice
 from rpdstore.errors import ConflictError, EditError, NotFoundError, StaleError
 from rpdstore.store import Store, open_store

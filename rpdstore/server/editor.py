@@ -33,7 +33,7 @@ from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import FileResponse, HTMLResponse, RedirectResponse, Response
 
 from rpdstore import devices, ini
-from rpdstore.db.history import Expect
+from rpdstore.db.timeline import Expect
 from rpdstore.edit import NewDevice, set_ini_value
 from rpdstore.errors import NotFoundError, RpdstoreError, StaleError
 from rpdstore.server import svg

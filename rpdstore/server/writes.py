@@ -26,7 +26,7 @@ from fastapi.responses import Response
 from fastapi.security import HTTPBearer
 from pydantic import BaseModel, Field
 
-from rpdstore.db.history import Expect
+from rpdstore.db.timeline import Expect
 from rpdstore.devices import MAX_ID
 from rpdstore.edit import NewDevice
 from rpdstore.errors import NotFoundError, RpdstoreError, StaleError, UsageError

@@ -1,0 +1,269 @@
+"""Reading the history: changesets, the store as it was at one, robot revisions.
+
+The states and how a write records them are in ``rpdstore.db.history``; this
+module reads them back.  ``Expect`` (what a guarded write was based on) lives
+here because it is checked against the same revisions.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from datetime import datetime
+from typing import Any, cast
+
+from sqlalchemy import Connection, Table, case, func, select
+
+from rpdstore.db.history import (
+    Key,
+    RobotState,
+    State,
+    TableState,
+    change_t,
+    changeset_t,
+    load_state,
+    robot_states,
+    table_states,
+)
+from rpdstore.db.load import _chunks, selected_name
+from rpdstore.errors import NotFoundError, StaleError
+from rpdstore.model import Fleet, OpaqueTable
+
+from . import schema
+
+
+@dataclass(frozen=True, slots=True)
+class ChangesetInfo:
+    id: int
+    created_at: datetime
+    actor: str
+    message: str
+    command: str
+    source: str | None
+    reverts: int | None
+    robots: int  # robots touched
+    tables: int  # unbound opaque tables touched
+    selection: bool
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "id": self.id,
+            "time": self.created_at.isoformat(),
+            "actor": self.actor,
+            "message": self.message,
+            "command": self.command,
+            "source": self.source,
+            "reverts": self.reverts,
+            "robots": self.robots,
+            "tables": self.tables,
+            "selection": self.selection,
+        }
+
+
+def latest(conn: Connection) -> int:
+    """The newest changeset's id (0: none yet)."""
+    return int(conn.execute(select(func.coalesce(func.max(changeset_t.c.id), 0))).scalar_one())
+
+
+def changesets(
+    conn: Connection, *, robot: str | None = None, ids: Sequence[int] | None = None
+) -> list[ChangesetInfo]:
+    """Changesets, newest first (those touching ``robot``, or of ``ids``, if given)."""
+    source_t = cast(Table, schema.SourceFile.__table__)
+    counting = select(
+        change_t.c.changeset_id.label("cs"),
+        func.sum(case((change_t.c.scope == "robot", 1), else_=0)).label("robots"),
+        func.sum(case((change_t.c.scope == "table", 1), else_=0)).label("tables"),
+        func.sum(case((change_t.c.scope == "selection", 1), else_=0)).label("sel"),
+    ).group_by(change_t.c.changeset_id)
+    # Count only the changesets asked for, not the whole history's changes.
+    touched = select(change_t.c.changeset_id).where(
+        change_t.c.scope == "robot", change_t.c.key == robot
+    )
+    if robot is not None:
+        counting = counting.where(change_t.c.changeset_id.in_(touched))
+    if ids is not None:
+        counting = counting.where(change_t.c.changeset_id.in_(list(ids)))
+    counts = counting.subquery()
+    q = (
+        select(
+            changeset_t.c.id,
+            changeset_t.c.created_at,
+            changeset_t.c.actor,
+            changeset_t.c.message,
+            changeset_t.c.command,
+            source_t.c.path,
+            changeset_t.c.reverts,
+            counts.c.robots,
+            counts.c.tables,
+            counts.c.sel,
+        )
+        .join(counts, counts.c.cs == changeset_t.c.id)
+        .outerjoin(source_t, source_t.c.id == changeset_t.c.source_file_id)
+        .order_by(changeset_t.c.id.desc())
+    )
+    if robot is not None:
+        q = q.where(changeset_t.c.id.in_(touched))
+    if ids is not None:
+        q = q.where(changeset_t.c.id.in_(list(ids)))
+    return [
+        ChangesetInfo(int(i), at, actor, msg, cmd, path, rev, int(r or 0), int(t or 0), bool(s))
+        for i, at, actor, msg, cmd, path, rev, r, t, s in conn.execute(q)
+    ]
+
+
+#: The largest id a changeset can have (a 64-bit INTEGER on both backends).
+MAX_CHANGESET = 2**63 - 1
+
+
+def changeset(conn: Connection, cs: int) -> ChangesetInfo:
+    # An id past 64 bits cannot be in the store, and the drivers refuse to bind it.
+    found = changesets(conn, ids=[cs]) if 0 <= cs <= MAX_CHANGESET else []
+    if not found:
+        top = latest(conn)
+        known = f"changesets are 1..{top}" if top else "the store has no history yet"
+        raise NotFoundError(f"no changeset {cs} ({known})")
+    return found[0]
+
+
+def touched(conn: Connection, cs: int) -> dict[Key, State]:
+    """What changeset ``cs`` touched, each with its state before ``cs``."""
+    q = select(change_t.c.scope, change_t.c.key, change_t.c.before).where(
+        change_t.c.changeset_id == cs
+    )
+    return {(scope, key): load_state(scope, key, b) for scope, key, b in conn.execute(q)}
+
+
+def states_after(conn: Connection, cs: int, keys: Iterable[Key]) -> dict[Key, State]:
+    """The state of each of ``keys`` right after changeset ``cs`` (and so at ``cs``)."""
+    keys = list(keys)
+    later = _first_after(conn, cs, keys)
+    out: dict[Key, State] = {}
+    missing = [k for k in keys if k not in later]
+    robots = robot_states(conn, [k for s, k in missing if s == "robot"])
+    tables = table_states(conn, [k for s, k in missing if s == "table"])
+    for k in keys:
+        if k in later:
+            out[k] = later[k]
+        elif k[0] == "robot":
+            out[k] = robots.get(k[1])
+        elif k[0] == "table":
+            out[k] = tables.get(k[1])
+        else:
+            out[k] = selected_name(conn)
+    return out
+
+
+def _first_after(conn: Connection, cs: int, keys: Sequence[Key] | None) -> dict[Key, State]:
+    """For each key changed after ``cs`` (of ``keys``, or any): its first change's before."""
+    q = (
+        select(change_t.c.scope, change_t.c.key, change_t.c.before)
+        .where(change_t.c.changeset_id > cs)
+        .order_by(change_t.c.changeset_id.desc())
+    )
+    rows: list[Any] = []
+    if keys is None:
+        rows = list(conn.execute(q))
+    else:
+        by_scope: dict[str, list[str]] = {}
+        for scope, key in keys:
+            by_scope.setdefault(scope, []).append(key)
+        for scope, names in by_scope.items():
+            for chunk in _chunks(names):
+                part = q.where(change_t.c.scope == scope, change_t.c.key.in_(chunk))
+                rows += conn.execute(part).all()
+    out: dict[Key, State] = {}
+    # Newest first: the last write for a key is its earliest change after cs.
+    for scope, key, before in rows:
+        out[(scope, key)] = before
+    return {k: load_state(k[0], k[1], cast(str | None, b)) for k, b in out.items()}
+
+
+def robot_revisions(conn: Connection, names: Sequence[str]) -> dict[str, int]:
+    """Each named robot's revision: the newest changeset that touched it (0: none yet).
+
+    A name that is no robot now still gets one (its removal, if it had any):
+    so a stale writer who removes a robot another editor removed first is told.
+    """
+    c = change_t.c
+    out = dict.fromkeys(names, 0)
+    for chunk in _chunks(list(out)):
+        q = (
+            select(c.key, func.max(c.changeset_id))
+            .where(c.scope == "robot", c.key.in_(chunk))
+            .group_by(c.key)
+        )
+        out.update({key: int(cs) for key, cs in conn.execute(q)})
+    return out
+
+
+@dataclass(frozen=True, slots=True)
+class Expect:
+    """What a guarded write was based on: robot revisions, and/or the store's revision.
+
+    Checked inside the write's transaction (after its lock), so two writers
+    based on the same revision cannot both pass: the second gets StaleError.
+    """
+
+    robots: Mapping[str, int] = field(default_factory=dict)
+    store: int | None = None
+
+    def check(self, conn: Connection) -> None:
+        if self.store is not None:
+            now = latest(conn)
+            if now != self.store:
+                raise StaleError(None, self.store, now)
+        if self.robots:
+            now_robots = robot_revisions(conn, list(self.robots))
+            for name, rev in self.robots.items():
+                if now_robots[name] != rev:
+                    raise StaleError(name, rev, now_robots[name])
+
+
+def last_changes(conn: Connection, since: int) -> dict[Key, int]:
+    """Everything changed after changeset ``since``, with the newest changeset that did."""
+    c = change_t.c
+    q = (
+        select(c.scope, c.key, func.max(c.changeset_id))
+        .where(c.changeset_id > since)
+        .group_by(c.scope, c.key)
+    )
+    return {(scope, key): int(cs) for scope, key, cs in conn.execute(q)}
+
+
+def fleet_at(conn: Connection, cs: int) -> Fleet:
+    """The whole store as it was right after changeset ``cs``."""
+    if cs:
+        changeset(conn, cs)  # NotFoundError for an unknown id
+    robots: dict[str, RobotState | None] = dict(robot_states(conn))
+    tables: dict[str, TableState | None] = dict(table_states(conn))
+    selected: str | None = selected_name(conn)
+    for (scope, key), state in _first_after(conn, cs, None).items():
+        if scope == "robot":
+            robots[key] = cast(RobotState | None, state)
+        elif scope == "table":
+            tables[key] = cast(TableState | None, state)
+        else:
+            selected = cast(str | None, state)
+    return states_to_fleet(robots, tables, selected)
+
+
+def states_to_fleet(
+    robots: Mapping[str, RobotState | None],
+    tables: Mapping[str, TableState | None],
+    selected: str | None,
+) -> Fleet:
+    """A Fleet of robot and table states, in their positions' order."""
+    big = 1 << 62
+    live = [(n, s) for n, s in robots.items() if s is not None]
+    live.sort(key=lambda item: big if item[1].position is None else item[1].position)
+    opaque: list[tuple[int, OpaqueTable]] = []
+    for _n, s in live:
+        opaque += [(big if pos is None else pos, t) for t, pos in s.tables]
+    opaque += [
+        (big if s.position is None else s.position, s.table)
+        for s in tables.values()
+        if s is not None
+    ]
+    opaque.sort(key=lambda item: item[0])
+    return Fleet(tuple(s.robot for _n, s in live), selected, tuple(t for _p, t in opaque))
