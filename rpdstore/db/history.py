@@ -43,7 +43,7 @@ from rpdstore.db.load import (
 from rpdstore.errors import NotFoundError
 from rpdstore.model import GlobalParam, ModuleSettings, OpaqueTable, Robot
 
-from . import derived, schema
+from . import derived, notify, schema
 
 changeset_t = cast(Table, schema.Changeset.__table__)
 change_t = cast(Table, schema.Change.__table__)
@@ -316,6 +316,7 @@ class Recorder:
             ("changeset_id", "scope", "key", "before"),
             ((cs, scope, key, before) for (scope, key), before in self.before.items()),
         )
+        notify.announce(conn, cs)
         return int(cs)
 
 

@@ -1,0 +1,39 @@
+"""Commit notification: what a changeset announces, and what a watcher reads back.
+
+On PostgreSQL every changeset sends ``NOTIFY rpdstore_changes, '<schema>:<id>'``
+in its own transaction, so it is delivered when, and only if, the write
+commits, to every session that ``LISTEN``\\ s, in any process (``rpdstore
+serve``'s change feed).  The channel is per database; the schema in the payload
+lets a listener ignore the other stores of its database.  SQLite has no such
+channel: a watcher there notices commits by ``PRAGMA data_version``
+(``rpdstore.server.changes``).
+
+Either way the watcher then reads what moved with the two statements here
+(plain SQL for sqlite3 and psycopg: ``{p}`` is the driver's placeholder).
+"""
+
+from __future__ import annotations
+
+from sqlalchemy import Connection, text
+
+#: The PostgreSQL notification channel (per database).
+CHANNEL = "rpdstore_changes"
+
+_NOTIFY = text("SELECT pg_notify(:channel, current_schema() || ':' || :payload)")
+
+#: The store's revision: its newest changeset (0 before any).
+REVISION = "SELECT coalesce(max(id), 0) FROM changeset"
+
+#: Each robot name a changeset after ``{p}`` touched, with the newest that did;
+#: ``{p}`` 0 gives every robot's revision.  The (scope, key, changeset_id)
+#: index serves it.
+TOUCHED = (
+    "SELECT key, max(changeset_id) FROM change"
+    " WHERE scope = 'robot' AND changeset_id > {p} GROUP BY key"
+)
+
+
+def announce(conn: Connection, changeset: int) -> None:
+    """Tell listeners, at commit, that ``changeset`` was written (PostgreSQL only)."""
+    if conn.dialect.name == "postgresql":
+        conn.execute(_NOTIFY, {"channel": CHANNEL, "payload": str(changeset)})
