@@ -9,6 +9,7 @@ from rpdstore.server.auth import Auth
 from rpdstore.server.changes import add_change_routes
 from rpdstore.server.editor import add_editor_routes
 from rpdstore.server.hosts import HostCheck, allowed_hosts
+from rpdstore.server.limits import Limits, RequestLimits
 from rpdstore.server.names import JSON, ExactNames
 from rpdstore.server.reads import add_read_routes
 from rpdstore.server.writes import add_write_routes
@@ -41,6 +42,10 @@ def create_app(store: Store, token: str | None = None) -> FastAPI:
     return app
 
 
-def asgi(store: Store, host: str, port: int, token: str | None = None) -> ASGIApp:
-    """The app as served: wrapped in the Host check for ``host``:``port``."""
-    return HostCheck(create_app(store, token), allowed_hosts(host, port))
+def asgi(
+    store: Store, host: str, port: int, token: str | None = None, *, limits: Limits | None = None
+) -> ASGIApp:
+    """The app as served: wrapped in the Host check for ``host``:``port``, and outside
+    that in the request ``limits`` (default :class:`Limits`), which answer first."""
+    checked = HostCheck(create_app(store, token), allowed_hosts(host, port))
+    return RequestLimits(checked, limits or Limits())
