@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING
 
 from rpdstore.errors import ListenError
 from rpdstore.server._asgi import ASGIApp, Message, Receive, Scope, Send
+from rpdstore.server.limits import MAX_HEADER_BYTES
 
 if TYPE_CHECKING:
     import uvicorn
@@ -88,13 +89,70 @@ def stop_on_signals() -> Iterator[Stop]:
             signal.signal(s, handler if stop.received is None else signal.SIG_IGN)
 
 
+#: Seconds an idle keep-alive connection stays open.
+KEEP_ALIVE = 5
+#: Connections the kernel queues before they are accepted (uvicorn's default).
+BACKLOG = 2048
+#: File descriptors kept for everything but client connections: the store's files
+#: or PostgreSQL connections, logs, the event loop's own.
+FD_RESERVE = 64
+
+
+def max_connections() -> int | None:
+    """How many connections the server takes at once: the descriptor limit less FD_RESERVE.
+
+    None where there is no such limit (unlimited, or Windows, which has no
+    RLIMIT_NOFILE).  Raise it with ``ulimit -n`` or systemd's ``LimitNOFILE=``.
+    """
+    try:
+        import resource
+    except ImportError:  # Windows
+        return None
+    soft, _ = resource.getrlimit(resource.RLIMIT_NOFILE)
+    if soft == resource.RLIM_INFINITY:
+        return None
+    return max(soft - FD_RESERVE, soft // 2)
+
+
 def run(app: ASGIApp, sock: socket.socket, stop: Stop) -> None:
     """Serve ``app`` on the bound ``sock`` until a signal stops it (see :class:`Stop`)."""
     import uvicorn
 
     if stop.received is not None:
         return  # a signal came while starting: do not start
-    server = uvicorn.Server(uvicorn.Config(_forced_stop_is_503(app, stop), log_level="warning"))
+    config = uvicorn.Config(
+        _forced_stop_is_503(app, stop),
+        log_level="warning",
+        # h11 whatever else is installed: "auto" would pick httptools where
+        # uvicorn[standard] is, and the header limit below bounds h11 only.
+        http="h11",
+        # A request line and headers still incomplete past MAX_HEADER_BYTES (16
+        # KiB, h11's default, stated): h11 buffers no more, uvicorn answers 400
+        # and closes.  h11 checks only an incomplete block: one that arrives
+        # whole is measured by RequestLimits (431), as is the header count.
+        h11_max_incomplete_event_size=MAX_HEADER_BYTES,
+        # An idle keep-alive connection is closed after KEEP_ALIVE seconds
+        # (uvicorn's default, stated): reconnecting is cheap, idle sockets pile up.
+        timeout_keep_alive=KEEP_ALIVE,
+        # Connections (or requests) at once; past it a request gets 503.  Kept
+        # under the process's file-descriptor limit, so that a crowd of clients
+        # meets a 503 rather than the store failing to open its files.  uvicorn
+        # has no timeout on reading a request's headers: a connection that never
+        # finishes them holds its place until it closes (a proxy in front, such
+        # as nginx's client_header_timeout, where clients are not trusted).
+        limit_concurrency=max_connections(),
+        # Connections the kernel queues before accept(): a fleet reconnecting at
+        # once after a restart (Linux caps it at net.core.somaxconn).
+        backlog=BACKLOG,
+        # Requests in flight at SIGINT/SIGTERM finish however long they take:
+        # each is bounded already (a /changes long-poll by its wait, a body by
+        # RequestLimits' timeout), a second Ctrl-C cuts them short with a 503,
+        # and uvicorn's deadline would cancel them with tracebacks instead.
+        timeout_graceful_shutdown=None,
+        # One process serves until stopped: never exit after N requests.
+        limit_max_requests=None,
+    )
+    server = uvicorn.Server(config)
     stop.server = server
     server.run(sockets=[sock])
     if not server.started and stop.received is None:
