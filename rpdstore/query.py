@@ -20,7 +20,7 @@ from typing import Any
 from rpdstore import ini
 from rpdstore.devices import LogicalDevice
 from rpdstore.errors import NotFoundError, ShapeError, UsageError
-from rpdstore.model import Shape2D
+from rpdstore.model import ENCODINGS, Shape2D
 from rpdstore.pose import Pose3D, compose_steps, motion_step
 from rpdstore.suggest import did_you_mean
 
@@ -157,6 +157,48 @@ TextCodec = tuple[Callable[[str], str], Callable[[str], str]]
 #: The one-line error for a driver error about the store itself (None: not one).
 Translate = Callable[[Exception], Exception | None]
 _PLACEHOLDER = re.compile(r":(\w+)")
+_SURROGATE = re.compile(r"[\ud800-\udfff]")
+#: How the importer decodes a robot's bytes that are not UTF-8 (model.ENCODINGS after it).
+_LEGACY_CODECS = ENCODINGS[1:]
+
+
+def has_surrogates(text: str) -> bool:
+    """Whether ``text`` holds ``\\udcXX`` escapes: bytes that are not UTF-8 (surrogateescape)."""
+    return not text.isascii() and _SURROGATE.search(text) is not None
+
+
+def as_imported(params: Mapping[str, Any]) -> list[dict[str, Any]]:
+    """``params`` with their names holding bytes read as the importer read those bytes.
+
+    A name holding ``\\udcXX`` escapes (as MRPT read it, or as it came in a URL)
+    stands for bytes that are not UTF-8; the importer decoded such a robot's
+    strings with the first of cp1252 and latin-1 that takes them all, so the
+    store holds ``Café`` where MRPT read ``Caf\\udce9``.  One variant per codec
+    that takes these bytes, in the importer's order, without repeats (none: a
+    surrogate that is no byte).
+    """
+    out: list[dict[str, Any]] = []
+    for codec in _LEGACY_CODECS:
+        try:
+            variant = {
+                k: v.encode("utf-8", "surrogateescape").decode(codec)
+                if isinstance(v, str) and has_surrogates(v)
+                else v
+                for k, v in params.items()
+            }
+        except UnicodeError:  # a byte cp1252 leaves undefined, or a lone surrogate
+            continue
+        if variant not in out:
+            out.append(variant)
+    return out
+
+
+def printable(text: str) -> str:
+    """``text`` with its ``\\udcXX`` escapes spelled out, as a message must be (it is
+    printed, and sent as JSON); ``repr()`` does the same for the names a message quotes."""
+    if not has_surrogates(text):
+        return text
+    return text.encode("utf-8", "backslashreplace").decode("utf-8")
 
 
 class _Prepared:
@@ -173,8 +215,22 @@ class _Prepared:
         self.sql = _PLACEHOLDER.sub(r"%(\1)s", sql) if pyformat else sql
         self.codec = codec
         self.translate = translate
+        # A count answers a row even when nothing matched (alias_count).
+        self._counts = sql.startswith("SELECT count(")
 
     def _run(self, raw: Any, params: dict[str, Any], one: bool) -> Any:
+        if not any(isinstance(v, str) and has_surrogates(v) for v in params.values()):
+            return self._execute(raw, params, one)
+        # Names holding \udcXX escapes: neither sqlite3 nor psycopg takes them (the
+        # store never holds them); look them up as the importer decoded their bytes.
+        for variant in as_imported(params):
+            found = self._execute(raw, variant, one)
+            rows = found if not one else [] if found is None else [found]
+            if rows and rows[0][0] is not None and not (self._counts and rows[0][0] == 0):
+                return found
+        return None if one else []
+
+    def _execute(self, raw: Any, params: dict[str, Any], one: bool) -> Any:
         cur = raw.cursor()
         try:
             cur.execute(self.sql, self._args(params))
@@ -287,6 +343,10 @@ class Queries:
             from rpdstore.db.load import unknown_robot  # the error path may load more
 
             raise unknown_robot(robot, self.robots())
+        if has_surrogates(robot):  # the robot as the store names it (in messages too)
+            for variant in as_imported({"robot": robot}):
+                if self._robot_id.first(self.raw, **variant) is not None:
+                    return str(variant["robot"])
         return robot
 
     # -- services ----------------------------------------------------------------------
@@ -375,7 +435,7 @@ class Queries:
         """
         config = self.settings_for_module(module, alias, robot)
         found = ini.lookup(config, key, section)
-        where = f"{self._check_robot(robot)}:{module}:{normal_alias(alias)}"
+        where = printable(f"{self._check_robot(robot)}:{module}:{normal_alias(alias)}")
         if not found:
             keys = sorted({e.key for e in ini.entries(config)}, key=ini.fold)
             in_section = "" if section is None else f" in section [{section}]"
