@@ -30,6 +30,21 @@ def serve(
     read_only: Annotated[
         bool, typer.Option("--read-only", help="Serve reads only: every write answers 403.")
     ] = False,
+    max_body: Annotated[
+        str,
+        typer.Option(
+            metavar="BYTES",
+            help="The largest request body (bytes, or with KiB, MiB, GiB): more is refused "
+            "with 413 as it arrives, before authentication.",
+        ),
+    ] = "1MiB",
+    max_bulk_body: Annotated[
+        str,
+        typer.Option(
+            metavar="BYTES",
+            help="The largest body of a bulk edit (POST /api/v1/edits), instead of --max-body.",
+        ),
+    ] = "16MiB",
     db: DbOption = None,
 ) -> None:
     """Serve the RPD_Server services over HTTP (/api/v1/...), the write API and the editor (/).
@@ -44,12 +59,21 @@ def serve(
     server's run ends (exit 0 is what systemd takes for a clean stop; 130 or 143
     would read as a failure).  A port in use is one error line, exit 1.
 
+    A body over --max-body (--max-bulk-body for a bulk edit) is refused with 413
+    as it arrives, before authentication; more than 100 headers or 16 KiB of
+    them with 431; a body still arriving 30 s after its headers with 408.
+
     Example: rpdstore serve --port 8642  (then: curl localhost:8642/api/v1/robots)
     """
     with cli_errors():  # Ctrl-C during the imports: one line, as for any command
         from rpdstore.server import asgi, listen, run, stop_on_signals
         from rpdstore.server.auth import default_token_file, load_or_create_token
+        from rpdstore.server.limits import Limits, parse_size
 
+        limits = Limits(
+            max_body=parse_size("--max-body", max_body),
+            max_bulk_body=parse_size("--max-bulk-body", max_bulk_body),
+        )
         with store_of(ctx) as store, stop_on_signals() as stop:
             store.robots()  # a missing or old store: one clear line before binding
             # Bound before anything is printed or the token file made: a port in
@@ -68,6 +92,6 @@ def serve(
                 else:
                     typer.echo(f"write token in {path}{' (new)' if created else ''}")
                     typer.echo(f"editor: {url}/login (paste the token; or {url}/login?token=...)")
-                run(asgi(store, host, port, token), sock, stop)
+                run(asgi(store, host, port, token, limits=limits), sock, stop)
     why = f" ({stop.received.name})" if stop.received is not None else ""
     typer.echo(f"rpdstore serve: stopped{why}")
