@@ -44,6 +44,7 @@ SLOW_MODULES = frozenset(
         "test_read_only_access",  # rpdstore as user nobody, a process per command
         "test_interrupts",  # signals to real imports
         "test_serve_cli",  # real servers started and stopped
+        "test_limits",  # real servers sent 1 GB bodies
     }
 )
 

@@ -92,9 +92,9 @@ def test_listen_binds_as_uvicorn_does() -> None:
 class Server:
     """``rpdstore serve --port 0`` in a child process, answering HTTP."""
 
-    def __init__(self, db: Path, token_file: Path) -> None:
+    def __init__(self, db: Path, token_file: Path, *args: str) -> None:
         self.proc = subprocess.Popen(
-            serve_cmd(db, token_file, "--port", "0"),
+            serve_cmd(db, token_file, "--port", "0", *args),
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
         )  # fmt: skip
         assert self.proc.stdout is not None
@@ -177,6 +177,85 @@ def test_a_second_ctrl_c_cuts_requests_short_with_a_503_and_no_traceback(
     assert "Traceback" not in out + err
     assert (code, err) == (0, "")
     assert out.splitlines()[-1] == "rpdstore serve: stopped (SIGINT)"
+
+
+def children(pid: int) -> list[int]:
+    """The processes ``pid`` started (Linux)."""
+    return [int(c) for c in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
+
+
+@pytest.mark.skipif(not Path("/proc/self/task").exists(), reason="reads /proc (Linux)")
+def test_workers_each_wake_their_waiters_on_a_commit_from_another_process(
+    db: Path, tmp_path: Path
+) -> None:
+    server = Server(db, tmp_path / "token", "--workers", "2")
+    workers = [c for c in children(server.proc.pid) if "spawn_main" in _cmdline(c)]
+    assert len(workers) == 2
+    since = httpx.get(f"{server.base}/api/v1/changes").json()["revision"]
+    got: list[httpx.Response] = []
+
+    def ask() -> None:
+        # A new connection each: the kernel hands them to both workers.
+        got.append(httpx.get(f"{server.base}/api/v1/changes?since={since}&wait=30", timeout=40))
+
+    threads = [threading.Thread(target=ask) for _ in range(12)]
+    for thread in threads:
+        thread.start()
+    time.sleep(1.0)
+    cli = [sys.executable, "-m", "rpdstore", "--db", str(db), "param", "set", "wheels", "4",
+           "-r", "Sancho"]  # fmt: skip
+    subprocess.run(cli, check=True, capture_output=True)
+    for thread in threads:
+        thread.join(40)
+    assert [r.json() for r in got] == [{"revision": since + 1, "changed": True}] * 12
+    server.proc.send_signal(signal.SIGTERM)
+    code, out, err = server.stopped()
+    assert "Traceback" not in out + err
+    assert code == 0 and out.splitlines()[-1] == "rpdstore serve: stopped (SIGTERM)"
+    assert not any(Path(f"/proc/{w}").exists() and _cmdline(w) for w in workers)
+
+
+def _cmdline(pid: int) -> str:
+    try:
+        return Path(f"/proc/{pid}/cmdline").read_bytes().decode(errors="replace")
+    except OSError:
+        return ""
+
+
+def test_max_waiters_answers_503_and_leaves_the_other_routes_alone(
+    db: Path, tmp_path: Path
+) -> None:
+    server = Server(db, tmp_path / "token", "--max-waiters", "2")
+    got: list[httpx.Response] = []
+    held = [long_poll(server.base, got, wait=3) for _ in range(2)]
+    refused = httpx.get(f"{server.base}/api/v1/changes?since=999&wait=3")
+    assert refused.status_code == 503
+    assert int(refused.headers["retry-after"]) > 0
+    assert "serve --max-waiters" in refused.json()["error"]
+    assert httpx.get(f"{server.base}/api/v1/robot-name").status_code == 200
+    for thread in held:
+        thread.join(10)
+    assert [r.status_code for r in got] == [200, 200]
+    server.proc.send_signal(signal.SIGINT)
+    assert server.stopped()[0] == 0
+
+
+@pytest.mark.skipif(not Path("/proc/self/limits").exists(), reason="reads /proc (Linux)")
+def test_serve_raises_its_descriptor_limit_for_its_waiters(db: Path, tmp_path: Path) -> None:
+    import resource
+
+    _soft, hard = resource.getrlimit(resource.RLIMIT_NOFILE)
+    wanted = 5000
+    if hard != resource.RLIM_INFINITY and hard < wanted + 128:
+        pytest.skip(f"the hard descriptor limit ({hard}) leaves nothing to raise")
+    server = Server(db, tmp_path / "token", "--max-waiters", str(wanted))
+    line = next(
+        x for x in Path(f"/proc/{server.proc.pid}/limits").read_text().splitlines()
+        if x.startswith("Max open files")
+    )  # fmt: skip
+    assert int(line.split()[3]) >= wanted
+    server.proc.send_signal(signal.SIGINT)
+    assert server.stopped()[0] == 0
 
 
 def test_help_does_not_import_the_server() -> None:

@@ -3,13 +3,16 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
 from rpdstore.cli._context import store_of
 from rpdstore.cli._errors import cli_errors
 from rpdstore.cli._options import DbOption
+
+if TYPE_CHECKING:
+    from rpdstore.server._asgi import ASGIApp
 
 
 def serve(
@@ -45,6 +48,22 @@ def serve(
             help="The largest body of a bulk edit (POST /api/v1/edits), instead of --max-body.",
         ),
     ] = "16MiB",
+    max_waiters: Annotated[
+        int,
+        typer.Option(
+            min=0,
+            help="The /changes long-polls held at once (per worker); more are answered 503 "
+            "with Retry-After.",
+        ),
+    ] = 10_000,
+    workers: Annotated[
+        int,
+        typer.Option(
+            min=1,
+            max=64,
+            help="Worker processes on the one socket (each watches the store for changes).",
+        ),
+    ] = 1,
     db: DbOption = None,
 ) -> None:
     """Serve the RPD_Server services over HTTP (/api/v1/...), the write API and the editor (/).
@@ -62,6 +81,9 @@ def serve(
     A body over --max-body (--max-bulk-body for a bulk edit) is refused with 413
     as it arrives, before authentication; more than 100 headers or 16 KiB of
     them with 431; a body still arriving 30 s after its headers with 408.
+
+    A /changes long-poll waits in memory, woken by one watcher per process that
+    notices every commit (any process's); --max-waiters bounds how many wait.
 
     Example: rpdstore serve --port 8642  (then: curl localhost:8642/api/v1/robots)
     """
@@ -92,6 +114,13 @@ def serve(
                 else:
                     typer.echo(f"write token in {path}{' (new)' if created else ''}")
                     typer.echo(f"editor: {url}/login (paste the token; or {url}/login?token=...)")
-                run(asgi(store, host, port, token, limits=limits), sock, stop)
+                if workers > 1:
+                    from rpdstore.server.workers import WorkerApp
+
+                    typer.echo(f"{workers} worker processes")
+                    app: ASGIApp = WorkerApp(store.url, host, port, token, max_waiters, limits)
+                else:
+                    app = asgi(store, host, port, token, limits=limits, max_waiters=max_waiters)
+                run(app, sock, stop, workers=workers, connections=max_waiters)
     why = f" ({stop.received.name})" if stop.received is not None else ""
     typer.echo(f"rpdstore serve: stopped{why}")

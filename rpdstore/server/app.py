@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+
 from fastapi import FastAPI
 
 from rpdstore.server._asgi import ASGIApp
 from rpdstore.server.auth import Auth
-from rpdstore.server.changes import add_change_routes
+from rpdstore.server.changes import MAX_WAITERS, ChangeFeed, add_change_routes
 from rpdstore.server.editor import add_editor_routes
 from rpdstore.server.hosts import HostCheck, allowed_hosts
 from rpdstore.server.limits import Limits, RequestLimits
@@ -18,11 +21,21 @@ from rpdstore.store import Store
 API = "/api/v1"
 
 
-def create_app(store: Store, token: str | None = None) -> FastAPI:
+def create_app(
+    store: Store, token: str | None = None, *, max_waiters: int = MAX_WAITERS
+) -> FastAPI:
     """The HTTP app over ``store`` (an open :class:`~rpdstore.store.Store`).
 
-    ``token``: the bearer token writes need (None: the server is read-only).
+    ``token``: the bearer token writes need (None: the server is read-only);
+    ``max_waiters``: the /changes long-polls it holds at once (more get 503).
     """
+    feed = ChangeFeed(store, max_waiters=max_waiters)
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        yield  # the feed starts with the first /changes request
+        await feed.stop()
+
     app = FastAPI(
         title="rpdstore",
         summary="RPD_Server over HTTP: robot descriptors from the fleet store",
@@ -31,21 +44,30 @@ def create_app(store: Store, token: str | None = None) -> FastAPI:
         docs_url=None,
         redoc_url=None,
         default_response_class=JSON,
+        lifespan=lifespan,
     )
     app.add_middleware(ExactNames)
     add_read_routes(app, store)
-    add_change_routes(app, store)
+    add_change_routes(app, feed)
     auth = Auth(token) if token is not None else None
     add_write_routes(app, store, auth)
     add_editor_routes(app, store, auth)
     app.state.auth = auth
+    app.state.feed = feed
     return app
 
 
 def asgi(
-    store: Store, host: str, port: int, token: str | None = None, *, limits: Limits | None = None
+    store: Store,
+    host: str,
+    port: int,
+    token: str | None = None,
+    *,
+    limits: Limits | None = None,
+    max_waiters: int = MAX_WAITERS,
 ) -> ASGIApp:
     """The app as served: wrapped in the Host check for ``host``:``port``, and outside
     that in the request ``limits`` (default :class:`Limits`), which answer first."""
-    checked = HostCheck(create_app(store, token), allowed_hosts(host, port))
+    app = create_app(store, token, max_waiters=max_waiters)
+    checked = HostCheck(app, allowed_hosts(host, port))
     return RequestLimits(checked, limits or Limits())

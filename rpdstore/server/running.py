@@ -114,14 +114,51 @@ def max_connections() -> int | None:
     return max(soft - FD_RESERVE, soft // 2)
 
 
-def run(app: ASGIApp, sock: socket.socket, stop: Stop) -> None:
-    """Serve ``app`` on the bound ``sock`` until a signal stops it (see :class:`Stop`)."""
+def raise_fd_limit(wanted: int) -> None:
+    """Raise this process's file-descriptor soft limit towards ``wanted`` (never past hard).
+
+    The soft limit is 1024 on most systems: a server holding thousands of
+    /changes long-polls needs one descriptor for each.  Raising it to the hard
+    limit needs no privilege (nginx's worker_rlimit_nofile, Go's runtime do the
+    same); the workers of ``--workers`` inherit it.
+    """
+    try:
+        import resource
+    except ImportError:  # Windows: no such limit
+        return
+    soft, hard = resource.getrlimit(resource.RLIMIT_NOFILE)
+    if soft == resource.RLIM_INFINITY or soft >= wanted:
+        return
+    target = wanted if hard == resource.RLIM_INFINITY else min(wanted, hard)
+    if target > soft:
+        resource.setrlimit(resource.RLIMIT_NOFILE, (target, hard))
+
+
+def run(
+    app: ASGIApp,
+    sock: socket.socket,
+    stop: Stop,
+    *,
+    workers: int = 1,
+    connections: int = 0,
+) -> None:
+    """Serve ``app`` on the bound ``sock`` until a signal stops it (see :class:`Stop`).
+
+    ``workers`` > 1: that many worker processes (``app`` must then be a
+    picklable :class:`~rpdstore.server.workers.WorkerApp`); ``connections``:
+    the connections each should be able to hold (the descriptor limit is raised
+    to allow them, where the hard limit lets it).
+    """
     import uvicorn
 
     if stop.received is not None:
         return  # a signal came while starting: do not start
+    raise_fd_limit(connections + 2 * FD_RESERVE)
     config = uvicorn.Config(
-        _forced_stop_is_503(app, stop),
+        # A worker's own uvicorn handles its signals; _forced_stop_is_503 is
+        # for the one process that holds ``stop``.
+        app if workers > 1 else _forced_stop_is_503(app, stop),
+        workers=workers,
         log_level="warning",
         # h11 whatever else is installed: "auto" would pick httptools where
         # uvicorn[standard] is, and the header limit below bounds h11 only.
@@ -152,6 +189,11 @@ def run(app: ASGIApp, sock: socket.socket, stop: Stop) -> None:
         # One process serves until stopped: never exit after N requests.
         limit_max_requests=None,
     )
+    if workers > 1:
+        from rpdstore.server.workers import Supervisor
+
+        Supervisor(config, [sock], stop).run()
+        return
     server = uvicorn.Server(config)
     stop.server = server
     server.run(sockets=[sock])
