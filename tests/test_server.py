@@ -133,7 +133,7 @@ def test_the_client_answers_like_the_store(store: Store, http: TestClient) -> No
     assert (far.chain, far.static, far.joints) == (near.chain, near.static, near.joints)
     assert remote.revision() == store.revision()
     assert remote.robot_revision("Guide") == store.robot_revision("Guide")
-    assert [c["id"] for c in remote.history("Guide")] == [c.id for c in store.history("Guide")]
+    assert remote.history("Guide") == store.history("Guide")  # ChangesetInfo, as the store's
     with pytest.raises(NotFoundError, match="unknown robot 'Nobody'"):
         remote.get_param("model", "Nobody")
     with pytest.raises(UsageError, match="no joint"):
