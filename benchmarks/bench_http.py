@@ -1,13 +1,14 @@
 """HTTP benchmark: ``rpdstore serve`` against a minimal Starlette + uvicorn baseline B.
 
-usage: bench_http.py [N] [--requests K]
+usage: bench_http.py [N] [--requests K] [--no-fleet] [fleet options: see bench_fleet_http.py]
 
 Builds an N-robot store (default 20,000), then serves it twice on 127.0.0.1,
 each server pinned to core 0 (``taskset``) and the client on core 1:
 
 * B: a Starlette app with one route reading one ``config`` row from the SQLite
   file with ``sqlite3`` (robot id known), no middleware;
-* rpdstore: ``GET /api/v1/settings/{module}/{alias}?robot=NAME``, the same row.
+* rpdstore: the real CLI, ``rpdstore --db STORE serve --port P --read-only``,
+  ``GET /api/v1/settings/{module}/{alias}?robot=NAME``, the same row.
 
 K sequential keep-alive requests (default 5,000) over random existing
 (robot, module, alias), after a warm-up; per request: latency (p50, p99), and
@@ -16,17 +17,18 @@ the server's CPU time (utime + stime of its process, from /proc).  Also a 304
 page (``GET /robots/NAME``, target p50 <= 20x B's), and, with ``wrk``
 installed, throughput at 1 and 16 connections over the same mix of URLs
 (target at 16: >= 0.35x B's).
+
+Then, unless ``--no-fleet``, the fleet-scale figures of ``bench_fleet_http.py``
+on the same store (idle /changes waiters: server CPU, RSS, the settings route
+beside them, one write waking them all; ``--waiters``, ``--busy``, ``--pg`` ...).
 """
 
 from __future__ import annotations
 
 import argparse
 import os
-import random
 import re
 import shutil
-import socket
-import sqlite3
 import statistics
 import subprocess
 import sys
@@ -38,7 +40,10 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import bench_fleet_http
 import httpx
+from _longpoll import raise_nofile
+from _serving import CLIENT_CORE, Server, free_port, latency, pinned, serve_cmd, settings_picks
 from fleet import make_store
 
 from rpdstore.store import open_store
@@ -66,62 +71,6 @@ BASELINE_APP = textwrap.dedent(
         uvicorn.run(app, host="127.0.0.1", port=int(sys.argv[2]), log_level="warning")
     """
 )
-
-OURS_APP = textwrap.dedent(
-    """
-    import sys
-    import uvicorn
-    from rpdstore.server import asgi
-    from rpdstore.store import open_store
-
-    store = open_store(sys.argv[1])
-    store.robots()
-    port = int(sys.argv[2])
-    uvicorn.run(asgi(store, "127.0.0.1", port), host="127.0.0.1", port=port, log_level="warning")
-    """
-)
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def cpu_seconds(pid: int) -> float:
-    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
-
-
-def start(script: Path, db: Path, port: int) -> subprocess.Popen[bytes]:
-    cmd = [sys.executable, str(script), str(db), str(port)]
-    if Path("/usr/bin/taskset").exists():
-        cmd = ["taskset", "-c", "0", *cmd]
-    proc = subprocess.Popen(cmd)
-    deadline = time.monotonic() + 30
-    while time.monotonic() < deadline:
-        try:
-            socket.create_connection(("127.0.0.1", port), timeout=0.2).close()
-            return proc
-        except OSError:
-            time.sleep(0.1)
-    proc.kill()
-    raise SystemExit(f"server {script.name} did not start")
-
-
-def run(client: httpx.Client, urls: list[str], pid: int) -> tuple[float, float, float]:
-    for u in urls[:300]:
-        client.get(u)
-    times = []
-    cpu0 = cpu_seconds(pid)
-    for u in urls:
-        t = time.perf_counter_ns()
-        r = client.get(u)
-        times.append(time.perf_counter_ns() - t)
-        assert r.status_code == 200, (u, r.status_code, r.text)
-    cpu = (cpu_seconds(pid) - cpu0) / len(urls)
-    times.sort()
-    return statistics.median(times) / 1e6, times[int(0.99 * len(times)) - 1] / 1e6, cpu * 1e3
 
 
 def extras(
@@ -172,9 +121,7 @@ def wrk(base: str, paths: list[str], connections: int, work: Path) -> float | No
         return None
     script = work / "paths.lua"
     script.write_text(WRK_SCRIPT % ", ".join(f'"{p}"' for p in paths[:2000]))
-    cmd = [exe, "-t1", f"-c{connections}", "-d5s", "-s", str(script), base]
-    if Path("/usr/bin/taskset").exists():
-        cmd = ["taskset", "-c", "1", *cmd]
+    cmd = pinned([exe, "-t1", f"-c{connections}", "-d5s", "-s", str(script), base], CLIENT_CORE)
     out = subprocess.run(cmd, capture_output=True, text=True, check=True).stdout
     match = re.search(r"Requests/sec:\s+([0-9.]+)", out)
     if match is None or "Non-2xx" in out:
@@ -199,50 +146,46 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("n", nargs="?", type=int, default=20000)
     ap.add_argument("--requests", type=int, default=5000)
+    ap.add_argument("--no-fleet", action="store_true", help="skip bench_fleet_http's figures")
+    bench_fleet_http.add_arguments(ap)
     args = ap.parse_args()
+    raise_nofile()  # before any server or client starts: children inherit it
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
-        db = work / "store.sqlite"
-        secs = make_store(db, args.n, work / "fleet.xml")
+        db, xml = work / "store.sqlite", work / "fleet.xml"
+        secs = make_store(db, args.n, xml)
         print(f"store: {args.n:,} robots, imported in {secs:.1f} s")
         if hasattr(os, "sched_setaffinity"):
-            os.sched_setaffinity(0, {1})  # the client on core 1, the servers on core 0
-        raw = sqlite3.connect(db)
-        rows = raw.execute(
-            "SELECT r.id, r.name, s.module, s.alias FROM module_settings s "
-            "JOIN robot r ON r.id = s.robot_id"
-        ).fetchall()
-        raw.close()
-        rnd = random.Random(1)
-        picks = [rnd.choice(rows) for _ in range(args.requests)]
+            os.sched_setaffinity(0, {CLIENT_CORE})  # the client on core 1, the servers on core 0
+        picks = settings_picks(db, args.requests)
         (work / "baseline.py").write_text(BASELINE_APP)
-        (work / "ours.py").write_text(OURS_APP)
         results: dict[str, tuple[float, float, float]] = {}
-        routes: list[tuple[str, Path, Callable[[tuple[Any, ...]], str]]] = [
-            ("B", work / "baseline.py", lambda p: f"/s/{p[2]}/{p[3]}?rid={p[0]}"),
+        routes: list[tuple[str, Callable[[int], list[str]], Callable[[tuple[Any, ...]], str]]] = [
+            (
+                "B",
+                lambda port: [sys.executable, str(work / "baseline.py"), str(db), str(port)],
+                lambda p: f"/s/{p[2]}/{p[3]}?rid={p[0]}",
+            ),
             (
                 "rpdstore",
-                work / "ours.py",
+                lambda port: serve_cmd(str(db), port),
                 lambda p: f"/api/v1/settings/{p[2]}/{p[3]}?robot={p[1]}",
             ),
         ]
         rates: dict[tuple[str, int], float | None] = {}
-        for name, script, make in routes:
+        for name, cmd, make in routes:
             port = free_port()
-            proc = start(script, db, port)
-            base = f"http://127.0.0.1:{port}"
-            try:
-                with httpx.Client(base_url=base) as client:
-                    results[name] = run(client, [make(p) for p in picks], proc.pid)
+            with Server(cmd(port), port, work / f"{name}.log") as server:
+                with httpx.Client(base_url=server.base) as client:
+                    results[name] = latency(client, [make(p) for p in picks], server.pid)
                     if name == "rpdstore":
                         results.update(extras(client, make(picks[0]), db, picks[0][1], args))
                         names = [p[1] for p in picks[:500]]
                         results["page"] = (robot_page(client, names), 0.0, 0.0)
                 for conns in (1, 16):
-                    rates[(name, conns)] = wrk(base, [make(p) for p in picks], conns, work)
-            finally:
-                proc.terminate()
-                proc.wait()
+                    rates[(name, conns)] = wrk(server.base, [make(p) for p in picks], conns, work)
+            if trouble := server.trouble():
+                print(f"server {name}: its log holds errors; its end:\n{trouble}")
         b50, b99, bcpu = results["B"]
         o50, o99, ocpu = results["rpdstore"]
         print(f"B         p50 {b50:.3f} ms  p99 {b99:.3f} ms  server CPU {bcpu:.3f} ms/request")
@@ -265,6 +208,8 @@ def main() -> None:
                 f"wrk {conns:>2} connections: B {b:,.0f} req/s, rpdstore {o:,.0f} req/s, "
                 f"{o / b:.2f}x{target}"
             )
+        if not args.no_fleet:
+            bench_fleet_http.fleet_section(db, xml, args, work)
 
 
 if __name__ == "__main__":
