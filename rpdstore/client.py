@@ -48,7 +48,14 @@ from rpdstore.errors import (
 )
 from rpdstore.model import Shape2D
 from rpdstore.pose import Pose3D
-from rpdstore.query import NUM_ALIAS, ROBOT_NAME, DevicePose, normal_alias, printable
+from rpdstore.query import (
+    NUM_ALIAS,
+    ROBOT_NAME,
+    DevicePose,
+    has_surrogates,
+    normal_alias,
+    printable,
+)
 from rpdstore.store_edits import Edited
 from rpdstore.suggest import did_you_mean
 
@@ -307,6 +314,14 @@ class RemoteStore:
         # A 412 whose revisions cannot be read is still a conflict, if not a StaleError.
         return ConflictError(text) if cls is StaleError else cls(text)
 
+    def _json(self, r: httpx.Response, url: str) -> Any:
+        try:
+            return r.json()
+        except ValueError:  # a proxy's page, say: not the rpdstore server's answer
+            raise StoreError(
+                f"HTTP {r.status_code} from {self.base_url}{url}: the answer is not JSON"
+            ) from None
+
     @staticmethod
     def _message(r: httpx.Response) -> str | None:
         try:
@@ -323,7 +338,7 @@ class RemoteStore:
         if r.status_code == 304 and known is not None:
             answer = known
         else:
-            value = r.json() if r.status_code == 200 else self._message(r)
+            value = self._json(r, url) if r.status_code == 200 else self._message(r)
             etag = r.headers.get("etag")
             answer = _Answer(etag or "", r.status_code, value)
             if cache:
@@ -459,16 +474,22 @@ class RemoteStore:
 
     # -- history and revisions -----------------------------------------------------------
 
+    def _as_stored(self, robot: str) -> str:
+        """``robot`` as the store names it: a legacy name's ``\\udcXX`` bytes as the
+        importer decoded them (the services find such a name; the other routes do not)."""
+        return self.get_param(ROBOT_NAME, robot) if has_surrogates(robot) else robot
+
     def robot_revision(self, robot: str) -> int:
         """``robot``'s revision: the newest changeset that touched it (``expect=`` takes it)."""
-        return int(self._get(f"/robots/{quote_name(robot)}")["revision"])
+        return int(self._get(f"/robots/{quote_name(self._as_stored(robot))}")["revision"])
 
     def history(self, robot: str | None = None) -> list[ChangesetInfo]:
         """Changesets, newest first (only those touching ``robot``, if given).
 
         At most the newest 10,000: the most the server answers at once.
         """
-        found = self._get("/history" + _query({"robot": robot, "limit": HISTORY_LIMIT}))
+        who = None if robot is None else self._as_stored(robot)
+        found = self._get("/history" + _query({"robot": who, "limit": HISTORY_LIMIT}))
         return [_changeset(c) for c in found["changesets"]]
 
     def show(self, changeset: int) -> ShownLines:
@@ -502,6 +523,7 @@ class RemoteStore:
         if since is not None and since < 0:
             raise UsageError(f"since {since}: a revision is 0 or more")
         wait = max(0.0, min(wait, MAX_WAIT))
+        robot = None if robot is None else self._as_stored(robot)  # the name /changes knows
         start = since if since is not None else int(self._changes(0, 0.0, robot)["revision"])
         return self._watching(robot, start, wait)
 
@@ -524,7 +546,7 @@ class RemoteStore:
             if r.status_code != 200:
                 raise self._error(r.status_code, self._message(r), url, UsageError)
             delay = self.backoff
-            revision = int(r.json()["revision"])
+            revision = int(self._json(r, url)["revision"])
             if revision != since:  # past it, or behind it: a store put back from a backup
                 since = revision
                 yield revision
@@ -554,7 +576,7 @@ class RemoteStore:
         url = f"{API}{path}"
         r = self._send(method, url, headers=headers, body=body)
         if r.status_code in (200, 201):
-            done = r.json()
+            done = self._json(r, url)
             return Edited(done["changeset"], tuple(done["robots"]))
         if r.status_code == 412 and if_match is not None:
             # The ETag of a 412 is the revision now: the robot's "cN", the store's "rN".
@@ -607,10 +629,8 @@ class RemoteStore:
                 "or message); a bulk edit is checked against the store's revision, Expect(store=N)"
             )
         method, path, own = route
-        return self._write(
-            method, f"/robots/{quote_name(one)}{path}", own, self._robot_tag(one, expect),
-            one, actor,
-        )  # fmt: skip
+        tag, one = self._robot_tag(one, expect), self._as_stored(one)
+        return self._write(method, f"/robots/{quote_name(one)}{path}", own, tag, one, actor)
 
     def set_param(
         self,
@@ -729,10 +749,8 @@ class RemoteStore:
     ) -> Edited:
         if message:
             raise UsageError("the write API records its own message for this edit")
-        return self._write(
-            method, f"/robots/{quote_name(robot)}{path}", body,
-            self._robot_tag(robot, expect), robot, actor,
-        )  # fmt: skip
+        tag, robot = self._robot_tag(robot, expect), self._as_stored(robot)
+        return self._write(method, f"/robots/{quote_name(robot)}{path}", body, tag, robot, actor)
 
     def add_device(
         self,

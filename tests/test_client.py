@@ -213,6 +213,16 @@ def test_a_timeout_says_how_long_it_waited(http: TestClient) -> None:
         remote.robots()
 
 
+def test_an_answer_that_is_not_json_is_one_line(http: TestClient) -> None:
+    page = httpx.Response(200, text="<html>login</html>", headers={"Content-Type": "text/html"})
+    remote = RemoteStore(http=failing(http, 1, answer=page))
+    with pytest.raises(StoreError) as caught:
+        remote.robots()
+    assert str(caught.value) == (
+        "HTTP 200 from http://testserver/api/v1/robots: the answer is not JSON"
+    )
+
+
 def test_a_write_is_never_sent_twice(store: Store, http: TestClient) -> None:
     remote = RemoteStore(http=failing(http, 1), token=TOKEN, retries=3)
     with pytest.raises(StoreError, match="cannot reach"):

@@ -192,6 +192,7 @@ def test_a_name_as_mrpt_read_it_finds_what_the_store_name_finds(
 
 # -- legacy bytes in every kind of name ---------------------------------------------------
 
+TOKEN = "a-test-token-of-some-length"
 #: A robot written by a Windows tool: cp1252 bytes in its name, parameter, module and alias.
 LATIN = {
     "robot": from_bytes(b"Se\xf1or"),
@@ -213,7 +214,7 @@ def latin(tmp_path: Path, store_url: str) -> Iterator[tuple[Store, RemoteStore]]
     )
     with open_store(store_url) as store:
         store.import_file(path)
-        with TestClient(create_app(store)) as http:
+        with TestClient(create_app(store, TOKEN)) as http:
             yield store, RemoteStore(http=http)
 
 
@@ -300,3 +301,21 @@ def test_dot_names_and_separators_reach_the_robot_they_name(store_url: str) -> N
             for name in (".", "..", "a/b", "x?y#z", "100%", "a+b c"):
                 assert remote.get_param(name, name) == f"value of {name}"
                 assert remote.robot_revision(name) == store.robot_revision(name)
+
+
+def test_a_legacy_name_reaches_the_routes_beyond_the_services(
+    latin: tuple[Store, RemoteStore],
+) -> None:
+    """History, revisions, watching and a robot's own writes name the robot as the store
+    does: the client asks the services (which find ``Se\\udcf1or``) for its name first."""
+    store, remote = latin
+    raw = LATIN["robot"]
+    assert remote.robot_revision(raw) == store.robot_revision("Señor")
+    assert remote.history(raw) == store.history("Señor")
+    changes = remote.watch(raw, wait=0)
+    remote.token = TOKEN
+    done = remote.set_param("wheels", "4", robots=[raw], expect=store.robot_revision("Señor"))
+    assert done.robots == ("Señor",) and store.get_param("wheels", "Señor") == "4"
+    assert next(changes) == done.changeset
+    with pytest.raises(NotFoundError, match=r"unknown robot 'Se\\udcf1ora'"):
+        remote.history(from_bytes(b"Se\xf1ora"))
