@@ -335,6 +335,21 @@ class Queries:
             )
         return str(name)
 
+    def stored_robot(self, robot: str) -> str:
+        """``robot`` as the store names it, for code that binds it in SQL of its own.
+
+        A name holding ``\\udcXX`` escapes (as MRPT read it, or as it came in a
+        URL) is the robot the importer decoded from those bytes (see
+        :func:`as_imported`); if there is none, the name with its escapes
+        spelled out, which names no robot either but can be bound and quoted.
+        """
+        if not has_surrogates(robot):
+            return robot
+        for variant in as_imported({"robot": robot}):
+            if self._robot_id.first(self.raw, **variant) is not None:
+                return str(variant["robot"])
+        return printable(robot)
+
     def _check_robot(self, robot: str | None) -> str:
         """The robot a service answers for; raises if it is unknown."""
         if robot is None:

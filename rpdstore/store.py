@@ -66,6 +66,11 @@ class Store(EditMethods, FileMethods):
         """The newest changeset's id (0 before any): what the HTTP ETags are made of."""
         return self.queries.revision()
 
+    def answer_revision(self, robot: str | None = None) -> int | None:
+        """The newest changeset the services' answers for ``robot`` depend on (None: no
+        such robot, or none selected): what the run-time HTTP ETags are made of."""
+        return self.queries.answer_revision(robot)
+
     def robots(self) -> list[str]:
         return self.queries.robots()
 
@@ -180,6 +185,8 @@ class Store(EditMethods, FileMethods):
         from rpdstore.db import engine as db_engine
         from rpdstore.db import timeline
 
+        if robot is not None:
+            robot = self.queries.stored_robot(robot)
         with db_engine.read_connection(self.engine()) as conn:
             return timeline.changesets(conn, robot=robot)
 
@@ -223,6 +230,7 @@ class Store(EditMethods, FileMethods):
         from rpdstore.db import engine as db_engine
         from rpdstore.db.load import robot_ids
 
+        robot = self.queries.stored_robot(robot)
         with db_engine.read_connection(self.engine()) as conn:
             return bool(robot_ids(conn, [robot]))
 
@@ -232,6 +240,7 @@ class Store(EditMethods, FileMethods):
         from rpdstore.db import timeline
         from rpdstore.db.load import robot_id
 
+        robot = self.queries.stored_robot(robot)
         with db_engine.read_connection(self.engine()) as conn:
             robot_id(conn, robot)
             return timeline.robot_revisions(conn, [robot])[robot]
@@ -249,6 +258,7 @@ class Store(EditMethods, FileMethods):
         from rpdstore.db import engine as db_engine
         from rpdstore.view import robot_view
 
+        robot = self.queries.stored_robot(robot)
         with db_engine.read_connection(self.engine()) as conn:
             return robot_view(conn, robot)
 

@@ -26,6 +26,7 @@ from rpdstore.server.names import quote_name
 from rpdstore.store import Store, open_store
 
 SAMPLE = Path(str(files("rpdstore.data").joinpath("devices.db")))
+FIXTURES = Path(__file__).parent / "fixtures" / "legacy"
 
 
 @pytest.fixture
@@ -120,9 +121,33 @@ def test_http_changes_with_a_robot_and_the_503_with_retry_after(store: Store) ->
         assert r.status_code == 503
         assert r.headers["retry-after"] == "2"
         assert "serve --max-waiters" in r.json()["error"]
-        # A robot that does not exist has revision 0: its creation will wake the wait.
-        r = http.get("/api/v1/changes?robot=Nobody&since=0")
-        assert r.json() == {"revision": 0, "changed": False}
+        # An unknown robot is a 404, as on every route, not a wait that never ends.
+        r = http.get("/api/v1/changes?robot=Nobody&wait=30")
+        assert r.status_code == 404
+        assert r.json()["error"].startswith("unknown robot 'Nobody'")
+
+
+def test_a_legacy_name_waits_on_the_robot_the_importer_decoded(tmp_path: Path) -> None:
+    with open_store(tmp_path / "s.sqlite") as store:
+        store.import_file(FIXTURES / "quirks" / "iso_8859_1_midword.db")
+        as_mrpt_read = "Caf\udce9 au lait"  # the file's latin-1 byte, as MRPT reads it
+        with TestClient(create_app(store)) as http:
+            r = http.get(f"/api/v1/changes?robot={quote_name(as_mrpt_read)}")
+            assert r.status_code == 200, r.text
+            assert r.json()["revision"] == store.robot_revision("Caf\u00e9 au lait") > 0
+
+
+def test_a_robot_removed_while_waited_on_wakes_its_waiter(store: Store, writer: Store) -> None:
+    async def scenario() -> int:
+        feed = ChangeFeed(store, cadence=0.01)
+        waiting = asyncio.create_task(feed.wait(store.robot_revision("Scout2"), 30.0, "Scout2"))
+        await asyncio.sleep(0.1)
+        await asyncio.to_thread(writer.remove_robots, ["Scout2"])
+        revision = await waiting
+        await feed.stop()
+        return revision
+
+    assert asyncio.run(scenario()) == store.revision()
 
 
 def test_postgresql_notifies_only_what_commits(backend: str, store: Store, store_url: str) -> None:

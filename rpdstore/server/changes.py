@@ -37,6 +37,7 @@ from pydantic import BaseModel, Field
 from rpdstore.db import direct, notify
 from rpdstore.db.engine import sqlite_path
 from rpdstore.errors import RpdstoreError, StoreError
+from rpdstore.query import ROBOT_NAME
 from rpdstore.server.names import JSON, query_arg
 from rpdstore.server.problems import status_of
 from rpdstore.store import Store
@@ -185,8 +186,16 @@ class ChangeFeed:
         return self.revision if robot is None else self.robots.get(robot, 0)
 
     async def wait(self, since: int, timeout: float, robot: str | None = None) -> int:
-        """The current revision (of ``robot``), once it is past ``since`` or after ``timeout``."""
+        """The current revision (of ``robot``), once it is past ``since`` or after ``timeout``.
+
+        An unknown ``robot`` raises NotFoundError, as every route does (a typo
+        would otherwise wait forever); one removed while waiting wakes it.
+        """
         await self.start()
+        if robot is not None:
+            # The robot as the store names it (a legacy name's \udcXX bytes
+            # decoded as the importer did); one indexed query, before waiting.
+            robot = self.store.get_param(ROBOT_NAME, robot)
         if self.current(robot) > since or timeout <= 0:
             return self.current(robot)
         if self.waiters >= self.max_waiters:

@@ -48,8 +48,13 @@ def exact_path(raw: bytes) -> str:
 
 
 def quote_name(name: str) -> str:
-    """``name`` as one path segment or query value (what :class:`ExactNames` decodes)."""
-    return quote(name.encode("utf-8", "surrogateescape"), safe="")
+    """``name`` as one path segment or query value (what :class:`ExactNames` decodes).
+
+    ``.`` and ``..`` go as ``%2E``: clients (httpx, browsers) resolve those
+    segments away (RFC 3986 5.2.4) before the request leaves.
+    """
+    quoted = quote(name.encode("utf-8", "surrogateescape"), safe="")
+    return quoted.replace(".", "%2E") if quoted in (".", "..") else quoted
 
 
 class ExactNames:
