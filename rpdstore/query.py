@@ -39,6 +39,19 @@ _ROBOT_ID = "SELECT robot.id FROM robot WHERE robot.name = :robot"
 _NAMED_ID = f"({_ROBOT_ID})"
 _SELECTED = f"SELECT robot.name FROM robot WHERE robot.id = {_SELECTED_ID}"
 _REVISION = "SELECT coalesce(max(changeset.id), 0) FROM changeset"
+# What a run-time answer for one robot depends on, for its HTTP validator: the
+# newest changeset that touched the robot (its write ETag's revision), found on
+# the change table's (scope, key, changeset_id) index.  The first column says
+# whether the robot is there (NULL: unknown robot, or none selected).
+_TOUCHED = "SELECT max(change.changeset_id) FROM change WHERE change.scope = "
+_NAMED_CHANGESET = f"SELECT ({_ROBOT_ID}), ({_TOUCHED}'robot' AND change.key = :robot), NULL"
+# The selected robot's answers change with the robot and with the selection
+# (a re-select, a rename): the newest changeset of either.
+_SELECTED_CHANGESET = (
+    f"SELECT robot.id, ({_TOUCHED}'robot' AND change.key = robot.name),"
+    f" ({_TOUCHED}'selection' AND change.key = '')"
+    f" FROM robot WHERE robot.id = {_SELECTED_ID}"
+)
 _ROBOTS = "SELECT robot.name FROM robot ORDER BY robot.position"
 
 
@@ -306,6 +319,10 @@ class Queries:
         self._device_params = {n: prepared(_device_params(n)) for n in (True, False)}
         self._links = {n: prepared(_links(n)) for n in (True, False)}
         self._revision = prepared(_REVISION)
+        self._answer_revision = {
+            True: prepared(_NAMED_CHANGESET),
+            False: prepared(_SELECTED_CHANGESET),
+        }
         self._modules_of = prepared(_MODULES)
         self._aliases_of = prepared(_ALIASES)
         self._params_of = prepared(_PARAMS)
@@ -322,6 +339,18 @@ class Queries:
     def revision(self) -> int:
         """The store's revision: its newest changeset (0 before any); every write moves it."""
         return int(self._revision.first(self.raw) or 0)
+
+    def answer_revision(self, robot: str | None = None) -> int | None:
+        """The newest changeset the services' answers for ``robot`` depend on.
+
+        For a named robot, its revision (the newest changeset that touched it);
+        without one, the newer of the selected robot's and the selection's (a
+        re-select changes every answer).  None: no such robot, or none selected.
+        """
+        rows = self._answer_revision[robot is not None].all(self.raw, **self._rkw(robot))
+        if not rows or rows[0][0] is None:
+            return None
+        return max(int(rows[0][1] or 0), int(rows[0][2] or 0))
 
     def robots(self) -> list[str]:
         return [r[0] for r in self._robots.all(self.raw)]
@@ -562,9 +591,15 @@ class Queries:
             if joint is not None:
                 used[dev] = value = float(joints.get(dev, 0.0))
                 steps.append(motion_step(joint, value))
+        pose = compose_steps(steps)
+        if not all(math.isfinite(v) for v in pose.as_tuple()):  # 1e308 + 1e308 is inf
+            raise UsageError(
+                f"robot {self._check_robot(robot)!r}: device {device}'s pose is not finite:"
+                " its chain's values or the joint values are too large"
+            )
         return DevicePose(
             device=device,
-            pose=compose_steps(steps),
+            pose=pose,
             static=not used,
             chain=tuple(chain),
             joints=used,
@@ -640,7 +675,12 @@ def parse_shape(text: str, robot: str = "?") -> Shape2D:
         bad = [t for t in tokens if not _NUMBER.fullmatch(t)]
         if bad:
             raise ShapeError(f"{where}: row {i} has a non-number {bad[0]!r}")
-        parsed.append([float(t) for t in tokens])
+        values = [float(t) for t in tokens]
+        # 1e309 is a number to the pattern, inf to float(): JSON has no such value.
+        big = next((t for t, v in zip(tokens, values, strict=True) if not math.isfinite(v)), None)
+        if big is not None:
+            raise ShapeError(f"{where}: row {i} has {big!r}, too large to be a finite number")
+        parsed.append(values)
     if not parsed[0]:
         raise ShapeError(f"{where} has no vertices")
     if len(parsed[0]) != len(parsed[1]):
