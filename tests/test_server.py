@@ -1,4 +1,5 @@
-"""RPD_Server over HTTP: every route against the store object, ETags, long-poll, Host check."""
+"""RPD_Server over HTTP: every route against the store object, ETags, long-poll, Host check,
+one error shape, and values JSON cannot carry (caching: tests/test_http_caching.py)."""
 
 from __future__ import annotations
 
@@ -11,9 +12,13 @@ from pathlib import Path
 
 import pytest
 from fastapi.testclient import TestClient
+from helpers import one_error, rpd_file
+from typer.testing import CliRunner
 
+from rpdstore.cli import app
 from rpdstore.client import RemoteStore
-from rpdstore.errors import NotFoundError, UsageError
+from rpdstore.edit import NewDevice
+from rpdstore.errors import EditError, NotFoundError, UsageError
 from rpdstore.server import asgi, create_app
 from rpdstore.store import Store, open_store
 
@@ -62,10 +67,103 @@ def test_errors_are_json_lines_with_their_status(http: TestClient) -> None:
     assert r.status_code == 404 and "\n" not in r.json()["error"]
 
 
-def test_etag_and_304_follow_the_store_revision(store: Store, http: TestClient) -> None:
+def test_robot_name_honours_robot(http: TestClient) -> None:
+    assert http.get("/api/v1/robot-name", params={"robot": "Porter"}).json() == {"robot": "Porter"}
+    unknown = http.get("/api/v1/robot-name", params={"robot": "Nobody"})
+    same = http.get("/api/v1/shape", params={"robot": "Nobody"})
+    assert unknown.status_code == same.status_code == 404
+    assert unknown.json() == same.json() and "unknown robot 'Nobody'" in unknown.json()["error"]
+
+
+_INT = "Input should be a valid integer, unable to parse string as an integer"
+
+
+@pytest.mark.parametrize(
+    ("method", "path", "body", "status", "line"),
+    [
+        ("GET", "/api/v1/nope", None, 404, "no such route: GET /api/v1/nope"),
+        ("GET", "/nope", None, 404, "no such route: GET /nope"),
+        ("PATCH", "/api/v1/robots", None, 405, "/api/v1/robots does not take PATCH; "
+         "it takes GET, HEAD, POST"),  # a read route and a write route
+        ("DELETE", "/api/v1/robot-name", None, 405, "/api/v1/robot-name does not take DELETE; "
+         "it takes GET, HEAD"),
+        ("GET", "/api/v1/changes?wait=61", None, 422, "query parameter 'wait': Input should be "
+         "less than or equal to 60"),
+        ("GET", "/api/v1/history?limit=x", None, 422, f"query parameter 'limit': {_INT}"),
+        ("GET", "/api/v1/devices/x/pose", None, 422, f"path parameter 'device_id': {_INT}"),
+        ("PUT", "/api/v1/robots/Guide/params/p", {"valu": "1"}, 422,
+         "body field 'value': Field required"),
+        ("POST", "/api/v1/robots/Guide/devices", {"type": "laser", "settings": {"alias": 1}}, 422,
+         "body field 'settings.module': Field required (and 1 more)"),
+        ("POST", "/api/v1/robots", [], 422, "body: Input should be a valid dictionary or object "
+         "to extract fields from"),
+    ],
+)  # fmt: skip
+def test_every_error_is_one_json_line(
+    http: TestClient, method: str, path: str, body: object, status: int, line: str
+) -> None:
+    r = http.request(method, path, json=body)
+    assert (r.status_code, r.json()) == (status, {"error": line})
+    if status == 405:
+        assert r.headers["allow"] == line.rpartition("it takes ")[2]
+
+
+@pytest.mark.parametrize(
+    "value", ["[0 inf; 0 1]", "[0 1; -inf 1]", "[0 1e309; 0 1]", "[-1e309 0; 0 1]"]
+)
+def test_a_shape_json_cannot_carry_is_refused(store: Store, value: str) -> None:
+    with pytest.raises(EditError, match=r"^robot 'Guide': shape_2D .*: row [12] has ") as caught:
+        store.set_param("shape_2D", value, robots=["Guide"])
+    assert "\n" not in str(caught.value)
+    token = "t" * 43
+    with TestClient(asgi(store, "127.0.0.1", 8642, token), base_url=BASE) as http:
+        tag = http.get("/api/v1/robots/Guide").headers["etag"]
+        r = http.put("/api/v1/robots/Guide/params/shape_2D", json={"value": value},
+                     headers={"Authorization": f"Bearer {token}", "If-Match": tag})  # fmt: skip
+    assert r.status_code == 400 and r.json() == {"error": str(caught.value)}
+
+
+@pytest.fixture
+def infinite(tmp_path: Path) -> Iterator[Store]:
+    """A store that imported a legacy file whose shape_2D only float() finds infinite."""
+    legacy = rpd_file(
+        tmp_path / "big.db",
+        ["Big"],
+        selected="Big",
+        params={"Big": [("shape_2D", "[0 1e309 1; 0 0 1]")]},
+    )
+    with open_store(tmp_path / "big.sqlite") as s:
+        s.import_file(legacy)
+        yield s
+
+
+def test_a_stored_infinite_shape_is_a_422_not_a_500(infinite: Store) -> None:
+    with TestClient(asgi(infinite, "127.0.0.1", 8642), base_url=BASE) as http:
+        r = http.get("/api/v1/shape")
+        assert r.status_code == 422 and "etag" not in r.headers
+        big = "robot 'Big': shape_2D '[0 1e309 1; 0 0 1]': row 1 has '1e309'"
+        assert r.json() == {"error": f"{big}, too large to be a finite number"}
+        robot = http.get("/api/v1/robots/Big")  # the robot resource says why it has no shape
+        assert robot.status_code == 200 and robot.json()["shape"] is None
+
+
+def test_shape_json_never_prints_what_json_cannot_hold(infinite: Store) -> None:
+    result = CliRunner().invoke(app, ["--db", str(infinite.display), "shape", "--json"])
+    assert "too large to be a finite number" in one_error(result)
+    assert result.stdout == ""
+
+
+def test_a_pose_too_large_to_be_finite_is_a_400(store: Store, http: TestClient) -> None:
+    store.add_device("Guide", NewDevice(type="rail", x=1e308, joint="x", id=40))
+    r = http.get("/api/v1/devices/40/pose", params={"joint": "40=1e308"})
+    assert r.status_code == 400 and "device 40's pose is not finite" in r.json()["error"]
+    assert http.get("/api/v1/devices/40/pose", params={"joint": "40=1"}).status_code == 200
+
+
+def test_etag_and_304_follow_what_the_answer_depends_on(store: Store, http: TestClient) -> None:
     first = http.get("/api/v1/settings/HAD_GPS/0")
     etag = first.headers["etag"]
-    assert etag == f'"r{store.revision()}"'
+    assert etag == f'"s{store.answer_revision()}"'  # the selected robot (test_http_caching)
     again = http.get("/api/v1/settings/HAD_GPS/0", headers={"If-None-Match": etag})
     assert again.status_code == 304 and again.content == b""
     store.set_key("HAD_GPS", "0", "baud_rate", "9600", robots=["Guide"])

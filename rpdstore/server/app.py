@@ -7,6 +7,7 @@ from contextlib import asynccontextmanager
 
 from fastapi import FastAPI
 
+from rpdstore.server import problems
 from rpdstore.server._asgi import ASGIApp
 from rpdstore.server.auth import Auth
 from rpdstore.server.changes import MAX_WAITERS, ChangeFeed, add_change_routes
@@ -15,6 +16,7 @@ from rpdstore.server.hosts import HostCheck, allowed_hosts
 from rpdstore.server.limits import Limits, RequestLimits
 from rpdstore.server.names import JSON, ExactNames
 from rpdstore.server.reads import add_read_routes
+from rpdstore.server.transfer import Transfer
 from rpdstore.server.writes import add_write_routes
 from rpdstore.store import Store
 
@@ -45,8 +47,11 @@ def create_app(
         redoc_url=None,
         default_response_class=JSON,
         lifespan=lifespan,
+        responses=problems.EVERY_ROUTE,
     )
+    problems.install(app)
     app.add_middleware(ExactNames)
+    app.add_middleware(Transfer)  # the outermost: a HEAD drops the body gzip made
     add_read_routes(app, store)
     add_change_routes(app, feed)
     auth = Auth(token) if token is not None else None

@@ -20,7 +20,7 @@ from collections.abc import Callable
 from typing import Any, Literal
 from urllib.parse import unquote
 
-from fastapi import APIRouter, Depends, Header, Request
+from fastapi import APIRouter, Depends, Path, Request
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import Response
 from fastapi.security import HTTPBearer
@@ -33,7 +33,7 @@ from rpdstore.errors import NotFoundError, RpdstoreError, StaleError, UsageError
 from rpdstore.history import Reverted
 from rpdstore.server.auth import Auth
 from rpdstore.server.names import JSON
-from rpdstore.server.problems import status_of
+from rpdstore.server.problems import problem, status_of
 from rpdstore.store import Edited, Store
 
 API = "/api/v1"
@@ -174,32 +174,40 @@ def _responses(*codes: int) -> dict[int | str, dict[str, Any]]:
         409: "The edit conflicts with the store (a name taken, a revert over later changes).",
         412: "The robot (or store) moved past the If-Match revision: the current state comes back.",
         428: "If-Match is required.",
+        503: "The store cannot be written (read-only, busy, behind head).",
     }
-    return {c: {"description": text[c]} for c in codes}
+    return {c: problem(text[c]) for c in codes}
 
 
-ROBOT_WRITE = _responses(400, 401, 403, 404, 409, 412, 428)
-STORE_WRITE = _responses(400, 401, 403, 404, 409, 412, 428)
-CREATE = _responses(400, 401, 403, 404, 409)
+ROBOT_WRITE = _responses(400, 401, 403, 404, 409, 412, 428, 503)
+STORE_WRITE = _responses(400, 401, 403, 404, 409, 412, 428, 503)
+CREATE = _responses(400, 401, 403, 404, 409, 503)
 
 
 _bearer = HTTPBearer(auto_error=False, description="The token rpdstore serve keeps in its file.")
 
 
-def _documented_if_match(
-    if_match: str | None = Header(
-        default=None,
-        alias="If-Match",
-        description='The ETag the write is based on: "cN" (robot) or "rN" (store); * any.',
-    ),
-) -> None:
-    """Declares If-Match in the spec; the routes read it themselves."""
+#: A changeset id in a path: ids are 32-bit INTEGERs (PostgreSQL refuses a larger one).
+CHANGESET = Path(ge=1, le=2**31 - 1, description="The changeset's id.")
+
+#: If-Match as the spec declares it: required (428 without), read by the routes
+#: themselves (a missing one is 428, not FastAPI's 422).
+IF_MATCH = {
+    "parameters": [
+        {
+            "name": "If-Match",
+            "in": "header",
+            "required": True,
+            "description": 'The ETag the write is based on: "cN" (robot) or "rN" (store); * any.',
+            "schema": {"type": "string"},
+        }
+    ]
+}
 
 
 def add_write_routes(app: Any, store: Store, auth: Auth | None) -> None:
     """Mount the write routes on ``app`` (``auth`` None: every write answers 403)."""
     router = APIRouter(prefix=API, dependencies=[Depends(_bearer)])
-    guarded = [Depends(_documented_if_match)]
 
     def refused(request: Request) -> JSON | None:
         if auth is None:
@@ -300,7 +308,7 @@ def add_write_routes(app: Any, store: Store, auth: Auth | None) -> None:
         summary="Set a global parameter",
         responses=ROBOT_WRITE,
         response_model=Written,
-        dependencies=guarded,
+        openapi_extra=IF_MATCH,
     )
     async def put_param(request: Request, robot: str, name: str, body: ParamBody) -> Response:
         return await robot_write(
@@ -316,7 +324,7 @@ def add_write_routes(app: Any, store: Store, auth: Auth | None) -> None:
         summary="Remove a global parameter",
         responses=ROBOT_WRITE,
         response_model=Written,
-        dependencies=guarded,
+        openapi_extra=IF_MATCH,
     )
     async def delete_param(request: Request, robot: str, name: str) -> Response:
         return await robot_write(
@@ -332,7 +340,7 @@ def add_write_routes(app: Any, store: Store, auth: Auth | None) -> None:
         summary="Set (or add) a module alias's settings text",
         responses=ROBOT_WRITE,
         response_model=Written,
-        dependencies=guarded,
+        openapi_extra=IF_MATCH,
     )
     async def put_settings(
         request: Request, robot: str, module: str, alias: str, body: SettingsBody
@@ -356,7 +364,7 @@ def add_write_routes(app: Any, store: Store, auth: Auth | None) -> None:
         summary="Set one key of a module alias's settings",
         responses=ROBOT_WRITE,
         response_model=Written,
-        dependencies=guarded,
+        openapi_extra=IF_MATCH,
     )
     async def patch_settings(
         request: Request, robot: str, module: str, alias: str, body: KeyBody
@@ -381,7 +389,7 @@ def add_write_routes(app: Any, store: Store, auth: Auth | None) -> None:
         summary="Remove a module alias's settings table",
         responses=ROBOT_WRITE,
         response_model=Written,
-        dependencies=guarded,
+        openapi_extra=IF_MATCH,
     )
     async def delete_settings(request: Request, robot: str, module: str, alias: str) -> Response:
         return await robot_write(
@@ -397,7 +405,7 @@ def add_write_routes(app: Any, store: Store, auth: Auth | None) -> None:
         summary="Add a logical device (and its module alias's settings): add a sensor",
         responses=ROBOT_WRITE,
         response_model=Written,
-        dependencies=guarded,
+        openapi_extra=IF_MATCH,
     )
     async def post_device(request: Request, robot: str, body: DeviceBody) -> Response:
         s = body.settings
@@ -418,7 +426,7 @@ def add_write_routes(app: Any, store: Store, auth: Auth | None) -> None:
         summary="Remove a logical device",
         responses=ROBOT_WRITE,
         response_model=Written,
-        dependencies=guarded,
+        openapi_extra=IF_MATCH,
     )
     async def delete_device(request: Request, robot: str, device_id: int) -> Response:
         return await robot_write(
@@ -432,7 +440,7 @@ def add_write_routes(app: Any, store: Store, auth: Auth | None) -> None:
         summary="Rename a robot",
         responses=ROBOT_WRITE,
         response_model=Written,
-        dependencies=guarded,
+        openapi_extra=IF_MATCH,
     )
     async def rename(request: Request, robot: str, body: RenameBody) -> Response:
         return await robot_write(
@@ -447,7 +455,7 @@ def add_write_routes(app: Any, store: Store, auth: Auth | None) -> None:
         summary="Remove a robot",
         responses=ROBOT_WRITE,
         response_model=Written,
-        dependencies=guarded,
+        openapi_extra=IF_MATCH,
     )
     async def delete_robot(request: Request, robot: str) -> Response:
         return await robot_write(
@@ -507,7 +515,7 @@ def add_write_routes(app: Any, store: Store, auth: Auth | None) -> None:
         summary="A bulk edit over robots (names, globs or all): one changeset",
         responses=STORE_WRITE,
         response_model=Written,
-        dependencies=guarded,
+        openapi_extra=IF_MATCH,
     )
     async def post_edit(request: Request, body: BulkBody) -> Response:
         return await store_write(request, lambda ex: bulk_edit(store, body, actor(request), ex))
@@ -517,9 +525,11 @@ def add_write_routes(app: Any, store: Store, auth: Auth | None) -> None:
         summary="Undo a changeset as a new changeset",
         responses=STORE_WRITE,
         response_model=Written,
-        dependencies=guarded,
+        openapi_extra=IF_MATCH,
     )
-    async def revert(request: Request, changeset: int, body: RevertBody | None = None) -> Response:
+    async def revert(
+        request: Request, changeset: int = CHANGESET, body: RevertBody | None = None
+    ) -> Response:
         def write(ex: Expect | None) -> Edited:
             r = store.revert(
                 changeset,
