@@ -29,7 +29,6 @@ from glob import has_magic
 from threading import Lock
 from types import TracebackType
 from typing import TYPE_CHECKING, Any
-from urllib.parse import quote
 
 import httpx
 
@@ -58,6 +57,7 @@ from rpdstore.query import (
 )
 from rpdstore.store_edits import Edited
 from rpdstore.suggest import did_you_mean
+from rpdstore.urlnames import quote_name
 
 if TYPE_CHECKING:
     from rpdstore.db.timeline import ChangesetInfo, Expect
@@ -84,18 +84,6 @@ _ERRORS: dict[int, type[RpdstoreError]] = {
     428: UsageError,
     503: StoreError,
 }
-
-
-def quote_name(name: str) -> str:
-    """``name`` as one path segment or query value: ``rpdstore.server.names.quote_name``,
-    with ``.`` and ``..`` escaped too (URL normalisation removes them as segments)."""
-    try:
-        raw = name.encode("utf-8", "surrogateescape")
-    except UnicodeEncodeError:
-        raise UsageError(
-            f"name {name!r} holds a surrogate that stands for no byte: it names nothing"
-        ) from None
-    return "%2E" * len(name) if name in (".", "..") else quote(raw, safe="")
 
 
 def _query(params: Mapping[str, Any]) -> str:

@@ -25,13 +25,14 @@ from __future__ import annotations
 import json
 import re
 from typing import Any
-from urllib.parse import parse_qsl, quote, unquote
+from urllib.parse import parse_qsl, unquote
 
 from fastapi import Request
 from fastapi.responses import JSONResponse, PlainTextResponse
 from starlette.convertors import Convertor, register_url_convertor
 
 from rpdstore.server._asgi import ASGIApp, Receive, Scope, Send
+from rpdstore.urlnames import quote_name as quote_name  # shared with the client; re-exported
 
 #: A '%' not starting an escape stands for itself.
 _LONE_PERCENT = re.compile(rb"%(?![0-9A-Fa-f]{2})")
@@ -45,16 +46,6 @@ def exact_path(raw: bytes) -> str:
     raw = _LONE_PERCENT.sub(b"%25", raw)
     decoded = _ESCAPE.sub(lambda m: bytes([int(m.group(1), 16)]), raw)
     return _SLASH.sub("%2F", decoded.decode("utf-8", "surrogateescape"))
-
-
-def quote_name(name: str) -> str:
-    """``name`` as one path segment or query value (what :class:`ExactNames` decodes).
-
-    ``.`` and ``..`` go as ``%2E``: clients (httpx, browsers) resolve those
-    segments away (RFC 3986 5.2.4) before the request leaves.
-    """
-    quoted = quote(name.encode("utf-8", "surrogateescape"), safe="")
-    return quoted.replace(".", "%2E") if quoted in (".", "..") else quoted
 
 
 class ExactNames:
