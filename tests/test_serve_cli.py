@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import asyncio
 import signal
 import socket
 import subprocess
@@ -87,6 +88,31 @@ def test_listen_binds_as_uvicorn_does() -> None:
         return  # no IPv6 loopback here
     with six:
         assert six.family == socket.AF_INET6
+
+
+def test_accepted_connections_send_at_once() -> None:
+    """asyncio (so uvicorn) sets TCP_NODELAY on what the listener accepts only when it
+    is an IPPROTO_TCP socket; without it every answer waited ~40 ms (Nagle)."""
+
+    async def accepted_nodelay() -> int:
+        seen: list[int] = []
+
+        def accept(reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
+            sock = writer.get_extra_info("socket")
+            seen.append(sock.getsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY))
+            writer.close()
+
+        with listen("127.0.0.1", 0) as sock:
+            server = await asyncio.start_server(accept, sock=sock)
+            port = sock.getsockname()[1]
+            _, writer = await asyncio.open_connection("127.0.0.1", port)
+            while not seen:
+                await asyncio.sleep(0.01)
+            writer.close()
+            server.close()
+        return seen[0]
+
+    assert asyncio.run(accepted_nodelay()) != 0
 
 
 class Server:

@@ -392,7 +392,7 @@ def test_serve_read_only_says_so_and_takes_no_token(
     if not str(store.url).startswith("sqlite"):
         pytest.skip("the CLI path is the same on every backend")
     served: list[object] = []
-    monkeypatch.setattr(rpdstore.server, "run", lambda asgi_app, *a: served.append(asgi_app))
+    monkeypatch.setattr(rpdstore.server, "run", lambda asgi_app, *a, **kw: served.append(asgi_app))
     token_file = tmp_path / "token"
     result = CliRunner().invoke(
         app,
@@ -407,3 +407,19 @@ def test_serve_read_only_says_so_and_takes_no_token(
     with TestClient(served[0], base_url=base) as client:  # type: ignore[arg-type]
         r = client.put("/api/v1/robots/Guide/params/a", json={"value": "1"}, headers=AUTH)
         assert r.status_code == 403
+
+
+def test_writes_name_a_legacy_robot_as_mrpt_read_it(tmp_path: Path) -> None:
+    """A robot whose latin-1 name MRPT reads as 'Caf\\udce9 au lait' (sent as its bytes)."""
+    legacy = Path(__file__).parent / "fixtures" / "legacy" / "quirks" / "iso_8859_1_midword.db"
+    with open_store(tmp_path / "s.sqlite") as store:
+        store.import_file(legacy)
+        with TestClient(asgi(store, "127.0.0.1", 8642, TOKEN), base_url=BASE) as http:
+            robot = "/api/v1/robots/Caf%E9%20au%20lait"
+            h = {**AUTH, "If-Match": "*"}
+            assert http.get(robot).json()["robot"] == "Caf\u00e9 au lait"
+            r = http.put(f"{robot}/params/vitesse%E9", json={"value": "2"}, headers=h)
+            assert r.status_code == 200, r.text
+            assert store.get_param("vitesse\u00e9", "Caf\u00e9 au lait") == "2"
+            r = http.put("/api/v1/robots/x%FF/params/v", json={"value": "2"}, headers=h)
+            assert r.status_code == 404 and r.json()["error"].startswith("unknown robot")

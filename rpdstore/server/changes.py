@@ -39,7 +39,7 @@ from rpdstore.db.engine import sqlite_path
 from rpdstore.errors import RpdstoreError, StoreError
 from rpdstore.query import ROBOT_NAME
 from rpdstore.server.names import JSON, query_arg
-from rpdstore.server.problems import status_of
+from rpdstore.server.problems import problem, status_of
 from rpdstore.store import Store
 
 if TYPE_CHECKING:
@@ -342,7 +342,8 @@ def add_change_routes(app: FastAPI, feed: ChangeFeed) -> None:
         summary="Wait (at most `wait` seconds) until the store, or one robot, moves past `since`",
         response_model=Changes,
         responses={
-            503: {"description": "Too many waiters (see Retry-After), or the store cannot be used."}
+            404: problem("No such robot."),
+            503: problem("Too many waiters (see Retry-After), or the store cannot be used."),
         },
     )
     async def changes(

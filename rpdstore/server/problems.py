@@ -155,3 +155,10 @@ def install(app: FastAPI) -> None:
     """Make FastAPI's and Starlette's own errors answer the one error shape."""
     app.add_exception_handler(RequestValidationError, _invalid)
     app.add_exception_handler(HTTPException, _http_error)
+    app.add_exception_handler(RpdstoreError, _ours)
+
+
+async def _ours(request: Request, exc: Exception) -> Response:
+    """One of our errors that no route turned into an answer itself (from a dependency)."""
+    assert isinstance(exc, RpdstoreError)
+    return JSON({"error": str(exc)}, status_code=status_of(exc))

@@ -35,7 +35,11 @@ def listen(host: str, port: int) -> socket.socket:
     # SO_REUSEADDR so that a restart need not wait out the old connections'
     # TIME_WAIT (a port somebody listens on is still refused).
     family = socket.AF_INET6 if ":" in host else socket.AF_INET
-    sock = socket.socket(family, socket.SOCK_STREAM)
+    # IPPROTO_TCP, not 0: asyncio sets TCP_NODELAY on the sockets it accepts
+    # only when the listener's protocol says TCP (base_events._set_nodelay).
+    # Without it, Nagle's algorithm held every answer ~40 ms for the client's
+    # delayed ACK (benchmarks/bench_http.py: settings p50 44 ms -> 2 ms).
+    sock = socket.socket(family, socket.SOCK_STREAM, socket.IPPROTO_TCP)
     try:
         sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         sock.bind((host, port))

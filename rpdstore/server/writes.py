@@ -5,9 +5,9 @@ is optimistic: a robot's ``ETag`` is ``"cN"``, N the newest changeset that
 touched it (``GET /api/v1/robots/{robot}``).  A write to one robot must send
 it back as ``If-Match`` (428 without); if the robot moved on meanwhile the
 answer is 412 with the robot as it is now, and nothing is written.  Bulk
-edits and reverts span robots, so they match the store's ETag ``"rN"`` (the
-read routes' ETag) instead.  ``If-Match: *`` writes whatever the revision.
-A success answers the new ETag.
+edits and reverts span robots, so they match the store's ETag ``"rN"`` (that
+of ``/robots``, ``/history`` and ``/changesets/N``) instead.  ``If-Match: *``
+writes whatever the revision.  A success answers the new ETag.
 
 The checks run inside the write's own transaction, after its lock: of two
 writers based on the same revision exactly one succeeds.
@@ -31,6 +31,7 @@ from rpdstore.devices import MAX_ID
 from rpdstore.edit import NewDevice
 from rpdstore.errors import NotFoundError, RpdstoreError, StaleError, UsageError
 from rpdstore.history import Reverted
+from rpdstore.query import as_imported, has_surrogates, printable
 from rpdstore.server.auth import Auth
 from rpdstore.server.names import JSON
 from rpdstore.server.problems import problem, status_of
@@ -207,7 +208,29 @@ IF_MATCH = {
 
 def add_write_routes(app: Any, store: Store, auth: Auth | None) -> None:
     """Mount the write routes on ``app`` (``auth`` None: every write answers 403)."""
-    router = APIRouter(prefix=API, dependencies=[Depends(_bearer)])
+
+    def stored_names(request: Request) -> None:
+        """The path's names as the store holds them, before the route reads them.
+
+        A name holding ``\\udcXX`` escapes (a legacy name's bytes, sent as
+        such): the robot is the one the importer decoded from those bytes, and a
+        parameter, module or alias name those bytes decoded as the importer
+        would; escapes that are no bytes at all are refused.
+        """
+        params = request.scope.get("path_params", {})
+        robot = params.get("robot")
+        if isinstance(robot, str) and has_surrogates(robot):
+            params["robot"] = store.queries.stored_robot(robot)
+        for key in ("name", "module", "alias"):
+            value = params.get(key)
+            if isinstance(value, str) and has_surrogates(value):
+                decoded = as_imported({key: value})
+                if not decoded:
+                    raise UsageError(f"{key} {printable(value)!r} holds escapes that are no bytes")
+                params[key] = decoded[0][key]
+
+    # stored_names runs before the routes' path parameters are read.
+    router = APIRouter(prefix=API, dependencies=[Depends(_bearer), Depends(stored_names)])
 
     def refused(request: Request) -> JSON | None:
         if auth is None:
@@ -494,7 +517,7 @@ def add_write_routes(app: Any, store: Store, auth: Auth | None) -> None:
         try:
             seen = parse_if_match(request.headers.get("if-match"), "r")
             if seen is None:
-                return _error(428, "send If-Match with the store's ETag (any GET under /api/v1)")
+                return _error(428, "send If-Match with the store's ETag (GET /api/v1/robots)")
             expect = None if seen == "*" else Expect(store=seen)
 
             def etag(done: Edited) -> str:
