@@ -198,3 +198,28 @@ def test_postgresql_feed_survives_its_connection_dying(
 def _terminate(store: Store, pid: int) -> None:
     with store.engine().connect() as conn:
         conn.execute(sa.text("SELECT pg_terminate_backend(:pid)"), {"pid": pid})
+
+
+def test_the_long_poll_path_answers_as_the_route_would(store: Store) -> None:
+    """LongPolls answers plain queries itself, and leaves the rest to the route (422s)."""
+    rev, porter = store.revision(), store.robot_revision("Porter")
+    expected = {
+        "": (200, {"revision": rev, "changed": True}),
+        f"since={rev}&wait=0.05": (200, {"revision": rev, "changed": False}),
+        "since=1&robot=Porter": (200, {"revision": porter, "changed": porter > 1}),
+        "robot=Nobody": (404, None),
+        "wait=61": (422, None),
+        "since=-1": (422, None),
+        "since=x": (422, None),
+        "wait=nan": (422, None),
+        "other=1": (200, {"revision": rev, "changed": True}),  # ignored, as FastAPI does
+    }
+    with TestClient(create_app(store)) as http:
+        for query, (status, body) in expected.items():
+            r = http.get(f"/api/v1/changes?{query}")
+            assert r.status_code == status, (query, r.text)
+            if body is not None:
+                assert r.json() == body, query
+                assert r.headers["cache-control"] == "no-store"
+            else:
+                assert set(r.json()) == {"error"}, query

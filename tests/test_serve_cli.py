@@ -295,3 +295,22 @@ def test_help_does_not_import_the_server() -> None:
     )
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert done.stdout.strip() == "[]"
+
+
+def test_a_long_poll_whose_client_left_frees_its_place(db: Path, tmp_path: Path) -> None:
+    server = Server(db, tmp_path / "token", "--max-waiters", "1")
+    host, port = server.base.removeprefix("http://").split(":")
+    gone = socket.create_connection((host, int(port)))
+    gone.sendall(f"GET /api/v1/changes?since=999&wait=60 HTTP/1.1\r\nHost: {host}:{port}\r\n\r\n"
+                 .encode())  # fmt: skip
+    time.sleep(0.3)
+    assert httpx.get(f"{server.base}/api/v1/changes?since=999&wait=1").status_code == 503
+    gone.close()  # the robot went away: its place is free, not held for 60 s
+    deadline = time.monotonic() + 10
+    while (r := httpx.get(f"{server.base}/api/v1/changes?since=999&wait=0.2")).status_code == 503:
+        assert time.monotonic() < deadline, "the gone client's place was never freed"
+        time.sleep(0.1)
+    assert r.status_code == 200
+    server.proc.send_signal(signal.SIGTERM)
+    code, _out, err = server.stopped()
+    assert (code, err) == (0, "")

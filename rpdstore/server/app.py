@@ -10,7 +10,7 @@ from fastapi import FastAPI
 from rpdstore.server import problems
 from rpdstore.server._asgi import ASGIApp
 from rpdstore.server.auth import Auth
-from rpdstore.server.changes import MAX_WAITERS, ChangeFeed, add_change_routes
+from rpdstore.server.changes import MAX_WAITERS, ChangeFeed, LongPolls, add_change_routes
 from rpdstore.server.editor import add_editor_routes
 from rpdstore.server.hosts import HostCheck, allowed_hosts
 from rpdstore.server.limits import Limits, RequestLimits
@@ -51,7 +51,10 @@ def create_app(
     )
     problems.install(app)
     app.add_middleware(ExactNames)
-    app.add_middleware(Transfer)  # the outermost: a HEAD drops the body gzip made
+    app.add_middleware(Transfer)  # a HEAD drops the body gzip made
+    # Outermost: a write wakes every long-poll at once, and each answer costs
+    # what the layers in front of its route cost.
+    app.add_middleware(LongPolls, feed=feed)
     add_read_routes(app, store)
     add_change_routes(app, feed)
     auth = Auth(token) if token is not None else None

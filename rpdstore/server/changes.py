@@ -24,11 +24,15 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import json
 import logging
+import math
+import re
 import sqlite3
 from collections.abc import Iterable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
+from urllib.parse import parse_qsl
 
 from fastapi import FastAPI, Query, Request
 from fastapi.responses import Response
@@ -38,6 +42,7 @@ from rpdstore.db import direct, notify
 from rpdstore.db.engine import sqlite_path
 from rpdstore.errors import RpdstoreError, StoreError
 from rpdstore.query import ROBOT_NAME
+from rpdstore.server._asgi import ASGIApp, Receive, Scope, Send
 from rpdstore.server.names import JSON, query_arg
 from rpdstore.server.problems import problem, status_of
 from rpdstore.store import Store
@@ -46,6 +51,7 @@ if TYPE_CHECKING:
     import psycopg
 
 API = "/api/v1"
+PATH = f"{API}/changes"
 #: The longest a /changes long-poll may wait, seconds.
 MAX_WAIT = 60.0
 #: How often the SQLite feed looks for commits, seconds (the wake-up latency).
@@ -338,7 +344,7 @@ def add_change_routes(app: FastAPI, feed: ChangeFeed) -> None:
     """Mount ``/changes`` on ``app``, answered from ``feed``."""
 
     @app.get(
-        f"{API}/changes",
+        PATH,
         summary="Wait (at most `wait` seconds) until the store, or one robot, moves past `since`",
         response_model=Changes,
         responses={
@@ -367,3 +373,90 @@ def add_change_routes(app: FastAPI, feed: ChangeFeed) -> None:
             {"revision": revision, "changed": revision > since},
             headers={"Cache-Control": "no-store"},
         )
+
+
+# -- the long-poll's own path ---------------------------------------------------------
+
+_DIGITS = re.compile(r"[0-9]{1,18}")
+
+
+def _plain_query(query: bytes) -> tuple[int, float, str | None] | None:
+    """(since, wait, robot) of a /changes query FastAPI would accept as is; else None."""
+    since, wait, robot = 0, 0.0, None
+    seen: set[str] = set()
+    text = query.decode("utf-8", "surrogateescape")
+    for key, value in parse_qsl(text, keep_blank_values=True, errors="surrogateescape"):
+        if key in seen:
+            return None
+        seen.add(key)
+        if key == "since" and _DIGITS.fullmatch(value):
+            since = int(value)
+        elif key == "wait" and value.isascii():
+            try:
+                wait = float(value)
+            except ValueError:
+                return None
+            if not (math.isfinite(wait) and 0.0 <= wait <= MAX_WAIT):
+                return None
+        elif key == "robot" and value:
+            robot = value
+        else:
+            return None  # for FastAPI to refuse (or take) as it does
+    return since, wait, robot
+
+
+class LongPolls:
+    """Pure ASGI: ``GET /api/v1/changes`` answered straight from the feed.
+
+    A write wakes every waiter at once, and each answer then costs what the
+    stack in front of the route costs (FastAPI's parameter validation, the
+    middleware): here it is a few lines.  A query FastAPI would refuse, or take
+    differently, goes to the route (which has the spec and the 422s).  While it
+    waits, a waiter also listens for its client leaving: a robot that went away
+    does not hold a place (``--max-waiters``) for the rest of its ``wait``.
+    """
+
+    def __init__(self, app: ASGIApp, feed: ChangeFeed) -> None:
+        self.app = app
+        self.feed = feed
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        asked = None
+        if scope["type"] == "http" and scope["method"] == "GET" and scope["path"] == PATH:
+            asked = _plain_query(scope.get("query_string", b""))
+        if asked is None:
+            await self.app(scope, receive, send)
+            return
+        since, wait, robot = asked
+        waiting = asyncio.ensure_future(self.feed.wait(since, wait, robot))
+        if not waiting.done() and wait > 0:
+            leaving = asyncio.ensure_future(_disconnected(receive))
+            await asyncio.wait((waiting, leaving), return_when=asyncio.FIRST_COMPLETED)
+            if not waiting.done():  # the client left: nobody to answer
+                waiting.cancel()
+                with contextlib.suppress(asyncio.CancelledError):
+                    await waiting
+                return
+            leaving.cancel()
+        headers = [(b"content-type", b"application/json")]
+        body: dict[str, object]
+        try:
+            revision = await waiting
+        except TooManyWaiters as e:
+            status, body = 503, {"error": str(e)}
+            headers.append((b"retry-after", str(RETRY_AFTER).encode()))
+        except RpdstoreError as e:
+            status, body = status_of(e), {"error": str(e)}
+        else:
+            status, body = 200, {"revision": revision, "changed": revision > since}
+            headers.append((b"cache-control", b"no-store"))
+        data = json.dumps(body, separators=(",", ":")).encode("ascii")
+        headers.append((b"content-length", str(len(data)).encode()))
+        await send({"type": "http.response.start", "status": status, "headers": headers})
+        await send({"type": "http.response.body", "body": data})
+
+
+async def _disconnected(receive: Receive) -> None:
+    """Until the client disconnects (a GET's empty body is read first)."""
+    while (await receive())["type"] != "http.disconnect":
+        pass
