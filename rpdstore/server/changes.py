@@ -428,25 +428,38 @@ class LongPolls:
             await self.app(scope, receive, send)
             return
         since, wait, robot = asked
-        waiting = asyncio.ensure_future(self.feed.wait(since, wait, robot))
-        if not waiting.done() and wait > 0:
-            leaving = asyncio.ensure_future(_disconnected(receive))
-            await asyncio.wait((waiting, leaving), return_when=asyncio.FIRST_COMPLETED)
-            if not waiting.done():  # the client left: nobody to answer
-                waiting.cancel()
-                with contextlib.suppress(asyncio.CancelledError):
-                    await waiting
-                return
+        # The wait runs in this task (a task of its own, and asyncio.wait, cost
+        # two more loop turns per answer); a client leaving cancels it.
+        this = asyncio.current_task()
+        state = {"waiting": True, "left": False}
+
+        def on_leaving(task: asyncio.Future[None]) -> None:
+            if state["waiting"] and not task.cancelled() and this is not None:
+                state["left"] = True
+                this.cancel()
+
+        leaving = asyncio.ensure_future(_disconnected(receive))
+        leaving.add_done_callback(on_leaving)
+        error: RpdstoreError | None = None
+        revision = 0
+        try:
+            revision = await self.feed.wait(since, wait, robot)
+        except asyncio.CancelledError:
+            if not state["left"]:
+                raise  # the server cancels it: not ours to swallow
+            return  # the client left: nobody to answer
+        except RpdstoreError as e:
+            error = e
+        finally:
+            state["waiting"] = False
             leaving.cancel()
         headers = [(b"content-type", b"application/json")]
         body: dict[str, object]
-        try:
-            revision = await waiting
-        except TooManyWaiters as e:
-            status, body = 503, {"error": str(e)}
+        if isinstance(error, TooManyWaiters):
+            status, body = 503, {"error": str(error)}
             headers.append((b"retry-after", str(RETRY_AFTER).encode()))
-        except RpdstoreError as e:
-            status, body = status_of(e), {"error": str(e)}
+        elif error is not None:
+            status, body = status_of(error), {"error": str(error)}
         else:
             status, body = 200, {"revision": revision, "changed": revision > since}
             headers.append((b"cache-control", b"no-store"))

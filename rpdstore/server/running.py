@@ -192,6 +192,9 @@ def run(
         timeout_graceful_shutdown=None,
         # One process serves until stopped: never exit after N requests.
         limit_max_requests=None,
+        # X-Forwarded-* are not read: nothing here uses the client's address,
+        # and each request would pay for the middleware that rewrites it.
+        proxy_headers=False,
     )
     if workers > 1:
         from rpdstore.server.workers import Supervisor
