@@ -74,8 +74,16 @@ class Server:
     port accepts a connection.  Stopped with SIGTERM on leaving the block.
     """
 
-    def __init__(self, cmd: list[str], port: int, log: Path, ready: str | None = None) -> None:
-        self.cmd = pinned(cmd, SERVER_CORE)
+    def __init__(
+        self,
+        cmd: list[str],
+        port: int,
+        log: Path,
+        ready: str | None = None,
+        *,
+        core: int | None = SERVER_CORE,
+    ) -> None:
+        self.cmd = cmd if core is None else pinned(cmd, core)
         self.port = port
         self.log = log
         self.ready = ready
