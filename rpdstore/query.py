@@ -18,9 +18,11 @@ from dataclasses import dataclass
 from typing import Any
 
 from rpdstore import ini
+from rpdstore import query_sql as stmt
 from rpdstore.devices import LogicalDevice
 from rpdstore.errors import NotFoundError, ShapeError, UsageError
-from rpdstore.model import ENCODINGS, Shape2D
+from rpdstore.legacy_names import as_imported, has_surrogates, printable
+from rpdstore.model import Shape2D
 from rpdstore.pose import Pose3D, compose_steps, motion_step
 from rpdstore.suggest import did_you_mean
 
@@ -28,120 +30,6 @@ from rpdstore.suggest import did_you_mean
 ROBOT_NAME = "robot_name"
 NUM_ALIAS = ":num_alias"
 SHAPE_PARAM = "shape_2D"
-
-# The statements, in SQLite's and PostgreSQL's common SQL with :name
-# placeholders (rewritten for psycopg by _Prepared).  The selected robot is a
-# one-row subquery rather than a join: whatever the planner knows of the tables
-# (PostgreSQL right after a bulk import has no statistics and hash-joined all
-# 20,000 robots: 2.4 ms instead of 0.2 ms), it is one primary-key or index lookup.
-_SELECTED_ID = "(SELECT selection.robot_id FROM selection)"
-_ROBOT_ID = "SELECT robot.id FROM robot WHERE robot.name = :robot"
-_NAMED_ID = f"({_ROBOT_ID})"
-_SELECTED = f"SELECT robot.name FROM robot WHERE robot.id = {_SELECTED_ID}"
-_REVISION = "SELECT coalesce(max(changeset.id), 0) FROM changeset"
-# What a run-time answer for one robot depends on, for its HTTP validator: the
-# newest changeset that touched the robot (its write ETag's revision), found on
-# the change table's (scope, key, changeset_id) index.  The first column says
-# whether the robot is there (NULL: unknown robot, or none selected).
-_TOUCHED = "SELECT max(change.changeset_id) FROM change WHERE change.scope = "
-_NAMED_CHANGESET = f"SELECT ({_ROBOT_ID}), ({_TOUCHED}'robot' AND change.key = :robot), NULL"
-# The selected robot's answers change with the robot and with the selection
-# (a re-select, a rename): the newest changeset of either.
-_SELECTED_CHANGESET = (
-    f"SELECT robot.id, ({_TOUCHED}'robot' AND change.key = robot.name),"
-    f" ({_TOUCHED}'selection' AND change.key = '')"
-    f" FROM robot WHERE robot.id = {_SELECTED_ID}"
-)
-_ROBOTS = "SELECT robot.name FROM robot ORDER BY robot.position"
-
-
-def _for_robot(table: str, named: bool) -> str:
-    """The join and condition that narrow ``table`` to the named or selected robot."""
-    if named:
-        return f"JOIN robot ON robot.id = {table}.robot_id WHERE robot.name = :robot AND"
-    return f"WHERE {table}.robot_id = {_SELECTED_ID} AND"
-
-
-def _settings(named: bool) -> str:
-    return (
-        f"SELECT module_settings.config FROM module_settings {_for_robot('module_settings', named)}"
-        " module_settings.module = :module AND module_settings.alias = :alias"
-    )
-
-
-def _param(named: bool, lower: Callable[[str], str]) -> str:
-    # MRPT's query() returns the first record whose name matches ASCII
-    # case-insensitively (strcasecmp); the (robot_id, name) index narrows the
-    # scan to the robot's few parameters.
-    return (
-        f"SELECT global_param.value FROM global_param {_for_robot('global_param', named)}"
-        f" {lower('global_param.name')} = {lower('CAST(:name AS TEXT)')}"
-        " ORDER BY global_param.position LIMIT 1"
-    )
-
-
-def _alias_count(named: bool) -> str:
-    return (
-        f"SELECT count(*) FROM module_settings {_for_robot('module_settings', named)}"
-        " module_settings.module = :module"
-    )
-
-
-_DEVICE_COLUMNS = (
-    "device_id, type, x, y, z, yaw, pitch, roll, base_id, chaining, joint, module, alias, inferred"
-)
-
-
-def _robot_key(named: bool) -> str:
-    return _NAMED_ID if named else _SELECTED_ID
-
-
-def _devices(named: bool) -> str:
-    return (
-        f"SELECT {_DEVICE_COLUMNS} FROM logical_device"
-        f" WHERE logical_device.robot_id = {_robot_key(named)} ORDER BY logical_device.position"
-    )
-
-
-def _device_params(named: bool) -> str:
-    return (
-        "SELECT device_id, name, value FROM device_param"
-        f" WHERE device_param.robot_id = {_robot_key(named)} ORDER BY device_id, position"
-    )
-
-
-def _links(named: bool) -> str:
-    """What a pose needs of each of the robot's devices: id, base, joint, fixed pose."""
-    return (
-        "SELECT device_id, base_id, joint, x, y, z, yaw, pitch, roll FROM logical_device"
-        f" WHERE logical_device.robot_id = {_robot_key(named)}"
-    )
-
-
-_MODULES = (
-    "SELECT DISTINCT module_settings.module FROM module_settings"
-    " JOIN robot ON robot.id = module_settings.robot_id WHERE robot.name = :robot"
-)
-_ALIASES = (
-    "SELECT module_settings.alias FROM module_settings"
-    " JOIN robot ON robot.id = module_settings.robot_id"
-    " WHERE robot.name = :robot AND module_settings.module = :module"
-)
-_PARAMS = (
-    "SELECT global_param.name, global_param.value FROM global_param"
-    " JOIN robot ON robot.id = global_param.robot_id WHERE robot.name = :robot"
-    " ORDER BY global_param.position"
-)
-
-
-def _sqlite_lower(expr: str) -> str:
-    return f"lower({expr})"  # SQLite's lower() folds ASCII letters only, like strcasecmp
-
-
-def _postgresql_lower(expr: str) -> str:
-    # PostgreSQL's lower() follows the collation (É -> é under most locales);
-    # under "C" it folds ASCII only (rpdstore.db.engine.ascii_lower).
-    return f'lower(({expr}) COLLATE "C")'
 
 
 @dataclass(frozen=True, slots=True)
@@ -170,48 +58,6 @@ TextCodec = tuple[Callable[[str], str], Callable[[str], str]]
 #: The one-line error for a driver error about the store itself (None: not one).
 Translate = Callable[[Exception], Exception | None]
 _PLACEHOLDER = re.compile(r":(\w+)")
-_SURROGATE = re.compile(r"[\ud800-\udfff]")
-#: How the importer decodes a robot's bytes that are not UTF-8 (model.ENCODINGS after it).
-_LEGACY_CODECS = ENCODINGS[1:]
-
-
-def has_surrogates(text: str) -> bool:
-    """Whether ``text`` holds ``\\udcXX`` escapes: bytes that are not UTF-8 (surrogateescape)."""
-    return not text.isascii() and _SURROGATE.search(text) is not None
-
-
-def as_imported(params: Mapping[str, Any]) -> list[dict[str, Any]]:
-    """``params`` with their names holding bytes read as the importer read those bytes.
-
-    A name holding ``\\udcXX`` escapes (as MRPT read it, or as it came in a URL)
-    stands for bytes that are not UTF-8; the importer decoded such a robot's
-    strings with the first of cp1252 and latin-1 that takes them all, so the
-    store holds ``Café`` where MRPT read ``Caf\\udce9``.  One variant per codec
-    that takes these bytes, in the importer's order, without repeats (none: a
-    surrogate that is no byte).
-    """
-    out: list[dict[str, Any]] = []
-    for codec in _LEGACY_CODECS:
-        try:
-            variant = {
-                k: v.encode("utf-8", "surrogateescape").decode(codec)
-                if isinstance(v, str) and has_surrogates(v)
-                else v
-                for k, v in params.items()
-            }
-        except UnicodeError:  # a byte cp1252 leaves undefined, or a lone surrogate
-            continue
-        if variant not in out:
-            out.append(variant)
-    return out
-
-
-def printable(text: str) -> str:
-    """``text`` with its ``\\udcXX`` escapes spelled out, as a message must be (it is
-    printed, and sent as JSON); ``repr()`` does the same for the names a message quotes."""
-    if not has_surrogates(text):
-        return text
-    return text.encode("utf-8", "backslashreplace").decode("utf-8")
 
 
 class _Prepared:
@@ -308,24 +154,24 @@ class Queries:
                 sql, pyformat=dialect == "postgresql", codec=codec, translate=translate
             )
 
-        lower = _postgresql_lower if dialect == "postgresql" else _sqlite_lower
-        self._selected = prepared(_SELECTED)
-        self._robot_id = prepared(_ROBOT_ID)
-        self._robots = prepared(_ROBOTS)
-        self._settings = {n: prepared(_settings(n)) for n in (True, False)}
-        self._param = {n: prepared(_param(n, lower)) for n in (True, False)}
-        self._alias_count = {n: prepared(_alias_count(n)) for n in (True, False)}
-        self._devices = {n: prepared(_devices(n)) for n in (True, False)}
-        self._device_params = {n: prepared(_device_params(n)) for n in (True, False)}
-        self._links = {n: prepared(_links(n)) for n in (True, False)}
-        self._revision = prepared(_REVISION)
+        lower = stmt.postgresql_lower if dialect == "postgresql" else stmt.sqlite_lower
+        self._selected = prepared(stmt.SELECTED)
+        self._robot_id = prepared(stmt.ROBOT_ID)
+        self._robots = prepared(stmt.ROBOTS)
+        self._settings = {n: prepared(stmt.settings(n)) for n in (True, False)}
+        self._param = {n: prepared(stmt.param(n, lower)) for n in (True, False)}
+        self._alias_count = {n: prepared(stmt.alias_count(n)) for n in (True, False)}
+        self._devices = {n: prepared(stmt.devices(n)) for n in (True, False)}
+        self._device_params = {n: prepared(stmt.device_params(n)) for n in (True, False)}
+        self._links = {n: prepared(stmt.links(n)) for n in (True, False)}
+        self._revision = prepared(stmt.REVISION)
         self._answer_revision = {
-            True: prepared(_NAMED_CHANGESET),
-            False: prepared(_SELECTED_CHANGESET),
+            True: prepared(stmt.NAMED_CHANGESET),
+            False: prepared(stmt.SELECTED_CHANGESET),
         }
-        self._modules_of = prepared(_MODULES)
-        self._aliases_of = prepared(_ALIASES)
-        self._params_of = prepared(_PARAMS)
+        self._modules_of = prepared(stmt.MODULES)
+        self._aliases_of = prepared(stmt.ALIASES)
+        self._params_of = prepared(stmt.PARAMS)
         # SQLite counts commits by other connections (PRAGMA data_version): while
         # it stands still, a robot's device links can be reused between calls.
         # Not for an in-memory database: its one connection is also the writer's,

@@ -19,16 +19,10 @@ from rpdstore import ini
 from rpdstore.client.transport import Transport, query
 from rpdstore.devices import LogicalDevice
 from rpdstore.errors import NotFoundError, UsageError
+from rpdstore.legacy_names import has_surrogates, printable
 from rpdstore.model import Shape2D
 from rpdstore.pose import Pose3D
-from rpdstore.query import (
-    NUM_ALIAS,
-    ROBOT_NAME,
-    DevicePose,
-    has_surrogates,
-    normal_alias,
-    printable,
-)
+from rpdstore.query import NUM_ALIAS, ROBOT_NAME, DevicePose, normal_alias
 from rpdstore.suggest import did_you_mean
 from rpdstore.urlnames import quote_name
 
