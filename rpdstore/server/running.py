@@ -14,7 +14,6 @@ from typing import TYPE_CHECKING
 
 from rpdstore.errors import ListenError
 from rpdstore.server._asgi import ASGIApp, Message, Receive, Scope, Send
-from rpdstore.server.limits import MAX_HEADER_BYTES
 
 if TYPE_CHECKING:
     import uvicorn
@@ -155,6 +154,8 @@ def run(
     """
     import uvicorn
 
+    from rpdstore.server.protocol import BoundedHttpTools
+
     if stop.received is not None:
         return  # a signal came while starting: do not start
     raise_fd_limit(connections + 2 * FD_RESERVE)
@@ -164,14 +165,10 @@ def run(
         app if workers > 1 else _forced_stop_is_503(app, stop),
         workers=workers,
         log_level="warning",
-        # h11 whatever else is installed: "auto" would pick httptools where
-        # uvicorn[standard] is, and the header limit below bounds h11 only.
-        http="h11",
-        # A request line and headers still incomplete past MAX_HEADER_BYTES (16
-        # KiB, h11's default, stated): h11 buffers no more, uvicorn answers 400
-        # and closes.  h11 checks only an incomplete block: one that arrives
-        # whole is measured by RequestLimits (431), as is the header count.
-        h11_max_incomplete_event_size=MAX_HEADER_BYTES,
+        # httptools (C), an unfinished request head bounded as h11 bounds it
+        # (protocol.py); a finished one is measured by RequestLimits (431), as
+        # is the header count.
+        http=BoundedHttpTools,
         # An idle keep-alive connection is closed after KEEP_ALIVE seconds
         # (uvicorn's default, stated): reconnecting is cheap, idle sockets pile up.
         timeout_keep_alive=KEEP_ALIVE,
