@@ -26,7 +26,7 @@ from rpdstore.errors import NotFoundError, RpdstoreError, UsageError
 from rpdstore.importers.csimpledb.document import from_bytes
 from rpdstore.query import DevicePose
 from rpdstore.server import create_app
-from rpdstore.server.names import quote_name as server_quote_name
+from rpdstore.server.names import exact_path
 from rpdstore.store import Store, open_store
 
 LEGACY = Path(__file__).parent / "fixtures" / "legacy"
@@ -283,7 +283,13 @@ ODD_NAMES = ["plain", "a/b", "?#%&+;", " spaced ", "Müller-Ñandú", "日本", 
 
 @pytest.mark.parametrize("name", ODD_NAMES)
 def test_names_are_quoted_as_the_server_unquotes_them(name: str) -> None:
-    assert quote_name(name) == server_quote_name(name)
+    """The client's segment, routed as the server routes it (exact_path, then the 'name'
+    convertor), is the name again: one segment, '/' and bytes included."""
+    from starlette.convertors import CONVERTOR_TYPES
+
+    segment = exact_path(quote_name(name).encode("ascii"))
+    assert "/" not in segment
+    assert CONVERTOR_TYPES["name"].convert(segment) == name
 
 
 @pytest.mark.parametrize("name", [".", ".."])

@@ -324,13 +324,26 @@ def test_a_header_block_over_16_kib_is_431(server: Served) -> None:
 
 
 def test_a_header_block_that_keeps_coming_is_cut_off_by_the_parser(server: Served) -> None:
-    # Never finished: h11 buffers 16 KiB of it, then uvicorn answers 400 and closes.
+    # Never finished: the protocol holds 32 KiB of it (server/protocol.py), then answers
+    # 400 and closes.
     head = request_head(server.port, "GET", "/api/v1/robots").removesuffix(b"\r\n")
     answer = exchange(server.port, head + b"X-Big: ", itertools.repeat(b"a" * 1024))
     assert answer.status == 400
     assert answer.closed
     assert answer.sent < 64 * 1024 * 1024
     still_serves(server.port)
+
+
+def test_a_head_and_a_large_body_in_one_piece_are_not_taken_for_an_endless_head(
+    server: Served,
+) -> None:
+    """The protocol bounds only the head: 40 KiB of body in the head's own packet is a body."""
+    body = b'{"value": "' + b"a" * 40_000 + b'"}'
+    head = request_head(server.port, "PUT", "/api/v1/robots/Sancho/params/x",
+                        "Content-Type: application/json", f"Content-Length: {len(body)}",
+                        "Connection: close")  # fmt: skip
+    answer = exchange(server.port, head + body)
+    assert answer.status == 401  # read whole, and refused for want of a token
 
 
 def test_serve_takes_the_body_limits_as_sizes(db: Path) -> None:
