@@ -223,3 +223,11 @@ def test_the_long_poll_path_answers_as_the_route_would(store: Store) -> None:
                 assert r.headers["cache-control"] == "no-store"
             else:
                 assert set(r.json()) == {"error"}, query
+
+
+def test_a_store_the_feed_cannot_reach_is_a_503_not_a_500() -> None:
+    unreachable = open_store("postgresql+psycopg://postgres@127.0.0.1:1/test")
+    with unreachable, TestClient(create_app(unreachable), raise_server_exceptions=False) as http:
+        r = http.get("/api/v1/changes?since=0&wait=1")
+    assert r.status_code == 503
+    assert "127.0.0.1:1" in r.json()["error"] and "\n" not in r.json()["error"]

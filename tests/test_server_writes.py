@@ -423,3 +423,7 @@ def test_writes_name_a_legacy_robot_as_mrpt_read_it(tmp_path: Path) -> None:
             assert store.get_param("vitesse\u00e9", "Caf\u00e9 au lait") == "2"
             r = http.put("/api/v1/robots/x%FF/params/v", json={"value": "2"}, headers=h)
             assert r.status_code == 404 and r.json()["error"].startswith("unknown robot")
+            # Its two spellings name one robot, not two (no 409 for an ambiguous path).
+            r = http.delete(robot, headers=h)
+            assert r.status_code == 200, r.text
+            assert store.robots() == []

@@ -25,11 +25,13 @@ _NOTIFY = text("SELECT pg_notify(:channel, current_schema() || ':' || :payload)"
 REVISION = "SELECT coalesce(max(id), 0) FROM changeset"
 
 #: Each robot name a changeset after ``{p}`` touched, with the newest that did;
-#: ``{p}`` 0 gives every robot's revision.  The (scope, key, changeset_id)
-#: index serves it.
+#: ``{p}`` 0 gives every robot's revision.  ``{scope}`` is ``scope``, or on
+#: SQLite ``+scope``: its planner would otherwise take the (scope, key,
+#: changeset_id) index and read every robot change ever made at each commit;
+#: the unary plus leaves it the primary key's range on changeset_id.
 TOUCHED = (
     "SELECT key, max(changeset_id) FROM change"
-    " WHERE scope = 'robot' AND changeset_id > {p} GROUP BY key"
+    " WHERE {scope} = 'robot' AND changeset_id > {p} GROUP BY key"
 )
 
 

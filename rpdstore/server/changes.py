@@ -62,6 +62,8 @@ RESYNC = 5.0
 MAX_WAITERS = 10_000
 #: What a refused waiter is told to wait before it asks again, seconds.
 RETRY_AFTER = 2
+#: PostgreSQL: how long the feed's LISTEN connection may take to connect, seconds.
+CONNECT_TIMEOUT = 10
 #: The longest pause between attempts to reach a store that failed, seconds.
 MAX_BACKOFF = 5.0
 
@@ -114,7 +116,8 @@ class _SqliteWatch:
 
     def read(self, since: int) -> tuple[int, Touched]:
         revision = int(self.conn.execute(notify.REVISION).fetchone()[0])
-        return revision, self.conn.execute(notify.TOUCHED.format(p="?"), (since,)).fetchall()
+        touched = notify.TOUCHED.format(scope="+scope", p="?")
+        return revision, self.conn.execute(touched, (since,)).fetchall()
 
     def close(self) -> None:
         self.conn.close()
@@ -136,7 +139,9 @@ class _PostgresWatch:
 
         engine = store.engine()
         url = engine.url.set(drivername="postgresql").render_as_string(hide_password=False)
-        conn = await psycopg.AsyncConnection.connect(url, autocommit=True)
+        conn = await psycopg.AsyncConnection.connect(
+            url, autocommit=True, connect_timeout=CONNECT_TIMEOUT
+        )
         # LISTEN before the first read: a commit in between is heard, not lost.
         await conn.execute(f"LISTEN {notify.CHANNEL}")
         cur = await conn.execute("SELECT current_schema()")
@@ -154,7 +159,7 @@ class _PostgresWatch:
         cur = await self.conn.execute(notify.REVISION)
         row = await cur.fetchone()
         revision = int(row[0]) if row else 0
-        cur = await self.conn.execute(notify.TOUCHED.format(p="%s"), (since,))
+        cur = await self.conn.execute(notify.TOUCHED.format(scope="scope", p="%s"), (since,))
         rows = await cur.fetchall()
         if self.decode is not None:
             return revision, [(self.decode(k), int(cs)) for k, cs in rows]
@@ -251,17 +256,27 @@ class ChangeFeed:
         async with self._starting:
             if self._task is not None and not self._task.done() and self._loop is loop:
                 return
-            watch = await self._open()
+            try:
+                watch = await self._open()
+            except (sqlite3.Error, OSError, _postgres_errors()) as e:
+                raise self._unusable(e) from None
             try:
                 revision, touched = await self._read(watch, 0)
-            except BaseException:
+            except BaseException as e:
                 await self._close(watch)
+                if isinstance(e, sqlite3.Error | OSError | _postgres_errors()):
+                    raise self._unusable(e) from None
                 raise
             self.robots = {}
             self.revision = 0
             self._apply(revision, touched)
             self.watch = watch
             self._task = loop.create_task(self._run(watch), name="rpdstore change feed")
+
+    def _unusable(self, e: Exception) -> StoreError:
+        """The 503 for a store the feed cannot watch now (the route answers it)."""
+        reason = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+        return StoreError(f"store {self.store.display}: cannot watch it for changes: {reason}")
 
     async def stop(self) -> None:
         """Stop watching (the server is stopping)."""
@@ -434,7 +449,9 @@ class LongPolls:
         state = {"waiting": True, "left": False}
 
         def on_leaving(task: asyncio.Future[None]) -> None:
-            if state["waiting"] and not task.cancelled() and this is not None:
+            if task.cancelled() or task.exception() is not None:
+                return  # the request was refused meanwhile (RequestLimits): no disconnect
+            if state["waiting"] and this is not None:
                 state["left"] = True
                 this.cancel()
 

@@ -31,31 +31,31 @@ class BoundedHttpTools(HttpToolsProtocol):
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
-        self._in_head = True  # between a request's first byte and the end of its headers
-        self._head = 0  # bytes received in that state
+        self._in_head = True  # from a request's first byte to the end of its headers
+        self._head = 0  # bytes of the current head received (over-counted, never under)
 
     def on_message_begin(self) -> None:
         super().on_message_begin()
-        self._in_head, self._head = True, 0
+        self._in_head = True
 
     def on_headers_complete(self) -> None:
-        self._in_head = False
+        self._in_head, self._head = False, 0
         super().on_headers_complete()
 
     def data_received(self, data: bytes) -> None:
-        if not self._in_head:
-            super().data_received(data)
-            return
-        room = HEAD_BUFFER - self._head
-        if len(data) <= room:
-            self._head += len(data)
-            super().data_received(data)
-            return
-        # Parse what fits: the head may end within it, the rest being a body.
-        super().data_received(data[:room])
-        if self.transport.is_closing():
-            return
-        if self._in_head:
-            self.send_400_response(TOO_LARGE)
-            return
-        self.data_received(data[room:])
+        # Fed in pieces of at most HEAD_BUFFER (one, nearly always), so that a head
+        # is measured within a piece of where it began, pipelined requests too.
+        for start in range(0, len(data), HEAD_BUFFER):
+            piece = data[start : start + HEAD_BUFFER]
+            going = self._in_head  # a head was under way before this piece
+            super().data_received(piece)
+            if self.transport.is_closing():
+                return
+            if not self._in_head:
+                continue
+            # Still in a head: the one that was going, or one begun in this piece
+            # (at most the piece's length of it).
+            self._head = (self._head if going else 0) + len(piece)
+            if self._head > HEAD_BUFFER:
+                self.send_400_response(TOO_LARGE)
+                return

@@ -164,6 +164,9 @@ def run(
         # for the one process that holds ``stop``.
         app if workers > 1 else _forced_stop_is_503(app, stop),
         workers=workers,
+        # A worker whose store cannot be opened (WorkerApp builds the app at
+        # startup) must fail its startup, not be taken for an app without one.
+        lifespan="on",
         log_level="warning",
         # httptools (C), an unfinished request head bounded as h11 bounds it
         # (protocol.py); a finished one is measured by RequestLimits (431), as

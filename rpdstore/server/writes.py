@@ -224,6 +224,8 @@ def add_write_routes(app: Any, store: Store, auth: Auth | None) -> None:
     def shadowed(request: Request, robot: str) -> str | None:
         """Why the path is ambiguous: the whole rest of it names a robot too."""
         rest = unquote(str(request.scope.get("path", ""))[len(f"{API}/robots/") :])
+        # ``robot`` is as the store names it (stored_names): so must be the rest.
+        rest = store.queries.stored_robot(rest)
         if rest != robot and store.has_robot(rest):
             return (
                 f"the path names robot {robot!r} and robot {rest!r} as well; "
