@@ -17,6 +17,7 @@ from typing import Any
 from fastapi import FastAPI, Query, Request
 from fastapi.responses import Response
 from pydantic import BaseModel
+from starlette.routing import Route
 
 from rpdstore.errors import RpdstoreError, UsageError
 from rpdstore.query import ROBOT_NAME, normal_alias
@@ -135,9 +136,14 @@ def add_read_routes(app: FastAPI, store: Store) -> None:
         return store_etag(store.revision())
 
     def read(
-        path: str, summary: str, model: type[BaseModel], responses: dict[int | str, Any] = _READ
+        path: str,
+        summary: str,
+        model: type[BaseModel],
+        responses: dict[int | str, Any] = _READ,
+        *,
+        plain: bool = False,
     ) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
-        return app.get(
+        documented = app.get(
             f"{API}{path}",
             summary=summary,
             response_model=model,
@@ -145,9 +151,29 @@ def add_read_routes(app: FastAPI, store: Store) -> None:
             openapi_extra=_IF_NONE_MATCH,
         )
 
+        def register(endpoint: Callable[..., Any]) -> Callable[..., Any]:
+            if plain:
+                # A RPD_Server service takes names in its path and ?robot=, nothing
+                # FastAPI must validate, and its per-request machinery (parameter
+                # solving, validation) was a fifth of a settings read's CPU: Starlette
+                # serves it, in front of the FastAPI route, which only the spec sees.
+                async def served(request: Request) -> Response:
+                    robot = request.query_params.get("robot")
+                    return await endpoint(request, **request.path_params, robot=robot)  # type: ignore[no-any-return]
+
+                app.router.routes.insert(0, Route(f"{API}{path}", served, methods=["GET"]))
+            return documented(endpoint)
+
+        return register
+
     Robot = Query(default=None, description="The robot; without it, the selected one.")
 
-    @read("/robot-name", "The selected robot (getRobotName), or the named one", answers.RobotName)
+    @read(
+        "/robot-name",
+        "The selected robot (getRobotName), or the named one",
+        answers.RobotName,
+        plain=True,
+    )
     async def robot_name(request: Request, robot: str | None = Robot) -> Response:
         robot = query_arg(request, "robot", robot)
         return answer(request, about(robot), lambda: {"robot": store.get_param(ROBOT_NAME, robot)})
@@ -160,6 +186,7 @@ def add_read_routes(app: FastAPI, store: Store) -> None:
         "/params/{name:name}",
         "A global parameter or meta-parameter (getParam)",
         answers.Param,
+        plain=True,
     )
     async def param(request: Request, name: str, robot: str | None = Robot) -> Response:
         robot = query_arg(request, "robot", robot)
@@ -178,6 +205,7 @@ def add_read_routes(app: FastAPI, store: Store) -> None:
         "A module's settings block (getSettingsForModule); text/plain gives the .ini",
         answers.Settings,
         _SETTINGS_READ,
+        plain=True,
     )
     async def settings(
         request: Request, module: str, alias: str, robot: str | None = Robot
@@ -203,7 +231,12 @@ def add_read_routes(app: FastAPI, store: Store) -> None:
             vary=VARY_TEXT,
         )
 
-    @read("/aliases/{module:name}", "A module's aliases (<module>:num_alias)", answers.Aliases)
+    @read(
+        "/aliases/{module:name}",
+        "A module's aliases (<module>:num_alias)",
+        answers.Aliases,
+        plain=True,
+    )
     async def aliases(request: Request, module: str, robot: str | None = Robot) -> Response:
         robot = query_arg(request, "robot", robot)
 
@@ -218,7 +251,7 @@ def add_read_routes(app: FastAPI, store: Store) -> None:
 
         return answer(request, about(robot), make)
 
-    @read("/shape", "The robot's 2D footprint (shape_2D)", answers.Shape)
+    @read("/shape", "The robot's 2D footprint (shape_2D)", answers.Shape, plain=True)
     async def shape(request: Request, robot: str | None = Robot) -> Response:
         robot = query_arg(request, "robot", robot)
 
