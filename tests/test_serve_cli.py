@@ -314,3 +314,28 @@ def test_a_long_poll_whose_client_left_frees_its_place(db: Path, tmp_path: Path)
     server.proc.send_signal(signal.SIGTERM)
     code, _out, err = server.stopped()
     assert (code, err) == (0, "")
+
+
+@pytest.mark.skipif(not Path("/proc/self/limits").exists(), reason="sets RLIMIT_NOFILE (Linux)")
+def test_a_hard_descriptor_limit_below_max_waiters_is_said(db: Path, tmp_path: Path) -> None:
+    import resource
+
+    def low_limit() -> None:
+        resource.setrlimit(resource.RLIMIT_NOFILE, (512, 512))
+
+    proc = subprocess.Popen(
+        serve_cmd(db, tmp_path / "token", "--port", "0", "--max-waiters", "5000"),
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=low_limit,
+    )  # fmt: skip
+    try:
+        assert proc.stdout is not None and proc.stdout.readline().startswith("serving ")
+        time.sleep(1.0)  # the warning comes as uvicorn starts
+        proc.send_signal(signal.SIGINT)
+        _out, err = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 0
+    assert "the open-file limit (512) holds fewer connections than --max-waiters" in err
+    assert "Traceback" not in err

@@ -140,7 +140,15 @@ class _PostgresWatch:
         engine = store.engine()
         url = engine.url.set(drivername="postgresql").render_as_string(hide_password=False)
         conn = await psycopg.AsyncConnection.connect(
-            url, autocommit=True, connect_timeout=CONNECT_TIMEOUT
+            url,
+            autocommit=True,
+            connect_timeout=CONNECT_TIMEOUT,
+            # A connection cut without a word (a server's host gone) is found
+            # within a minute, not after the kernel's retransmissions (~15 min).
+            keepalives=1,
+            keepalives_idle=30,
+            keepalives_interval=10,
+            keepalives_count=3,
         )
         # LISTEN before the first read: a commit in between is heard, not lost.
         await conn.execute(f"LISTEN {notify.CHANNEL}")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import errno
+import logging
 import signal
 import socket
 import threading
@@ -17,6 +18,8 @@ from rpdstore.server._asgi import ASGIApp, Message, Receive, Scope, Send
 
 if TYPE_CHECKING:
     import uvicorn
+
+log = logging.getLogger("rpdstore.server")
 
 
 #: The signals that stop the server: Ctrl-C, and what kill and systemd send.
@@ -117,24 +120,32 @@ def max_connections() -> int | None:
     return max(soft - FD_RESERVE, soft // 2)
 
 
-def raise_fd_limit(wanted: int) -> None:
+def raise_fd_limit(wanted: int) -> int | None:
     """Raise this process's file-descriptor soft limit towards ``wanted`` (never past hard).
 
     The soft limit is 1024 on most systems: a server holding thousands of
     /changes long-polls needs one descriptor for each.  Raising it to the hard
     limit needs no privilege (nginx's worker_rlimit_nofile, Go's runtime do the
-    same); the workers of ``--workers`` inherit it.
+    same); the workers of ``--workers`` inherit it.  Returns the soft limit now
+    (None: no limit, or none to read, as on Windows).
     """
     try:
         import resource
     except ImportError:  # Windows: no such limit
-        return
+        return None
     soft, hard = resource.getrlimit(resource.RLIMIT_NOFILE)
-    if soft == resource.RLIM_INFINITY or soft >= wanted:
-        return
+    if soft == resource.RLIM_INFINITY:
+        return None
+    if soft >= wanted:
+        return int(soft)
     target = wanted if hard == resource.RLIM_INFINITY else min(wanted, hard)
     if target > soft:
-        resource.setrlimit(resource.RLIMIT_NOFILE, (target, hard))
+        try:
+            resource.setrlimit(resource.RLIMIT_NOFILE, (target, hard))
+        except (ValueError, OSError):  # macOS caps it lower (kern.maxfilesperproc)
+            return int(soft)
+        return int(target)
+    return int(soft)
 
 
 def run(
@@ -158,7 +169,16 @@ def run(
 
     if stop.received is not None:
         return  # a signal came while starting: do not start
-    raise_fd_limit(connections + 2 * FD_RESERVE)
+    wanted = connections + 2 * FD_RESERVE
+    limit = raise_fd_limit(wanted)
+    if limit is not None and limit < wanted:
+        log.warning(
+            "rpdstore serve: the open-file limit (%d) holds fewer connections than "
+            "--max-waiters asks (%d); past it clients get 503: raise the hard limit "
+            "(ulimit -Hn, systemd's LimitNOFILE=)",
+            limit,
+            connections,
+        )
     config = uvicorn.Config(
         # A worker's own uvicorn handles its signals; _forced_stop_is_503 is
         # for the one process that holds ``stop``.
