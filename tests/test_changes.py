@@ -135,6 +135,9 @@ def test_a_legacy_name_waits_on_the_robot_the_importer_decoded(tmp_path: Path) -
             r = http.get(f"/api/v1/changes?robot={quote_name(as_mrpt_read)}")
             assert r.status_code == 200, r.text
             assert r.json()["revision"] == store.robot_revision("Caf\u00e9 au lait") > 0
+            # Repeated, the last one counts, as FastAPI reads every other parameter.
+            r = http.get(f"/api/v1/robot-name?robot=Nobody&robot={quote_name(as_mrpt_read)}")
+            assert r.json() == {"robot": "Caf\u00e9 au lait"}
 
 
 def test_a_robot_removed_while_waited_on_wakes_its_waiter(store: Store, writer: Store) -> None:

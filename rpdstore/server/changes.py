@@ -32,7 +32,6 @@ import sqlite3
 from collections.abc import Iterable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
-from urllib.parse import parse_qsl
 
 from fastapi import FastAPI, Query, Request
 from fastapi.responses import Response
@@ -43,7 +42,7 @@ from rpdstore.db.engine import sqlite_path
 from rpdstore.errors import RpdstoreError, StoreError
 from rpdstore.query import ROBOT_NAME
 from rpdstore.server._asgi import ASGIApp, Receive, Scope, Send
-from rpdstore.server.names import JSON, query_arg
+from rpdstore.server.names import JSON, exact_query, query_arg
 from rpdstore.server.problems import problem, status_of
 from rpdstore.store import Store
 
@@ -407,8 +406,7 @@ def _plain_query(query: bytes) -> tuple[int, float, str | None] | None:
     """(since, wait, robot) of a /changes query FastAPI would accept as is; else None."""
     since, wait, robot = 0, 0.0, None
     seen: set[str] = set()
-    text = query.decode("utf-8", "surrogateescape")
-    for key, value in parse_qsl(text, keep_blank_values=True, errors="surrogateescape"):
+    for key, value in exact_query(query):
         if key in seen:
             return None
         seen.add(key)

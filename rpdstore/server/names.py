@@ -85,15 +85,18 @@ register_url_convertor("name", _Name())
 register_url_convertor("rpath", _RestPath())
 
 
+def exact_query(query: bytes) -> list[tuple[str, str]]:
+    """A query string's (key, value) pairs as sent: UTF-8, other bytes as ``\\udcXX``."""
+    text = query.decode("utf-8", "surrogateescape")
+    return parse_qsl(text, keep_blank_values=True, errors="surrogateescape")
+
+
 def query_arg(request: Request, name: str, value: str | None) -> str | None:
     """The query parameter ``name`` as sent (``value``: what Starlette parsed)."""
     if value is None or "\ufffd" not in value:
         return value
-    query = request.scope.get("query_string", b"").decode("utf-8", "surrogateescape")
-    for key, found in parse_qsl(query, keep_blank_values=True, errors="surrogateescape"):
-        if key == name:
-            return str(found)
-    return value
+    # The last one, as Starlette's QueryParams (and so FastAPI) take it.
+    return dict(exact_query(request.scope.get("query_string", b""))).get(name, value)
 
 
 class JSON(JSONResponse):

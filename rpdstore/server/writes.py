@@ -29,7 +29,7 @@ from rpdstore.db.timeline import Expect
 from rpdstore.edit import NewDevice
 from rpdstore.errors import NotFoundError, RpdstoreError, StaleError, UsageError
 from rpdstore.history import Reverted
-from rpdstore.legacy_names import as_imported, has_surrogates, printable
+from rpdstore.legacy_names import as_imported, has_surrogates
 from rpdstore.server.auth import Auth
 from rpdstore.server.bodies import (
     BulkBody,
@@ -144,19 +144,15 @@ def add_write_routes(app: Any, store: Store, auth: Auth | None) -> None:
         A name holding ``\\udcXX`` escapes (a legacy name's bytes, sent as
         such): the robot is the one the importer decoded from those bytes, and a
         parameter, module or alias name those bytes decoded as the importer
-        would; escapes that are no bytes at all are refused.
+        would.  (From a URL every escape is a byte, which latin-1 always takes.)
         """
         params = request.scope.get("path_params", {})
-        robot = params.get("robot")
-        if isinstance(robot, str) and has_surrogates(robot):
-            params["robot"] = store.queries.stored_robot(robot)
+        if isinstance(params.get("robot"), str):
+            params["robot"] = store.queries.stored_robot(params["robot"])
         for key in ("name", "module", "alias"):
             value = params.get(key)
             if isinstance(value, str) and has_surrogates(value):
-                decoded = as_imported({key: value})
-                if not decoded:
-                    raise UsageError(f"{key} {printable(value)!r} holds escapes that are no bytes")
-                params[key] = decoded[0][key]
+                params[key] = as_imported({key: value})[0][key]
 
     # stored_names runs before the routes' path parameters are read.
     router = APIRouter(prefix=API, dependencies=[Depends(_bearer), Depends(stored_names)])
