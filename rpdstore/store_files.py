@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING
 from rpdstore.store_core import StoreCore
 
 if TYPE_CHECKING:
-    from rpdstore import bulk, diff, pipeline, sync
+    from rpdstore import bulk, deploy, diff, pipeline, sync
     from rpdstore.model import Fleet
 
 
@@ -194,8 +194,8 @@ class FileMethods(StoreCore):
         fmt: str | None = None,
         robots: list[str] | None = None,
         force: bool = False,
-    ) -> list[pipeline.DeployedFile]:
-        """One deployment file per robot in ``folder`` (see ``pipeline.export_per_robot``)."""
-        from rpdstore import pipeline
+    ) -> list[deploy.DeployedFile]:
+        """One deployment file per robot in ``folder`` (see ``deploy.export_per_robot``)."""
+        from rpdstore import deploy
 
-        return pipeline.export_per_robot(self.engine(), folder, fmt=fmt, robots=robots, force=force)
+        return deploy.export_per_robot(self.engine(), folder, fmt=fmt, robots=robots, force=force)
