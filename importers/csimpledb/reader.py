@@ -246,9 +246,12 @@ def _table(t: etree._Element, shapes: _Shapes) -> LegacyTable:
 
 
 def _attribute_ci(e: etree._Element, name: str) -> str | None:
-    for k, v in e.attrib.items():
+    # Its keys are linear; items() and values() look every attribute up by name
+    # again (quadratic: 40,000 attributes took 52 s).  One get() is one lookup.
+    for k in e.attrib:
         if _alower(str(k)) == name:
-            return str(v)
+            v = e.get(k)
+            return None if v is None else str(v)
     return None
 
 
