@@ -3,17 +3,32 @@
 Measured on this kind of machine (DESIGN.md §6): ``open(path, "w")`` tore under
 SIGKILL in 10 of 200 runs; a temporary file in the same folder, fsync, ``os.replace``
 and an fsync of the folder tore in none.
+
+Temporary files are named ``.<target name>.rpdstore-<8 characters>.tmp`` (the 8
+from ``[a-z0-9_]``, as :func:`tempfile.mkstemp` draws them; :data:`TEMP_PATTERN`)
+in the target's folder.  A run killed between creating one and renaming it
+leaves it behind; the next write into that folder removes it
+(:func:`remove_stale_temps`).  Writers hold an exclusive ``flock`` on the folder
+while they create, write and rename their temporary files
+(:func:`folder_lock`), so a temporary file found while holding that lock is
+one no live rpdstore process is still writing.
 """
 
 from __future__ import annotations
 
 import contextlib
+import fcntl
 import os
+import re
 import stat
 import tempfile
+from collections.abc import Iterator
 from pathlib import Path
 
 from rpdstore.errors import OutputError
+
+#: The names of rpdstore's temporary files (group ``target``: the file they replace).
+TEMP_PATTERN = re.compile(r"\.(?P<target>.+)\.rpdstore-[a-z0-9_]{8}\.tmp", re.DOTALL)
 
 
 def _umask() -> int:
@@ -22,12 +37,95 @@ def _umask() -> int:
     return current
 
 
+def new_file_mode(target: Path) -> int:
+    """The permission bits a rewrite of ``target`` gets: its own, or ``0o666 & ~umask``."""
+    try:
+        return stat.S_IMODE(target.stat().st_mode)
+    except FileNotFoundError:
+        return 0o666 & ~_umask()
+
+
+@contextlib.contextmanager
+def folder_lock(folder: Path) -> Iterator[None]:
+    """Hold an exclusive ``flock`` on ``folder`` (blocking) while rpdstore writes in it.
+
+    Not reentrant: a process holding it must not take it again for the same folder.
+    """
+    try:
+        fd = os.open(folder, os.O_RDONLY | os.O_DIRECTORY)
+    except OSError as e:
+        raise OutputError(f"{folder}: cannot open the folder: {e.strerror}") from None
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        os.close(fd)  # releases the lock
+
+
+def remove_stale_temps(folder: Path, target: str | None = None) -> list[str]:
+    """Remove rpdstore's temporary files in ``folder`` (those of ``target`` only, if given).
+
+    Call it holding :func:`folder_lock`.  Only regular files whose whole name
+    matches :data:`TEMP_PATTERN` go; a file that cannot be removed is left
+    (the write that follows reports a folder it cannot write in).  Returns the
+    names removed.
+    """
+    removed: list[str] = []
+    try:
+        entries = list(os.scandir(folder))
+    except OSError:
+        return removed
+    for entry in entries:
+        m = TEMP_PATTERN.fullmatch(entry.name)
+        if m is None or (target is not None and m["target"] != target):
+            continue
+        with contextlib.suppress(OSError):
+            if entry.is_file(follow_symlinks=False):
+                os.unlink(entry.path)
+                removed.append(entry.name)
+    return removed
+
+
+def write_temp(folder: Path, target_name: str, data: bytes, mode: int) -> Path:
+    """A new temporary file in ``folder`` for ``target_name`` holding ``data``, fsynced.
+
+    On any failure nothing is left behind; an OSError becomes a one-line
+    :class:`OutputError` naming ``folder / target_name``.
+    """
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{target_name}.rpdstore-", suffix=".tmp", dir=folder)
+    except OSError as e:
+        raise OutputError(f"{folder / target_name}: cannot write: {e.strerror}") from None
+    try:
+        with os.fdopen(fd, "wb") as f:
+            os.fchmod(f.fileno(), mode)
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+    except BaseException as e:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+        if isinstance(e, OSError):
+            raise OutputError(f"{folder / target_name}: cannot write: {e.strerror}") from None
+        raise
+    return Path(tmp)
+
+
+def fsync_folder(folder: Path) -> None:
+    dir_fd = os.open(folder, os.O_RDONLY)
+    try:
+        os.fsync(dir_fd)
+    finally:
+        os.close(dir_fd)
+
+
 def atomic_write(path: str | os.PathLike[str], data: bytes) -> None:
     """Write ``data`` to ``path`` atomically (temp file + fsync + rename + fsync dir).
 
     A symbolic link is written through (its target is replaced, the link stays);
     an existing file keeps its permission bits, a new one gets the usual
     ``0o666 & ~umask`` (a temporary file would otherwise leave it 0600).
+    Temporary files of ``path`` left by a killed earlier write are removed first.
     """
     shown = Path(path)
     target = Path(os.path.realpath(path))
@@ -36,31 +134,18 @@ def atomic_write(path: str | os.PathLike[str], data: bytes) -> None:
         raise OutputError(f"{shown}: is a directory; give a file name to write")
     if target.exists() and not target.is_file():
         raise OutputError(f"{shown}: not a regular file; give a file name to write")
-    try:
-        mode = stat.S_IMODE(target.stat().st_mode)
-    except FileNotFoundError:
-        mode = 0o666 & ~_umask()
+    mode = new_file_mode(target)
     if not folder.is_dir():
         raise OutputError(f"{shown}: folder {folder} does not exist")
-    try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=folder)
-    except OSError as e:
-        raise OutputError(f"{target}: cannot write: {e.strerror}") from None
-    try:
-        with os.fdopen(fd, "wb") as f:
-            os.fchmod(f.fileno(), mode)
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, target)
-    except BaseException as e:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        if isinstance(e, OSError):
-            raise OutputError(f"{target}: cannot write: {e.strerror}") from None
-        raise
-    dir_fd = os.open(folder, os.O_RDONLY)
-    try:
-        os.fsync(dir_fd)
-    finally:
-        os.close(dir_fd)
+    with folder_lock(folder):
+        remove_stale_temps(folder, target.name)
+        tmp = write_temp(folder, target.name, data, mode)
+        try:
+            os.replace(tmp, target)
+        except BaseException as e:
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(tmp)
+            if isinstance(e, OSError):
+                raise OutputError(f"{target}: cannot write: {e.strerror}") from None
+            raise
+    fsync_folder(folder)

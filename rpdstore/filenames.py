@@ -47,33 +47,91 @@ def safe_stem(name: str) -> str:
     return out
 
 
-def _tag(name: str) -> str:
-    return hashlib.sha256(name.encode("utf-8", "surrogatepass")).hexdigest()[:10]
+#: Hex digits of the first tag; a tag that still collides grows (order-independent).
+_TAG = 10
+
+
+def _tag(name: str, length: int) -> str:
+    return hashlib.sha256(name.encode("utf-8", "surrogatepass")).hexdigest()[:length]
+
+
+def _simple_upper(s: str) -> str:
+    """Per code point upper-casing, as NTFS's upcase table does (no ``ß`` -> ``SS``).
+
+    Unicode's simple mapping: the full mapping where it is one character, else
+    the titlecase one where that is (``ᾳ`` -> ``ᾼ``), else the character itself.
+    """
+    out = []
+    for c in s:
+        up = c.upper()
+        if len(up) != 1:
+            title = c.title()
+            up = title if len(title) == 1 else c
+        out.append(up)
+    return "".join(out)
+
+
+def _simple_lower(s: str) -> str:
+    # Only U+0130 lowers to two characters; its simple mapping is the first, "i".
+    return "".join(c.lower()[0] for c in s)
+
+
+def fold_keys(file_name: str) -> tuple[str, ...]:
+    """The forms under which some file system takes two names for one file.
+
+    Case-insensitive file systems compare case-folded or upper-cased names, the
+    Windows ones code point by code point (NTFS's upcase table); macOS ones
+    compare after normalising to NFD (APFS is normalisation-insensitive, HFS+
+    stores NFD).  So: full case folding, full and simple upper-casing and simple
+    lower-casing, each after NFC and after NFD, and NFKC case folding (``ﬁ``).
+    Two names that agree in any of these are one file somewhere.
+    """
+    keys = []
+    for form in ("NFC", "NFD"):
+        n = unicodedata.normalize(form, file_name)
+        for fold in (str.casefold, str.upper, _simple_upper, _simple_lower):
+            keys.append(unicodedata.normalize(form, fold(n)))
+    nfkc = unicodedata.normalize("NFKC", file_name)
+    keys.append(unicodedata.normalize("NFKC", nfkc.casefold()))
+    return tuple(keys)
+
+
+def _clashing(files: dict[str, str]) -> set[str]:
+    """The robots whose file name is one file with another robot's under some key."""
+    by_key: dict[tuple[int, str], list[str]] = {}
+    for robot, f in files.items():
+        for i, key in enumerate(fold_keys(f)):
+            by_key.setdefault((i, key), []).append(robot)
+    return {r for robots in by_key.values() if len(robots) > 1 for r in robots}
 
 
 def deployment_names(names: Iterable[str], suffix: str) -> dict[str, str]:
     """Robot name -> distinct safe file name ending in ``suffix``.
 
-    Names that sanitise to the same stem (``a/b`` and ``a_b``), or stems equal
-    but for case (case-insensitive file systems), or stems cut short, are told
-    apart by a short hash of the robot name, so the outcome does not depend on
-    the order of ``names``.
+    Names that sanitise to the same stem (``a/b`` and ``a_b``), or to names one
+    file system or another takes for one file (:func:`fold_keys`: ``s`` and
+    ``ſ``, ``K`` and the Kelvin sign, NFC and NFD ``é``), or stems cut short,
+    are told apart by a short hash of the robot name, so the outcome depends on
+    the set of names only, never on their order.
     """
     wanted = sorted(set(names))
     stems = {n: safe_stem(n) for n in wanted}
-    count: dict[str, int] = {}
-    for n in wanted:
-        key = stems[n].lower()
-        count[key] = count.get(key, 0) + 1
-    out: dict[str, str] = {}
-    for n in wanted:
-        stem = stems[n]
-        if count[stem.lower()] > 1 or stem != n:
-            # Any stem that is not the name itself carries the hash too: then no
-            # sanitised name can collide with another robot's verbatim one.
-            stem = f"{stem}~{_tag(n)}"
-        out[n] = stem + suffix
-    return out
+    # Any stem that is not the name itself carries the hash: then no sanitised
+    # name can be another robot's verbatim one.
+    tags = {n: 0 if stems[n] == n else _TAG for n in wanted}
+    for n in _clashing({n: stems[n] + suffix for n in wanted}):
+        tags[n] = _TAG  # every one of a clash, not all but one: no name is favoured
+    while True:
+        out = {
+            n: (f"{stems[n]}~{_tag(n, tags[n])}" if tags[n] else stems[n]) + suffix for n in wanted
+        }
+        clashing = _clashing(out)
+        if not clashing:
+            return out
+        if any(tags[n] >= 64 for n in clashing):  # two SHA-256 equal: never seen
+            raise ExportError(f"robots {sorted(clashing)!r} get file names that collide")
+        for n in clashing:
+            tags[n] = min(64, tags[n] * 2) if tags[n] else _TAG
 
 
 def inside(folder: Path, file_name: str) -> Path:

@@ -154,9 +154,11 @@ def export(
     The file is written to a temporary name and renamed, so a failed export never
     leaves a half-written file.  With --per-robot DIR, each robot gets its own
     deployment file (safe names derived from the robot names; unchanged files are
-    not rewritten).  A file linked for 'rpdstore sync' (one imported or synced)
-    is refused unless --force, which overwrites it and moves its link to what was
-    exported: sync then takes the file as the store's, not as edits made to it.
+    not rewritten), all or nothing: every file is checked and written to a
+    temporary name first, then all are renamed, so a failed run changes no file.
+    A file linked for 'rpdstore sync' (one imported or synced) is refused unless
+    --force, which overwrites it and moves its link to what was exported: sync
+    then takes the file as the store's, not as edits made to it.
 
     Example: rpdstore export roboticPlatformDescriptors.db --robot Picasso --select Picasso
     """
@@ -170,8 +172,9 @@ def export(
         if per_robot is not None:
             files = store.export_per_robot(per_robot, fmt=fmt, robots=robot, force=force)
             written = sum(1 for f in files if f.written)
+            together = " (all or nothing)" if written else ""
             typer.echo(
-                f"{per_robot}: {len(files)} robot files, {written} written, "
+                f"{per_robot}: {len(files)} robot files, {written} written{together}, "
                 f"{len(files) - written} unchanged"
             )
             return
