@@ -264,9 +264,21 @@ def _install_sqlite_hooks(
     def _translate(context: ExceptionContext) -> None:
         error = context.original_exception
         if isinstance(error, sqlite3.Error):
-            known = direct.error_for(error, path, shown)
+            known = direct.error_for(error, path, shown) or _write_failed(error, shown)
             if known is not None:
                 raise known from error
+
+
+def _write_failed(error: sqlite3.Error, shown: str) -> StoreError | None:
+    """A full disk (or file-size limit: EFBIG) under SQLite: the transaction rolled back."""
+    primary = getattr(error, "sqlite_errorcode", 0) & 0xFF
+    if primary not in (sqlite3.SQLITE_FULL, sqlite3.SQLITE_IOERR):
+        return None
+    why = "the disk is full" if primary == sqlite3.SQLITE_FULL else "disk I/O error"
+    return StoreError(
+        f"store {shown}: cannot write it: {why} (no space left, or a file-size limit?); "
+        "nothing was written"
+    )
 
 
 #: First key of the PostgreSQL writers' advisory lock (any constant: "rpds" in
