@@ -217,20 +217,44 @@ def test_unreachable_server_is_one_line(tmp_path: Path) -> None:
     assert "127.0.0.1:1/test" in lines[0]
 
 
-def _until_the_import_waits(engine: sa.Engine, backend: str) -> None:
-    """Return once the import is blocked on the other writer (PostgreSQL: seen in pg_locks).
+def _until_the_import_waits(
+    engine: sa.Engine, backend: str, worker: subprocess.Popen[str], store_url: str
+) -> None:
+    """Return once the import is blocked on the other writer.
 
-    On SQLite the import waits at BEGIN IMMEDIATE, and finds SENA whether it
-    got there before the commit or after: no timing matters.
+    PostgreSQL: its lock request is seen not granted in pg_locks.  SQLite: the
+    import has the store file open and sleeps in the kernel, which in an
+    import only SQLite's busy handler does (it sleeps between tries of the
+    lock BEGIN IMMEDIATE waits for).  Without /proc, a fixed wait.
     """
-    if backend == "sqlite":
-        time.sleep(0.5)
-        return
     deadline = time.monotonic() + 60
+    if backend == "sqlite":
+        if not Path("/proc/self/wchan").exists():
+            time.sleep(1.0)
+            return
+        store = os.path.realpath(store_url)
+        proc = Path("/proc") / str(worker.pid)
+        while time.monotonic() < deadline and worker.poll() is None:
+            try:
+                opened = any(os.readlink(fd) == store for fd in (proc / "fd").iterdir())
+                sleeping = "nanosleep" in (proc / "wchan").read_text()
+            except OSError:  # a descriptor closed while we looked
+                opened = sleeping = False
+            if opened and sleeping:
+                return
+            time.sleep(0.01)
+        raise AssertionError("the import never waited for the other writer's lock")
+    # This test's store's connections carry its schema as application_name
+    # (conftest): the locks of other tests' stores do not count.
+    name = sa.make_url(resolve_url(store_url)).query.get("application_name")
     with engine.connect() as watch:
         while time.monotonic() < deadline:
             waiting = watch.execute(
-                sa.text("SELECT count(*) FROM pg_locks WHERE NOT granted")
+                sa.text(
+                    "SELECT count(*) FROM pg_locks l JOIN pg_stat_activity a ON a.pid = l.pid "
+                    "WHERE NOT l.granted AND a.application_name = :name"
+                ),
+                {"name": name},
             ).scalar()
             watch.rollback()
             if waiting:
@@ -266,7 +290,7 @@ def test_a_writer_racing_outside_rpdstore_is_a_one_line_error(
                 text=True,
                 env=env,
             )
-            _until_the_import_waits(other, backend)
+            _until_the_import_waits(other, backend, worker, store_url)
             conn.commit()
         code = worker.wait(timeout=60)
         _out, err = worker.communicate()
