@@ -41,7 +41,7 @@ def new_file_mode(target: Path) -> int:
     """The permission bits a rewrite of ``target`` gets: its own, or ``0o666 & ~umask``."""
     try:
         return stat.S_IMODE(target.stat().st_mode)
-    except FileNotFoundError:
+    except (FileNotFoundError, NotADirectoryError):
         return 0o666 & ~_umask()
 
 
@@ -130,13 +130,14 @@ def atomic_write(path: str | os.PathLike[str], data: bytes) -> None:
     shown = Path(path)
     target = Path(os.path.realpath(path))
     folder = target.parent
+    if not folder.is_dir():
+        problem = "is not a folder" if folder.exists() else "does not exist"
+        raise OutputError(f"{shown}: folder {folder} {problem}")
     if target.is_dir():
         raise OutputError(f"{shown}: is a directory; give a file name to write")
     if target.exists() and not target.is_file():
         raise OutputError(f"{shown}: not a regular file; give a file name to write")
     mode = new_file_mode(target)
-    if not folder.is_dir():
-        raise OutputError(f"{shown}: folder {folder} does not exist")
     with folder_lock(folder):
         remove_stale_temps(folder, target.name)
         tmp = write_temp(folder, target.name, data, mode)
