@@ -31,14 +31,18 @@ _PAD = b"\0" * 8  # parseFile appends NULs; lead bytes near the end step into th
 
 # One "character" as getNextChar sees it.
 _LEAD = rb"[\xc2-\xdf][\x00-\xff]|[\xe0-\xef][\x00-\xff]{2}|[\xf0-\xf4][\x00-\xff]{3}"
+# Each pattern below is "runs of plain bytes or one stepped character, as many as
+# there are": the quantifiers are possessive (``++``, ``*+``), so the regex
+# engine keeps no backtracking state per repetition.  A plain ``(?:a|b)*`` kept
+# ~115 bytes per byte matched (a 16 MB value took 2 GB); these keep none.
 # Skip to the next '<' or NUL that the stepping actually lands on.
-_TO_MARKUP = re.compile(rb"(?:" + _LEAD + rb"|[^\x00<\xc2-\xf4])*")
+_TO_MARKUP = re.compile(rb"(?:[^\x00<\xc2-\xf4]++|" + _LEAD + rb")*+")
 # The body of a text token: stops at NUL, whitespace, '<', '>', '=' or "/>".
-_TEXT_BODY = re.compile(rb"(?:" + _LEAD + rb"|/(?!>)|[^\x00\t\n\r /<>=\xc2-\xf4])*")
+_TEXT_BODY = re.compile(rb"(?:[^\x00\t\n\r /<>=\xc2-\xf4]++|" + _LEAD + rb"|/(?!>))*+")
 _QUOTED_BODY = {
-    q: re.compile(rb"(?:" + _LEAD + rb"|[^\x00<" + bytes([q]) + rb"\xc2-\xf4])*") for q in b"\"'"
+    q: re.compile(rb"(?:[^\x00<" + bytes([q]) + rb"\xc2-\xf4]++|" + _LEAD + rb")*+") for q in b"\"'"
 }
-_STEPS_EXACTLY = re.compile(rb"(?:" + _LEAD + rb"|[^\x00\xc2-\xf4])*")
+_STEPS_EXACTLY = re.compile(rb"(?:[^\x00\xc2-\xf4]++|" + _LEAD + rb")*+")
 
 _CLEAR_TAGS: tuple[tuple[bytes, bytes], ...] = (
     (b"<![CDATA[", b"]]>"),
