@@ -20,11 +20,12 @@ and per reader the properties listed in ``fuzz/README.md``.
 from __future__ import annotations
 
 import atexit
+import inspect
 import os
 import tempfile
 import zlib
 from collections.abc import Callable
-from typing import TypeVar
+from typing import Any, TypeVar, cast
 
 from rpdstore import ini
 from rpdstore.edit import set_ini_value
@@ -158,7 +159,7 @@ def check_xml(data: bytes, *, stream: bool = True) -> None:
 def _check_xml(data: bytes, stream: bool) -> None:
     slow = _outcome(lambda: reader.read_xml(data, fast=False))
     try:
-        fast = _outcome(lambda: reader._read_lxml(data))
+        fast = _outcome(lambda: _read_lxml(data))
     except reader.FastPathUnavailable:
         pass
     else:
@@ -166,6 +167,18 @@ def _check_xml(data: bytes, stream: bool) -> None:
         _agree("read_xml(fast=True)", _outcome(lambda: reader.read_xml(data, fast=True)), slow)
     if stream:
         _check_stream(data, slow)
+
+
+def _read_lxml(data: bytes) -> LegacyDocument:
+    """The lxml fast path alone (``FastPathUnavailable`` when it cannot decide).
+
+    Private, so its signature moves with the readers: with the limits in force
+    when it takes them (issue 13's bounded readers), else bytes alone.
+    """
+    fast: Any = reader._read_lxml
+    if len(inspect.signature(fast).parameters) == 1:
+        return cast(LegacyDocument, fast(data))
+    return cast(LegacyDocument, fast(data, None, getattr(reader, "resolve")(None)))  # noqa: B009
 
 
 def _check_stream(data: bytes, slow: LegacyDocument | InputError) -> None:
@@ -231,6 +244,11 @@ def _inflated_size(data: bytes) -> int:
     return max(total, len(data))
 
 
+#: Zero-field tables let a few bytes claim millions of records (up to the reader's
+#: cap); writing them back instrumented takes minutes, not what this harness is for.
+_ROUND_TRIP_RECORDS = 100_000
+
+
 def check_binary(data: bytes) -> None:
     """``files.decode`` (binary, gzip, and XML for whatever else) returns or raises
     InputError; a binary it reads survives ``write_binary`` -> ``read_binary`` unchanged."""
@@ -245,7 +263,7 @@ def check_binary(data: bytes) -> None:
         fmt, doc = bounded("decode", size, lambda: decode(data))
     except InputError:
         return
-    if fmt == "xml":
+    if fmt == "xml" or sum(len(t.records) for t in doc.tables) > _ROUND_TRIP_RECORDS:
         return
     try:
         again = read_binary(write_binary(doc))
@@ -301,9 +319,7 @@ def _check_edit(text: str, before: list[ini.Entry], section: str, key: str) -> N
     after = ini.entries(edited)
     hits = [e for e in after if (ini.fold(e.section), ini.fold(e.key)) == want]
     if [e.value for e in hits] != [_NEW_VALUE]:
-        # MRPT reads nothing after a NUL, which a binary file's settings text can hold.
-        kind = "edit-after-nul" if "\0" in text else "edit-not-read"
-        raise Finding(f"set_ini_value({section!r}, {key!r}): MRPT reads {hits!r}", kind)
+        raise Finding(f"set_ini_value({section!r}, {key!r}): MRPT reads {hits!r}", _kind(text))
 
     def others(entries: list[ini.Entry]) -> list[tuple[str, str, str]]:
         return [
@@ -313,7 +329,13 @@ def _check_edit(text: str, before: list[ini.Entry], section: str, key: str) -> N
         ]
 
     if others(after) != others(before):
-        raise Finding(f"set_ini_value({section!r}, {key!r}) changed other entries", "edit-others")
+        raise Finding(f"set_ini_value({section!r}, {key!r}) changed other entries", _kind(text))
+
+
+def _kind(text: str) -> str:
+    # MRPT reads nothing after a NUL, which a binary file's settings text can hold,
+    # while set_ini_value edits the whole text (a finding not fixed yet).
+    return "edit-nul" if "\0" in text else "edit"
 
 
 CHECKS: dict[str, Callable[[bytes], None]] = {

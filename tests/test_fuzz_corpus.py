@@ -23,8 +23,12 @@ HARNESSES = ("xml", "binary", "ini")
 #: Saved crash inputs whose bug is known and not fixed yet: "harness/file" -> why.
 KNOWN: dict[str, str] = {
     "ini/edit-after-nul": (
-        "set_ini_value appends a new key after a NUL of the settings text (which a binary "
-        "file can carry), where MRPT never reads it: the edit is silently lost"
+        "set_ini_value edits the whole text while MRPT reads a settings text only up to its "
+        "first NUL (which a binary file can carry): a new key is appended after it, unread"
+    ),
+    "ini/edit-removes-nul": (
+        "set_ini_value replaces a value that holds a NUL, NUL included: the text after it, "
+        "hidden from MRPT until then, becomes entries (j=2 here)"
     ),
 }
 
