@@ -22,6 +22,7 @@ from __future__ import annotations
 import atexit
 import inspect
 import os
+import re
 import tempfile
 import zlib
 from collections.abc import Callable
@@ -333,9 +334,19 @@ def _check_edit(text: str, before: list[ini.Entry], section: str, key: str) -> N
 
 
 def _kind(text: str) -> str:
+    """The known findings of set_ini_value (tests/test_fuzz_corpus.py KNOWN), not fixed yet."""
     # MRPT reads nothing after a NUL, which a binary file's settings text can hold,
-    # while set_ini_value edits the whole text (a finding not fixed yet).
-    return "edit-nul" if "\0" in text else "edit"
+    # while set_ini_value edits the whole text.
+    if "\0" in text:
+        return "edit-nul"
+    # A "[" line without "]" starts a section no read can name (rpdstore.ini), which
+    # set_ini_value does not see: a key it adds after such a line is never read.
+    if any(line.lstrip(" \t").startswith("[") and "]" not in line for line in _LINES.split(text)):
+        return "edit-unclosed-header"
+    return "edit"
+
+
+_LINES = re.compile(r"\r\n|\r|\n")
 
 
 CHECKS: dict[str, Callable[[bytes], None]] = {

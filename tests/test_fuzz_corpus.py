@@ -30,6 +30,14 @@ KNOWN: dict[str, str] = {
         "set_ini_value replaces a value that holds a NUL, NUL included: the text after it, "
         "hidden from MRPT until then, becomes entries (j=2 here)"
     ),
+    "ini/edit-after-unclosed-header": (
+        "set_ini_value does not see a '[' line without ']' (which starts a section no read "
+        "can name): a key added to the section before it lands after it, unread"
+    ),
+    "ini/edit-after-bare-bracket": (
+        "set_ini_value appends a key after a '[' alone on the last line, which then names "
+        "the section (SimpleIni reads the name on the next line): the key is never read"
+    ),
 }
 
 
