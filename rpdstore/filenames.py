@@ -10,7 +10,9 @@ from __future__ import annotations
 
 import hashlib
 import unicodedata
+from collections import Counter
 from collections.abc import Iterable
+from operator import itemgetter
 from pathlib import Path
 
 from rpdstore.errors import ExportError
@@ -61,6 +63,9 @@ def _simple_upper(s: str) -> str:
     Unicode's simple mapping: the full mapping where it is one character, else
     the titlecase one where that is (``ᾳ`` -> ``ᾼ``), else the character itself.
     """
+    full = s.upper()
+    if len(full) == len(s):  # no character maps to none: each mapped to one
+        return full
     out = []
     for c in s:
         up = c.upper()
@@ -73,7 +78,8 @@ def _simple_upper(s: str) -> str:
 
 def _simple_lower(s: str) -> str:
     # Only U+0130 lowers to two characters; its simple mapping is the first, "i".
-    return "".join(c.lower()[0] for c in s)
+    full = s.lower()
+    return full if len(full) == len(s) else "".join(c.lower()[0] for c in s)
 
 
 def fold_keys(file_name: str) -> tuple[str, ...]:
@@ -86,6 +92,9 @@ def fold_keys(file_name: str) -> tuple[str, ...]:
     lower-casing, each after NFC and after NFD, and NFKC case folding (``ﬁ``).
     Two names that agree in any of these are one file somewhere.
     """
+    if file_name.isascii():  # every normal form is the name; simple and full case agree
+        low, up = file_name.lower(), file_name.upper()
+        return (low, up, up, low, low, up, up, low, low)
     keys = []
     for form in ("NFC", "NFD"):
         n = unicodedata.normalize(form, file_name)
@@ -96,13 +105,28 @@ def fold_keys(file_name: str) -> tuple[str, ...]:
     return tuple(keys)
 
 
-def _clashing(files: dict[str, str]) -> set[str]:
-    """The robots whose file name is one file with another robot's under some key."""
-    by_key: dict[tuple[int, str], list[str]] = {}
-    for robot, f in files.items():
-        for i, key in enumerate(fold_keys(f)):
-            by_key.setdefault((i, key), []).append(robot)
-    return {r for robots in by_key.values() if len(robots) > 1 for r in robots}
+def _clashing(files: dict[str, str], cache: dict[str, tuple[str, ...]]) -> set[str]:
+    """The robots whose file name is one file with another robot's under some key.
+
+    ``cache`` holds the keys of names seen before (a name that did not change
+    between rounds is not folded again).
+    """
+    robots = list(files)
+    keys = []
+    for r in robots:
+        f = files[r]
+        k = cache.get(f)
+        if k is None:
+            k = cache[f] = fold_keys(f)
+        keys.append(k)
+    out: set[str] = set()
+    for i in range(len(keys[0]) if keys else 0):
+        column = list(map(itemgetter(i), keys))
+        if len(set(column)) == len(column):
+            continue
+        counts = Counter(column)
+        out.update(r for r, k in zip(robots, column, strict=True) if counts[k] > 1)
+    return out
 
 
 def deployment_names(names: Iterable[str], suffix: str) -> dict[str, str]:
@@ -119,13 +143,14 @@ def deployment_names(names: Iterable[str], suffix: str) -> dict[str, str]:
     # Any stem that is not the name itself carries the hash: then no sanitised
     # name can be another robot's verbatim one.
     tags = {n: 0 if stems[n] == n else _TAG for n in wanted}
-    for n in _clashing({n: stems[n] + suffix for n in wanted}):
+    cache: dict[str, tuple[str, ...]] = {}
+    for n in _clashing({n: stems[n] + suffix for n in wanted}, cache):
         tags[n] = _TAG  # every one of a clash, not all but one: no name is favoured
     while True:
         out = {
             n: (f"{stems[n]}~{_tag(n, tags[n])}" if tags[n] else stems[n]) + suffix for n in wanted
         }
-        clashing = _clashing(out)
+        clashing = _clashing(out, cache)
         if not clashing:
             return out
         if any(tags[n] >= 64 for n in clashing):  # two SHA-256 equal: never seen

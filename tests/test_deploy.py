@@ -14,6 +14,7 @@ import unicodedata
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
+from typing import Literal
 
 import pytest
 from helpers import ok, one_error, rpd_file
@@ -78,7 +79,7 @@ def _simple_upper(s: str) -> str:
     return "".join(c.upper() if len(c.upper()) == 1 else c for c in s)
 
 
-def _nf(form: str, s: str) -> str:
+def _nf(form: Literal["NFC", "NFD", "NFKC"], s: str) -> str:
     return unicodedata.normalize(form, s)
 
 
@@ -141,7 +142,8 @@ def test_confusable_names_get_distinct_tagged_files(tmp_path: Path, store_url: s
     for key in FS_KEYS:
         assert len({key(p.name) for p in out.iterdir()}) == len(names), key
     for f in files:  # each file is its own robot's
-        assert [r[0] for r in read_legacy(f.path).document.table("RPD_list").records] == [f.robot]
+        listed = read_legacy(f.path).document.table("RPD_list")
+        assert listed is not None and [r[0] for r in listed.records] == [f.robot]
 
 
 @settings(max_examples=100, deadline=None)
