@@ -303,9 +303,13 @@ def check_ini(data: bytes) -> None:
         e = found[len(data) % len(found)]  # one entry per input: lookup reads the whole text
         if e not in ini.lookup(text, e.key, e.section):
             raise Finding(f"lookup does not find entry {e!r}")
-        _check_edit(text, found, e.section, e.key)
-        _check_edit(text, found, e.section, "fuzz_new_key")
-    _check_edit(text, found, "fuzz_new_section", "fuzz_key")
+    # One edit per input (each reads the text twice), chosen by the input: the
+    # existing key, a new key in its section, or a key in a new section.
+    edits = [("fuzz_new_section", "fuzz_key")]
+    if found:
+        edits += [(e.section, e.key), (e.section, "fuzz_new_key")]
+    section, key = edits[(data[-1] if data else 0) % len(edits)]
+    _check_edit(text, found, section, key)
 
 
 _NEW_VALUE = "fuzzed value 1"
@@ -343,6 +347,9 @@ def _kind(text: str) -> str:
     # set_ini_value does not see: a key it adds after such a line is never read.
     if any(line.lstrip(" \t").startswith("[") and "]" not in line for line in _LINES.split(text)):
         return "edit-unclosed-header"
+    # A backslash ending the text joins nothing, until a key is added after it.
+    if text.endswith("\\"):
+        return "edit-trailing-backslash"
     return "edit"
 
 

@@ -28,7 +28,7 @@ KNOWN: dict[str, str] = {
     ),
     "ini/edit-removes-nul": (
         "set_ini_value replaces a value that holds a NUL, NUL included: the text after it, "
-        "hidden from MRPT until then, becomes entries (j=2 here)"
+        "hidden from MRPT until then, becomes entries (j=1 here)"
     ),
     "ini/edit-after-unclosed-header": (
         "set_ini_value does not see a '[' line without ']' (which starts a section no read "
@@ -37,6 +37,10 @@ KNOWN: dict[str, str] = {
     "ini/edit-after-bare-bracket": (
         "set_ini_value appends a key after a '[' alone on the last line, which then names "
         "the section (SimpleIni reads the name on the next line): the key is never read"
+    ),
+    "ini/edit-after-trailing-backslash": (
+        "the text ends in a backslash (joining nothing); set_ini_value appends a line end and "
+        "the new key, which the backslash then joins to the last line: key 'bfuzz_new_key'"
     ),
 }
 
