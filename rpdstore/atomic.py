@@ -8,7 +8,8 @@ Temporary files are named ``.<target name>.rpdstore-<8 characters>.tmp`` (the 8
 from ``[a-z0-9_]``, as :func:`tempfile.mkstemp` draws them; :data:`TEMP_PATTERN`)
 in the target's folder.  A run killed between creating one and renaming it
 leaves it behind; the next write into that folder removes it
-(:func:`remove_stale_temps`).  Writers hold an exclusive ``flock`` on the folder
+(:func:`remove_stale_temps`); a target name over 200 bytes is carried as
+``~`` and a hash.  Writers hold an exclusive ``flock`` on the folder
 while they create, write and rename their temporary files
 (:func:`folder_lock`), so a temporary file found while holding that lock is
 one no live rpdstore process is still writing.
@@ -18,6 +19,7 @@ from __future__ import annotations
 
 import contextlib
 import fcntl
+import hashlib
 import os
 import re
 import stat
@@ -27,8 +29,11 @@ from pathlib import Path
 
 from rpdstore.errors import OutputError
 
-#: The names of rpdstore's temporary files (group ``target``: the file they replace).
+#: The names of rpdstore's temporary files (group ``target``: the file they replace,
+#: or ``~`` and 32 hex digits of its SHA-256 where the name is too long to carry).
 TEMP_PATTERN = re.compile(r"\.(?P<target>.+)\.rpdstore-[a-z0-9_]{8}\.tmp", re.DOTALL)
+#: Bytes of a target name a temporary file's name carries (255-byte name limits).
+_LONGEST = 200
 
 
 def _umask() -> int:
@@ -56,10 +61,18 @@ def folder_lock(folder: Path) -> Iterator[None]:
     except OSError as e:
         raise OutputError(f"{folder}: cannot open the folder: {e.strerror}") from None
     try:
-        fcntl.flock(fd, fcntl.LOCK_EX)
+        with contextlib.suppress(OSError):  # a file system without flock: unlocked
+            fcntl.flock(fd, fcntl.LOCK_EX)
         yield
     finally:
         os.close(fd)  # releases the lock
+
+
+def _temp_target(name: str) -> str:
+    """``name`` as a temporary file's name carries it: hashed if too long for one."""
+    if len(name.encode("utf-8", "surrogateescape")) <= _LONGEST:
+        return name
+    return "~" + hashlib.sha256(name.encode("utf-8", "surrogateescape")).hexdigest()[:32]
 
 
 def remove_stale_temps(folder: Path, target: str | None = None) -> list[str]:
@@ -77,7 +90,7 @@ def remove_stale_temps(folder: Path, target: str | None = None) -> list[str]:
         return removed
     for entry in entries:
         m = TEMP_PATTERN.fullmatch(entry.name)
-        if m is None or (target is not None and m["target"] != target):
+        if m is None or (target is not None and m["target"] != _temp_target(target)):
             continue
         with contextlib.suppress(OSError):
             if entry.is_file(follow_symlinks=False):
@@ -93,7 +106,9 @@ def write_temp(folder: Path, target_name: str, data: bytes, mode: int) -> Path:
     :class:`OutputError` naming ``folder / target_name``.
     """
     try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{target_name}.rpdstore-", suffix=".tmp", dir=folder)
+        fd, tmp = tempfile.mkstemp(
+            prefix=f".{_temp_target(target_name)}.rpdstore-", suffix=".tmp", dir=folder
+        )
     except OSError as e:
         raise OutputError(f"{folder / target_name}: cannot write: {e.strerror}") from None
     try:
