@@ -324,7 +324,13 @@ def _check_edit(text: str, before: list[ini.Entry], section: str, key: str) -> N
     after = ini.entries(edited)
     hits = [e for e in after if (ini.fold(e.section), ini.fold(e.key)) == want]
     if [e.value for e in hits] != [_NEW_VALUE]:
-        raise Finding(f"set_ini_value({section!r}, {key!r}): MRPT reads {hits!r}", _kind(text))
+        kind = _kind(text)
+        tail = hits[0].value[len(_NEW_VALUE) :] if len(hits) == 1 else ""
+        if hits[0:1] and hits[0].value.startswith(_NEW_VALUE) and tail.isspace():
+            # _replace_value keeps a tail of \s (Unicode whitespace: \v \f \x1c-\x1f...)
+            # where MRPT trims only spaces and tabs.
+            kind = "edit-kept-space"
+        raise Finding(f"set_ini_value({section!r}, {key!r}): MRPT reads {hits!r}", kind)
 
     def others(entries: list[ini.Entry]) -> list[tuple[str, str, str]]:
         return [

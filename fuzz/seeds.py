@@ -10,7 +10,8 @@
   written as an MRPT binary stream and as its gzip container;
 * ini: every distinct settings text (a value holding ``=``) of the fixtures.
 
-The corpora are rebuilt, not committed (fuzz/.gitignore): only this script and
+Seeds are added to what the folders hold (the units fuzzing found stay); the
+corpora are not committed (fuzz/.gitignore): only this script and
 the minimized crash inputs of fuzz/crashes/ are.  Names are content hashes, so
 a rebuild gives the same files.
 """
@@ -19,7 +20,6 @@ from __future__ import annotations
 
 import argparse
 import hashlib
-import shutil
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -57,6 +57,19 @@ def _small_documents(doc: LegacyDocument, max_len: int) -> Iterator[bytes]:
         yield write_xml(LegacyDocument.from_tables(batch))
 
 
+#: XML seeds this small are made too: the XML harness runs best at -max_len=256.
+TINY = 256
+
+
+def _tiny_documents(doc: LegacyDocument) -> Iterator[bytes]:
+    """One document per table: its first record, values cut to 8 characters."""
+    for t in doc.tables:
+        records = tuple(tuple(v[:8] for v in r) for r in t.records[:1])
+        xml = write_xml(LegacyDocument.from_tables([LegacyTable(t.name, t.fields, records)]))
+        if len(xml) <= TINY:
+            yield xml
+
+
 def seeds(max_len: int) -> dict[str, set[bytes]]:
     out: dict[str, set[bytes]] = {h: set() for h in HARNESSES}
     docs: list[LegacyDocument] = []
@@ -73,6 +86,8 @@ def seeds(max_len: int) -> dict[str, set[bytes]]:
                 out["xml"].add(data)
             elif doc is not None:
                 out["xml"].update(_small_documents(doc, max_len))
+            if doc is not None:
+                out["xml"].update(_tiny_documents(doc))
         elif len(data) <= max_len:
             out["binary"].add(data)
     for xml in list(out["xml"]):
@@ -97,8 +112,7 @@ def build(corpus: Path, max_len: int) -> dict[str, int]:
     counts = {}
     for harness, found in seeds(max_len).items():
         folder = corpus / harness
-        shutil.rmtree(folder, ignore_errors=True)
-        folder.mkdir(parents=True)
+        folder.mkdir(parents=True, exist_ok=True)  # units a fuzzer found there stay
         for data in found:
             (folder / hashlib.sha1(data).hexdigest()).write_bytes(data)
         counts[harness] = len(found)

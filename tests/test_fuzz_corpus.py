@@ -38,6 +38,10 @@ KNOWN: dict[str, str] = {
         "set_ini_value appends a key after a '[' alone on the last line, which then names "
         "the section (SimpleIni reads the name on the next line): the key is never read"
     ),
+    "ini/edit-keeps-control-space": (
+        "set_ini_value keeps what follows the old value when it matches \\s (Unicode "
+        "whitespace: \\v, \\f, \\x1c-\\x1f), which MRPT does not trim: 'new\\x1f' is read"
+    ),
     "ini/edit-after-trailing-backslash": (
         "the text ends in a backslash (joining nothing); set_ini_value appends a line end and "
         "the new key, which the backslash then joins to the last line: key 'bfuzz_new_key'"
