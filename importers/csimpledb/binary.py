@@ -5,6 +5,12 @@ payload and an end flag; uint32 counts and lengths are little-endian; strings ar
 a uint32 byte length and raw bytes.  Reading follows MRPT's ``CArchive`` rules,
 but every length and count is checked against what is left before it is used, so
 a hostile stream gives an :class:`InputError`, never a huge allocation.
+
+A gzip file is inflated in a stream that feeds the reader a few megabytes at a
+time, never held whole, and refused as soon as it inflates past
+``ReadLimits.max_size``; the records and cells of all tables together are
+counted against ``max_records`` and ``max_cells`` before a table's records are
+read (``limits.py``).
 """
 
 from __future__ import annotations
@@ -12,6 +18,7 @@ from __future__ import annotations
 import re
 import struct
 import zlib
+from collections.abc import Iterator
 from typing import Final, Literal, NoReturn
 
 from rpdstore.errors import InputError
@@ -20,6 +27,7 @@ from rpdstore.errors import InputError
 # (package-dir mapping), and mypy, which cannot follow the editable install's
 # import hook, resolves it as importers.csimpledb.document from the source tree.
 from .document import LegacyDocument, LegacyTable, from_bytes, to_bytes
+from .limits import Budget, ReadLimits, resolve
 
 Format = Literal["xml", "binary", "gzip"]
 
@@ -29,11 +37,13 @@ END_FLAG: Final = 0x88
 # MRPT's internal_ReadObjectHeader refuses longer class names as "corrupted stream".
 MAX_CLASS_NAME: Final = 120
 # A zero-field table's records take no bytes, so the remaining size cannot bound
-# their count; this explicit limit stops "4 bytes claim 4 billion records".
+# their count: ReadLimits.max_records, counted over the whole file, does.  This
+# per-table bound is kept for callers that name it.
 MAX_EMPTY_RECORDS: Final = 10_000_000
 # gunzip refuses to inflate more than this (a gzip bomb is not a database).
 MAX_GUNZIP_SIZE: Final = 1 << 31
-_CHUNK: Final = 1 << 24
+# What the inflater hands the reader at a time.
+_CHUNK: Final = 1 << 22
 
 _U32 = struct.Struct("<I")
 _I32 = struct.Struct("<i")
@@ -60,23 +70,58 @@ def detect_format(data: bytes) -> Format:
 
 
 class _Reader:
-    """An offset cursor over one stream; every read is bounds-checked first."""
+    """An offset cursor over one stream; every read is bounds-checked first.
 
-    __slots__ = ("data", "path", "pos", "table")
+    ``data`` is what is at hand from offset ``base`` on; ``more`` (a gzip
+    inflater) yields the rest of the stream, pulled in only when a read needs it.
+    """
 
-    def __init__(self, data: bytes, path: str | None) -> None:
+    __slots__ = ("base", "budget", "data", "more", "path", "pos", "table")
+
+    def __init__(
+        self,
+        data: bytes,
+        path: str | None,
+        limits: ReadLimits,
+        more: Iterator[bytes] | None = None,
+    ) -> None:
         self.data = data
         self.path = path
         self.pos = 0
+        self.base = 0
+        self.more = more
         self.table: str | None = None
+        self.budget = Budget(limits, path)
 
     def fail(self, problem: str) -> NoReturn:
         raise InputError(self.path, problem, table=self.table)
 
+    def offset(self) -> int:
+        return self.base + self.pos
+
+    def fill(self, n: int) -> int:
+        """Bring ``n`` bytes from ``pos`` on to hand if the stream has them; the bytes at hand."""
+        left = len(self.data) - self.pos
+        if left >= n or self.more is None:
+            return left
+        parts = [self.data[self.pos :]]
+        for chunk in self.more:
+            parts.append(chunk)
+            left += len(chunk)
+            if left >= n:
+                break
+        else:
+            self.more = None
+        self.base += self.pos
+        self.data = b"".join(parts)
+        self.pos = 0
+        return left
+
     def need(self, n: int, what: str) -> None:
         left = len(self.data) - self.pos
-        if n > left:
-            self.fail(f"truncated: {what} needs {n} bytes at offset {self.pos}, only {left} left")
+        if n > left and (left := self.fill(n)) < n:
+            at = self.offset()
+            self.fail(f"truncated: {what} needs {n} bytes at offset {at}, only {left} left")
 
     def take(self, n: int, what: str) -> bytes:
         self.need(n, what)
@@ -97,7 +142,18 @@ class _Reader:
 
     def string(self, what: str) -> str:
         n = self.u32(f"{what} length")
+        self.sized(n)
         return from_bytes(self.take(n, what))
+
+    def sized(self, n: int) -> None:
+        """Refuse a string of ``n`` bytes past ``max_value`` before pulling it in.
+
+        A whole stream too short for it is "truncated" instead, as before limits.
+        """
+        if n > self.budget.limits.max_value and (
+            self.more is not None or n <= len(self.data) - self.pos
+        ):
+            self.budget.value(n, self.table)
 
     def strings(self, count: int, what: str, names: tuple[str, ...] = ()) -> list[str]:
         """``count`` strings in a row (the hot loop: checks inlined, messages built lazily).
@@ -106,17 +162,21 @@ class _Reader:
         """
         data, pos, end = self.data, self.pos, len(self.data)
         unpack = _U32.unpack_from
+        max_value = self.budget.limits.max_value
         out: list[str] = []
         append = out.append
         for i in range(count):
             if end - pos < 4:
                 self.pos = pos
                 self.need(4, f"{self.what(what, i, names)} length")
+                data, pos, end = self.data, self.pos, len(self.data)
             (n,) = unpack(data, pos)
             pos += 4
-            if n > end - pos:  # never trust a length: check before slicing
+            if n > end - pos or n > max_value:  # never trust a length: check before slicing
                 self.pos = pos
+                self.sized(n)
                 self.need(n, self.what(what, i, names))
+                data, pos, end = self.data, self.pos, len(self.data)
             append(from_bytes(data[pos : pos + n]))
             pos += n
         self.pos = pos
@@ -130,8 +190,8 @@ class _Reader:
 
     def header(self, expected: str) -> bool:
         """Read one object header of class ``expected``; True if it needs an end flag."""
-        start = self.pos
         b0 = self.u8("class header")
+        start = self.offset() - 1
         if b0 & 0x80:  # current header (MRPT >= 0.5.5)
             n, new = b0 & 0x7F, True
         else:  # pre-0.5.5 header: uint32 LE length; MRPT requires the top 3 bytes to be 0
@@ -158,29 +218,40 @@ class _Reader:
         # Old (pre-0.5.5) objects have no end flag.
         if new and (flag := self.u8(f"end flag of class {cls!r}")) != END_FLAG:
             self.fail(
-                f"end flag of class {cls!r} missing at offset {self.pos - 1} (found 0x{flag:02X})"
+                f"end flag of class {cls!r} missing at offset {self.offset() - 1} "
+                f"(found 0x{flag:02X})"
             )
 
     def read_table(self, name: str) -> LegacyTable:
         new = self.header(TABLE_CLASS)
-        at = self.pos
         self.need(8, "record and field counts")
-        records, nfields = _U32X2.unpack_from(self.data, at)
+        at = self.offset()
+        records, nfields = _U32X2.unpack_from(self.data, self.pos)
         self.pos += 8
-        left = len(self.data) - self.pos
         if nfields == 0 and records > MAX_EMPTY_RECORDS:
             self.fail(
                 f"record count {records} at offset {at} with no fields exceeds {MAX_EMPTY_RECORDS}"
             )
-        if (records + 1) * nfields * 4 > left:
-            self.fail(
-                f"truncated: {records} records of {nfields} fields need at least "
-                f"{(records + 1) * nfields * 4} bytes at offset {self.pos}, only {left} left"
-            )
+        if self.more is None:  # the whole stream is at hand: its size bounds the counts
+            left = len(self.data) - self.pos
+            if (records + 1) * nfields * 4 > left:
+                self.fail(
+                    f"truncated: {records} records of {nfields} fields need at least "
+                    f"{(records + 1) * nfields * 4} bytes at offset {self.offset()}, "
+                    f"only {left} left"
+                )
+        # Before anything is read for them: a few bytes cannot claim millions of records.
+        self.budget.take(records, nfields, self.table)
         fields = tuple(self.strings(nfields, "field name"))
         if nfields:
             flat = self.strings(records * nfields, "value", fields)
-            rows = tuple(zip(*[iter(flat)] * nfields, strict=True))
+            empty = ("",) * nfields
+            # Records of empty strings share one tuple: 4 bytes a field must not
+            # cost a tuple each (a 400 MB stream of them was minutes and gigabytes).
+            rows = tuple(
+                empty if r == empty else r for r in zip(*[iter(flat)] * nfields, strict=True)
+            )
+            del flat
         else:
             rows = ((),) * records
         self.end(new, TABLE_CLASS)
@@ -199,13 +270,25 @@ class _Reader:
         return LegacyDocument.from_tables(tables)
 
 
-def read_binary(data: bytes, path: str | None = None) -> LegacyDocument:
+def read_binary(
+    data: bytes, path: str | None = None, *, limits: ReadLimits | None = None
+) -> LegacyDocument:
     """Read an uncompressed ``CSimpleDatabase`` stream the way ``f >> db`` does.
 
     The whole database is replaced, so duplicate table names keep the last one
     (``std::map`` assignment) and tables come back in map order.
     """
-    return _Reader(bytes(data), path).read_db()
+    lim = resolve(limits)
+    lim.check_size(path, len(data))
+    return _Reader(bytes(data), path, lim).read_db()
+
+
+def read_gzip(
+    data: bytes, path: str | None = None, *, limits: ReadLimits | None = None
+) -> LegacyDocument:
+    """Read a gzip-wrapped stream, inflating it as the reader goes (see module doc)."""
+    lim = resolve(limits)
+    return _Reader(b"", path, lim, inflate(data, path, lim.max_size, option=True)).read_db()
 
 
 def write_binary(doc: LegacyDocument) -> bytes:
@@ -246,15 +329,18 @@ def write_binary(doc: LegacyDocument) -> bytes:
     return bytes(out)
 
 
-def gunzip(data: bytes, path: str | None = None, *, limit: int = MAX_GUNZIP_SIZE) -> bytes:
-    """Inflate a gzip file like zlib's ``gzread``, refusing more than ``limit`` bytes.
+def inflate(
+    data: bytes, path: str | None = None, limit: int = MAX_GUNZIP_SIZE, *, option: bool = False
+) -> Iterator[bytes]:
+    """Inflate a gzip file like zlib's ``gzread``, chunk by chunk, refusing more than ``limit``.
 
     Concatenated members are joined and trailing non-gzip bytes ignored, as
-    ``gzread`` (hence MRPT's ``CFileGZInputStream``) does.
+    ``gzread`` (hence MRPT's ``CFileGZInputStream``) does.  The error past
+    ``limit`` comes as soon as the inflated bytes pass it; ``option`` names
+    ``--max-size`` in it.
     """
-    out: list[bytes] = []
     total = 0
-    rest = bytes(data)
+    rest = data
     while True:
         d = zlib.decompressobj(wbits=16 + zlib.MAX_WBITS)  # gzip wrapper only
         tail = rest
@@ -266,13 +352,22 @@ def gunzip(data: bytes, path: str | None = None, *, limit: int = MAX_GUNZIP_SIZE
                     raise InputError(path, "not a valid gzip stream: unexpected end of file")
                 total += len(chunk)
                 if total > limit:
-                    raise InputError(path, f"gzip stream inflates to more than {limit} bytes")
-                out.append(chunk)
+                    what = f"gzip stream inflates to more than {limit} bytes"
+                    if option:
+                        what += " (--max-size lifts the limit)"
+                    raise InputError(path, what)
+                if chunk:
+                    yield chunk
         except zlib.error as e:
             raise InputError(path, f"not a valid gzip stream: {e}") from None
         rest = d.unused_data
         if rest[:2] != b"\x1f\x8b":
-            return b"".join(out)
+            return
+
+
+def gunzip(data: bytes, path: str | None = None, *, limit: int = MAX_GUNZIP_SIZE) -> bytes:
+    """The whole of :func:`inflate` at once (the reader streams it instead)."""
+    return b"".join(inflate(bytes(data), path, limit))
 
 
 def write_gzip(payload: bytes) -> bytes:

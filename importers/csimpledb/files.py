@@ -1,7 +1,9 @@
 """The file boundary of the codec: bytes in, document out, and back.
 
 Format detection (FORMAT.md §4.5), gzip, and the choice of reader or writer live
-here and nowhere else.
+here and nowhere else.  Every read takes a :class:`ReadLimits` (None: the ones
+in force, ``limits.current()``) and refuses a file past one with a one-line
+:class:`InputError`.
 """
 
 from __future__ import annotations
@@ -15,10 +17,18 @@ from pathlib import Path
 from rpdstore.errors import InputError
 from rpdstore.model import Fleet
 
-from .binary import Format, detect_format, gunzip, read_binary, write_binary, write_gzip
+from .binary import Format, detect_format, read_binary, read_gzip, write_binary, write_gzip
 from .document import LegacyDocument
+from .limits import Budget, ReadLimits, resolve
 from .mapping import FleetBuilder, document_to_fleet
-from .reader import FastPathScan, FastPathUnavailable, read_xml, read_xml_file, stream_tables
+from .reader import (
+    FastPathScan,
+    FastPathUnavailable,
+    NeedsHugeTree,
+    read_xml,
+    read_xml_file,
+    stream_tables,
+)
 from .writer import write_xml
 
 FORMATS: tuple[Format, ...] = ("xml", "binary", "gzip")
@@ -86,16 +96,20 @@ def container(head: bytes, path: str | os.PathLike[str] | None = None) -> Format
 
 
 def decode(
-    data: bytes, path: str | os.PathLike[str] | None = None
+    data: bytes,
+    path: str | os.PathLike[str] | None = None,
+    *,
+    limits: ReadLimits | None = None,
 ) -> tuple[Format, LegacyDocument]:
-    """Detect the container and read it the way MRPT would."""
+    """Detect the container and read it the way MRPT would (gzip inflated as it is read)."""
+    lim = resolve(limits)
     fmt = container(data, path)
+    where = os.fspath(path) if path is not None else None
     if fmt == "gzip":
-        inner = gunzip(data, os.fspath(path) if path is not None else None)
-        return fmt, read_binary(inner, os.fspath(path) if path is not None else None)
+        return fmt, read_gzip(data, where, limits=lim)
     if fmt == "binary":
-        return fmt, read_binary(data, os.fspath(path) if path is not None else None)
-    return fmt, read_xml(data, path)
+        return fmt, read_binary(data, where, limits=lim)
+    return fmt, read_xml(data, path, limits=lim)
 
 
 _CHUNK = 1 << 22
@@ -123,12 +137,15 @@ def scan_file(path: str | os.PathLike[str]) -> tuple[LegacySource, FastPathScan]
     return LegacySource(os.fspath(path), fmt, digest.hexdigest(), size), scan
 
 
-def read_legacy(path: str | os.PathLike[str]) -> LegacyFile:
+def read_legacy(path: str | os.PathLike[str], *, limits: ReadLimits | None = None) -> LegacyFile:
     """Read a legacy file the way MRPT would; plain XML is streamed, not held in memory."""
+    lim = resolve(limits)
     source, scan = scan_file(path)
+    if source.format != "gzip":
+        lim.check_size(path, source.size)
     if source.format == "xml" and source.size:
-        return LegacyFile(source, read_xml_file(path, scan))
-    _fmt, doc = decode(read_bytes(path), path)
+        return LegacyFile(source, read_xml_file(path, scan, limits=lim))
+    _fmt, doc = decode(read_bytes(path), path, limits=lim)
     return LegacyFile(source, doc)
 
 
@@ -136,6 +153,7 @@ def read_fleet(
     path: str | os.PathLike[str],
     *,
     scanned: tuple[LegacySource, FastPathScan] | None = None,
+    limits: ReadLimits | None = None,
 ) -> tuple[LegacySource, Fleet]:
     """Read a legacy file straight into the domain (the import path).
 
@@ -143,16 +161,22 @@ def read_fleet(
     tree of the whole file is ever held; anything else is read whole first.
     ``scanned`` is :func:`scan_file`'s result when the caller already has it.
     """
+    lim = resolve(limits)
     source, scan = scanned or scan_file(path)
+    if source.format != "gzip":
+        lim.check_size(path, source.size)
     if source.format == "xml" and source.size and scan.fast:
-        builder = FleetBuilder(utf8=True)
-        try:
-            for table in stream_tables(path):
-                builder.add(table)
-            return source, builder.finish()
-        except FastPathUnavailable:
-            pass
-    return source, document_to_fleet(read_legacy(path).document)
+        for huge in (False, True):
+            builder = FleetBuilder(utf8=True)
+            try:
+                for table in stream_tables(path, Budget(lim, path), huge=huge):
+                    builder.add(table)
+                return source, builder.finish()
+            except NeedsHugeTree:
+                continue  # a text over libxml2's default limit: once more without it
+            except FastPathUnavailable:
+                break
+    return source, document_to_fleet(read_legacy(path, limits=lim).document)
 
 
 def encode(doc: LegacyDocument, fmt: Format) -> bytes:

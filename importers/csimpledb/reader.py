@@ -11,20 +11,28 @@ Two paths give the same answer:
   processing instructions, namespaces, tab or newline inside a table name, a
   missing declaration, any lxml error), goes to ``xmlparser``, our own port of
   MRPT's parsing rules, whose verdict is final.
+
+Both paths count records and cells against the file's ``ReadLimits`` (a table
+at a time) and refuse a value past ``max_value``.  A file with a text over
+libxml2's default 10 MB limit is parsed by lxml once more with that limit
+lifted (``huge``), levels counted so that it takes the same files as without.
 """
 
 from __future__ import annotations
 
+import io
 import os
 from collections.abc import Iterator
+from typing import IO
 
 from lxml import etree
 
 from rpdstore.errors import InputError
 
-from .._xml import safe_iterparse, safe_parser
+from .._xml import DEFAULT_DEPTH, safe_iterparse
 from . import xmlparser
 from .document import LegacyDocument, LegacyTable, from_bytes
+from .limits import Budget, ReadLimits, resolve
 
 ROOT = "csimpledatabase-mrpt-object"
 _BOM = b"\xef\xbb\xbf"
@@ -63,24 +71,40 @@ class FastPathUnavailable(Exception):
     """The lxml fast path cannot decide this file; the MRPT tokenizer must."""
 
 
+class NeedsHugeTree(FastPathUnavailable):
+    """lxml stopped at its default size limit for one text: try again with ``huge``."""
+
+
+# libxml2's messages for a text, name or comment past its default limits.
+_HUGE_ERRORS = ("try XML_PARSE_HUGE", "too long", "too big")
+#: libxml2's default limit on one text: below it no value needs checking.
+LXML_TEXT_LIMIT = 10_000_000
+
+
 def _alower(s: str) -> str:
     # MRPT compares names with strcasecmp: ASCII letters only.
     return s.lower() if s.isascii() else s.translate(_ASCII_LOWER)
 
 
 def read_xml(
-    data: bytes, path: str | os.PathLike[str] | None = None, *, fast: bool = True
+    data: bytes,
+    path: str | os.PathLike[str] | None = None,
+    *,
+    fast: bool = True,
+    limits: ReadLimits | None = None,
 ) -> LegacyDocument:
     """What MRPT's ``loadFromXML`` reads from ``data``, or an :class:`InputError`.
 
     ``fast=False`` forces our own tokenizer (the tests run both paths).
     """
+    lim = resolve(limits)
+    lim.check_size(path, len(data))
     if fast:
         try:
-            return _read_lxml(data)
+            return _read_lxml(data, path, lim)
         except FastPathUnavailable:
             pass
-    return _read_mrpt(data, path)
+    return _read_mrpt(data, path, lim)
 
 
 # -- fast path ----------------------------------------------------------------------
@@ -130,14 +154,33 @@ class FastPathScan:
         return not self.blocked
 
 
-def read_xml_file(path: str | os.PathLike[str], scan: FastPathScan) -> LegacyDocument:
+def read_xml_file(
+    path: str | os.PathLike[str], scan: FastPathScan, *, limits: ReadLimits | None = None
+) -> LegacyDocument:
     """Read a file like :func:`read_xml`, streaming it through lxml when ``scan`` allows."""
+    lim = resolve(limits)
     if scan.fast:
         try:
-            return LegacyDocument.from_tables(stream_tables(path), utf8=True)
+            return _streamed(path, path, lim)
         except FastPathUnavailable:
             pass
-    return _read_mrpt(_read_all(path), path)
+    return _read_mrpt(_read_all(path), path, lim)
+
+
+def _streamed(
+    source: str | os.PathLike[str] | IO[bytes],
+    path: str | os.PathLike[str] | None,
+    limits: ReadLimits,
+) -> LegacyDocument:
+    """The document lxml streams from ``source``, with the default text limit or, if
+    a text is past it, without (``FastPathUnavailable`` when the tokenizer must decide)."""
+    try:
+        tables = list(stream_tables(source, Budget(limits, path)))
+    except NeedsHugeTree:
+        if not isinstance(source, (str, os.PathLike)):
+            source.seek(0)
+        tables = list(stream_tables(source, Budget(limits, path), huge=True))
+    return LegacyDocument.from_tables(tables, utf8=True)
 
 
 def _read_all(path: str | os.PathLike[str]) -> bytes:
@@ -145,23 +188,49 @@ def _read_all(path: str | os.PathLike[str]) -> bytes:
         return f.read()
 
 
-def stream_tables(path: str | os.PathLike[str]) -> Iterator[LegacyTable]:
+def stream_tables(
+    source: str | os.PathLike[str] | IO[bytes],
+    budget: Budget | None = None,
+    *,
+    huge: bool = False,
+) -> Iterator[LegacyTable]:
     """The file's tables in file order, by MRPT's rules, parsed incrementally by lxml.
 
     Each table's elements are dropped once read, so memory stays near the size of
     the content rather than of an lxml tree (about ten times more).  Raises
     :class:`FastPathUnavailable`, possibly after yielding some tables, when the
-    file needs the MRPT tokenizer; only call it when :class:`FastPathScan` allows.
-    Duplicate names are yielded as they come (the last one wins for MRPT).
+    file needs the MRPT tokenizer (:class:`NeedsHugeTree` when it only needs
+    ``huge``, which lifts libxml2's 10 MB limit on a text; levels past libxml2's
+    default 256 then still go to the tokenizer); only call it when
+    :class:`FastPathScan` allows.  Records and cells are counted on ``budget``
+    (None: the limits in force).  Duplicate names are yielded as they come (the
+    last one wins for MRPT).
     """
     shapes: _Shapes = {}
-    context = safe_iterparse(path, tag="table")
+    if budget is None:
+        where = None if not isinstance(source, (str, os.PathLike)) else source
+        budget = Budget(resolve(None), where)
+    check = huge or budget.limits.max_value < LXML_TEXT_LIMIT
+    context = safe_iterparse(source, tag="table", huge=huge)
+    depth = 0
     try:
-        for _event, t in context:
+        for event, t in context:
+            if huge:
+                if event == "start":
+                    depth += 1
+                    if depth > DEFAULT_DEPTH:
+                        raise FastPathUnavailable  # as libxml2 without huge: the tokenizer decides
+                    continue
+                depth -= 1
+                if t.tag != "table":
+                    continue
             parent = t.getparent()
             if parent is None or parent.getparent() is not None:
                 continue  # a <table> below the root level: not a table for MRPT
-            yield _table(t, shapes)
+            table = _table(t, shapes, budget)
+            if check:
+                _check_values(table, budget)
+            yield table
             t.clear()
             while (prev := t.getprevious()) is not None:
                 ptag = prev.tag
@@ -169,7 +238,10 @@ def stream_tables(path: str | os.PathLike[str]) -> Iterator[LegacyTable]:
                     raise FastPathUnavailable  # a <TABLE> in other case: the general walk decides
                 del parent[0]
         root = context.root
-    except etree.XMLSyntaxError:
+    except etree.XMLSyntaxError as e:
+        message = str(e)
+        if not huge and any(m in message for m in _HUGE_ERRORS):
+            raise NeedsHugeTree from None
         raise FastPathUnavailable from None
     if root is None or not isinstance(root.tag, str) or _alower(root.tag) != ROOT:
         raise FastPathUnavailable
@@ -178,27 +250,32 @@ def stream_tables(path: str | os.PathLike[str]) -> Iterator[LegacyTable]:
             raise FastPathUnavailable
 
 
-def _read_lxml(data: bytes) -> LegacyDocument:
+def _read_lxml(
+    data: bytes, path: str | os.PathLike[str] | None, limits: ReadLimits
+) -> LegacyDocument:
     body = data[3:] if data.startswith(_BOM) else data
     # Without the declaration MRPT cannot find its root (FORMAT.md §3.1); let
     # the tokenizer give MRPT's verdict for that and for every other oddity.
     if _blocked(body):
         raise FastPathUnavailable
-    try:
-        root = etree.fromstring(body, safe_parser())
-    except etree.XMLSyntaxError:
-        raise FastPathUnavailable from None
-    if not isinstance(root.tag, str) or _alower(root.tag) != ROOT:
-        raise FastPathUnavailable
-    shapes: _Shapes = {}
-    tables = []
-    for t in root.iterchildren(etree.Element):
-        if t.tag == "table" or _alower(t.tag) == "table":
-            tables.append(_table(t, shapes))
-    return LegacyDocument.from_tables(tables, utf8=True)
+    # Streamed like a file (a whole tree would be ten times the bytes).
+    return _streamed(io.BytesIO(data), path, limits)
 
 
-def _table(t: etree._Element, shapes: _Shapes) -> LegacyTable:
+def _check_values(table: LegacyTable, budget: Budget) -> None:
+    """Refuse a name or value past ``max_value`` bytes (only needed when lxml did not)."""
+    limit = budget.limits.max_value
+    quarter = limit // 4  # a string of at most this many characters is within it
+    for s in (table.name, *table.fields):
+        if len(s) > quarter:
+            budget.value(len(s.encode("utf-8", "surrogateescape")), table.name)
+    for r in table.records:
+        for v in r:
+            if len(v) > quarter:
+                budget.value(len(v.encode("utf-8", "surrogateescape")), table.name)
+
+
+def _table(t: etree._Element, shapes: _Shapes, budget: Budget) -> LegacyTable:
     """One ``<table>`` element by MRPT's rules (FORMAT.md §3.2).
 
     Most records are "plain": their children are exactly the field elements, in
@@ -227,6 +304,7 @@ def _table(t: etree._Element, shapes: _Shapes) -> LegacyTable:
         keys = [_alower(f) for f in key]
         shape = shapes[key] = (key, keys, len(set(keys)) == len(keys))
     fields, keys, unique = shape
+    empty = ("",) * len(keys)
     records = []
     for r in kids:
         rtag = r.tag
@@ -241,7 +319,9 @@ def _table(t: etree._Element, shapes: _Shapes) -> LegacyTable:
         first: dict[str, etree._Element] = {}
         for c in r.iterchildren(etree.Element):
             first.setdefault(_alower(c.tag), c)
-        records.append(tuple([_first_text(first.get(k)) for k in keys]))
+        record = tuple([_first_text(first.get(k)) for k in keys])
+        records.append(empty if record == empty else record)  # <record/>s share one tuple
+    budget.take(len(records), len(fields), name)
     return LegacyTable(name, fields, tuple(records))
 
 
@@ -294,7 +374,9 @@ def _first_text(e: etree._Element | None) -> str:
 # -- MRPT tokenizer path --------------------------------------------------------------
 
 
-def _read_mrpt(data: bytes, path: str | os.PathLike[str] | None) -> LegacyDocument:
+def _read_mrpt(
+    data: bytes, path: str | os.PathLike[str] | None, limits: ReadLimits
+) -> LegacyDocument:
     try:
         top = xmlparser.parse_file(data)
     except xmlparser.ParseError as e:
@@ -316,24 +398,38 @@ def _read_mrpt(data: bytes, path: str | os.PathLike[str] | None) -> LegacyDocume
             "(MRPT needs the <?xml ...?> declaration before the root element)",
         )
     body = data[3:] if data.startswith(_BOM) else data
+    budget = Budget(limits, path)
+    max_value = limits.max_value
     tables = []
     for t in main.children_named(b"table"):
         _found, raw_name = t.attribute(b"name")
         if raw_name is None:
             raise _missing_name(path, xmlparser.line_of(body, t.pos))
-        name = from_bytes(xmlparser.c_str(raw_name))
+        raw = xmlparser.c_str(raw_name)
+        budget.value(len(raw))
+        name = from_bytes(raw)
         fields_el = t.child(b"fields")
         if fields_el is None:
             raise _missing_fields(path, name, xmlparser.line_of(body, t.pos))
         raw_fields = [xmlparser.c_str(c.name or b"") for c in fields_el.children]
+        for f in raw_fields:
+            budget.value(len(f), name)
+        rows = t.children_named(b"record")
+        budget.take(len(rows), len(raw_fields), name)
         records = []
-        for r in t.children_named(b"record"):
+        empty = ("",) * len(raw_fields)
+        for r in rows:
             values = []
             for f in raw_fields:
                 el = r.child(f)
                 text = el.first_text() if el is not None else None
-                values.append(from_bytes(xmlparser.c_str(text)) if text else "")
-            records.append(tuple(values))
+                if text:
+                    text = xmlparser.c_str(text)
+                    if len(text) > max_value:
+                        budget.value(len(text), name)
+                values.append(from_bytes(text) if text else "")
+            record = tuple(values)
+            records.append(empty if record == empty else record)  # share the empty ones
         tables.append(LegacyTable(name, tuple(from_bytes(f) for f in raw_fields), tuple(records)))
     return LegacyDocument.from_tables(tables)
 
