@@ -37,9 +37,9 @@ from rpdstore.errors import (
     InputError,
     NotFoundError,
     RpdstoreError,
-    SectionNeededError,
 )
 from rpdstore.importers.csimpledb.mapping import GLOBAL_PARAMS
+from rpdstore.ini_edit import set_ini_value
 from rpdstore.model import GlobalParam, ModuleSettings, OpaqueTable, Robot
 from rpdstore.query import SHAPE_PARAM, parse_shape
 
@@ -221,9 +221,6 @@ def remove_settings(module: str, alias: str) -> Edit:
     return edit
 
 
-_SECTION = re.compile(r"^\s*\[([^\]]*)\]")
-
-
 def set_key(
     module: str, alias_pattern: str, key: str, value: str, section: str | None = None
 ) -> Edit:
@@ -253,98 +250,6 @@ def set_key(
         return _with(state, settings=tuple(settings))
 
     return edit
-
-
-_TAIL = re.compile(r"(\s+//.*|\s*)$", re.S)
-
-
-def _replace_value(line: str, value: str) -> str:
-    """``line`` (``key = old  // note``) with the value replaced: the key, the spacing
-    around the value, a trailing ``//`` comment and the line ending all kept."""
-    before, _sep, rest = line.partition("=")
-    body = rest.rstrip("\r\n")
-    ending = rest[len(body) :]
-    lead = body[: len(body) - len(body.lstrip(" \t"))]
-    tail = _TAIL.search(body, len(lead))
-    assert tail is not None  # the pattern matches the empty end
-    return f"{before}={lead}{value}{tail.group(0)}{ending}"
-
-
-_LINE_END = re.compile(r"(\r\n|\r|\n)")
-
-
-def set_ini_value(
-    text: str, section: str | None, key: str, value: str, *, table: str | None = None
-) -> str:
-    """``text`` with ``key`` set to ``value`` (``section`` as for :func:`set_key`).
-
-    ``table``: the settings table the text is, for the error of a missing key
-    whose section is not given.
-
-    An existing key is changed on the line MRPT reads it from (``rpdstore.ini``:
-    of a repeated key, the last), so the edit is what the module then sees.
-    A key, section or value that would write more than one line is refused.
-    """
-    for what, part in (("key", key), ("section", section or ""), (f"value of {key!r}", value)):
-        if "\n" in part or "\r" in part:
-            raise EditError(f"the {what} spans lines")
-    if "=" in key or not key.strip(" \t"):
-        raise EditError(f"key {key!r} is empty or has '='")
-    if section is not None and "]" in section:
-        raise EditError(f"section {section!r} contains ']'")
-    hits = ini.lookup(text, key, section)
-    if hits:
-        parts = _LINE_END.split(text)  # line, end, line, end, ..., line
-        i = 2 * (hits[0].line - 1)
-        if parts[i].endswith("\\") and i + 1 < len(parts):
-            raise EditError(
-                f"the value of {key!r} continues on the next line (a trailing backslash); "
-                "edit the whole text with 'settings set'"
-            )
-        parts[i] = _replace_value(parts[i], value)
-        return "".join(parts)
-    newline = "\r\n" if "\r\n" in text else "\n"
-    lines = text.splitlines(keepends=True)
-    if section is None:
-        sections = _sections(lines)
-        if sections:
-            raise SectionNeededError(table, key, sections)
-    want_section = None if section is None else _ascii_lower(section.strip())
-    current = ""
-    end_of_section: int | None = 0 if not want_section else None
-    for i, line in enumerate(lines):
-        m = _SECTION.match(line)
-        if m:
-            current = _ascii_lower(m.group(1).strip())
-            if want_section and current == want_section and end_of_section is None:
-                end_of_section = i + 1  # the section exists: add the key in it, even if empty
-            continue
-        if want_section is not None and current != want_section:
-            continue
-        if want_section is not None or current == "":
-            end_of_section = i + 1
-    new_line = f"{key} = {value}{newline}"
-    if end_of_section is None:  # no such section: add it at the end
-        if lines and not lines[-1].endswith(("\n", "\r")):
-            lines[-1] += newline
-        lines += [f"[{section}]{newline}", new_line]
-    else:
-        if end_of_section and not lines[end_of_section - 1].endswith(("\n", "\r")):
-            lines[end_of_section - 1] += newline
-        lines.insert(end_of_section, new_line)
-    return "".join(lines)
-
-
-def _sections(lines: Sequence[str]) -> list[str]:
-    """The ``[section]`` names of the text, as first spelled (names compare folded)."""
-    found: dict[str, str] = {}
-    for line in lines:
-        m = _SECTION.match(line)
-        if m:
-            name = m.group(1).strip()
-            if name:  # "[]" is the section of no section: nothing to choose
-                found.setdefault(_ascii_lower(name), name)
-    return list(found.values())
 
 
 # -- devices ---------------------------------------------------------------------------

@@ -21,10 +21,10 @@ from rpdstore.cli import app
 from rpdstore.data import sample_path
 from rpdstore.db.engine import read_connection
 from rpdstore.db.load import load_fleet
-from rpdstore.edit import set_ini_value
 from rpdstore.errors import EditError, SectionNeededError
 from rpdstore.importers.csimpledb.document import LegacyTable
 from rpdstore.importers.csimpledb.files import read_fleet
+from rpdstore.ini_edit import set_ini_value
 from rpdstore.model import Fleet, GlobalParam, ModuleSettings, Robot
 
 SAMPLE = sample_path()
@@ -317,6 +317,36 @@ def test_set_ini_value_in_empty_and_one_line_texts() -> None:
     assert set_ini_value("# k = 1\nk = 2\n", None, "K", "3") == "# k = 1\nk = 3\n"
     assert set_ini_value("// k = 1\n", None, "k", "3") == "// k = 1\nk = 3\n"
     assert set_ini_value("; k = 1\n[s]\n", "", "k", "3") == "; k = 1\nk = 3\n[s]\n"
+
+
+@pytest.mark.parametrize(
+    ("text", "section", "key", "why"),
+    [
+        # MRPT reads nothing after a NUL (a binary file can carry one): a key added
+        # at the end, or a value replaced NUL and all, would not be what it reads.
+        ("\0", None, "k", "holds a NUL"),
+        ("k=1\0\nj=1", None, "k", "holds a NUL"),
+        # A "[" line without "]" starts a section no read can name: a key added to
+        # the section before it would land after it, unread.
+        ("[s]\na=1\n[x ", "s", "b", "would not read back"),
+        # A "[" alone on the last line takes the next line as its name.
+        ("a=1\n[ ", "", "b", "would not read back"),
+        # A backslash at the end joins nothing, until a line is added after it.
+        ("a=1\nb\\", None, "c", "would not read back"),
+    ],
+)
+def test_set_ini_value_refuses_an_edit_mrpt_would_not_read_back(
+    text: str, section: str | None, key: str, why: str
+) -> None:
+    # Inputs the fuzzer found (fuzz/crashes/ini): each edit, made, read differently.
+    with pytest.raises(EditError, match=why) as e:
+        set_ini_value(text, section, key, "v", table="A:M:0")
+    assert "settings A:M:0" in str(e.value) and "'settings set'" in str(e.value)
+
+
+def test_set_ini_value_reads_a_value_with_a_comment_as_mrpt_does() -> None:
+    # " // note" in the value is MRPT's comment: the key reads "a", as asked.
+    assert set_ini_value("k = 1\n", None, "k", "a // b") == "k = a // b\n"
 
 
 def test_a_missing_key_needs_its_section_where_the_text_has_sections() -> None:

@@ -34,8 +34,9 @@ from fastapi.responses import FileResponse, HTMLResponse, RedirectResponse, Resp
 
 from rpdstore import devices, ini
 from rpdstore.db.timeline import Expect
-from rpdstore.edit import NewDevice, set_ini_value
+from rpdstore.edit import NewDevice
 from rpdstore.errors import NotFoundError, RpdstoreError, StaleError
+from rpdstore.ini_edit import set_ini_value
 from rpdstore.server import svg
 from rpdstore.server.auth import COOKIE, Auth, same
 from rpdstore.server.writes import exactly, reverted
