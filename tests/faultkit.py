@@ -189,6 +189,7 @@ class Kill:
     outcome: str  # finished, before, after, mixed
     violation: str | None
     rerun: str | None = None  # after a kill: converged, or how the rerun's state differs
+    left: tuple[str, ...] = ()  # files the kill left that a complete run does not (temp, -wal)
 
 
 @dataclass
@@ -203,12 +204,30 @@ class Report:
         return Counter(k.outcome for k in self.kills)
 
     @property
+    def left_files(self) -> Counter[str]:
+        """Kills that left each kind of file behind (before the rerun removed it)."""
+        kinds: Counter[str] = Counter()
+        for k in self.kills:
+            kinds.update({_kind(name) for name in k.left})
+        return kinds
+
+    @property
     def diverged(self) -> list[Kill]:
         return [k for k in self.kills if k.rerun not in (None, "converged")]
 
     @property
     def violations(self) -> list[Kill]:
         return [k for k in self.kills if k.violation]
+
+
+def _kind(name: str) -> str:
+    base = Path(name).name
+    if base.endswith(".tmp"):
+        return "temp file"
+    for suffix in ("-wal", "-shm", "-journal"):
+        if base.endswith(suffix):
+            return suffix
+    return "other"
 
 
 class Campaign:
@@ -282,6 +301,7 @@ class Campaign:
             problems.append("exited 0 but the state is not the after-state")
         outcome = "finished" if finished else sides.pop() if len(sides) == 1 else "mixed"
         rerun = None
+        left = tuple(sorted(all_files(self.work) - self.files_after))
         if not finished:  # again, to its end: nothing of the killed run may stay
             code = wait(start(list(self.scenario.argv), self.work, self.log, self.launcher))
             said = self.log.read_text()
@@ -302,7 +322,7 @@ class Campaign:
                     f"did not reach the after-state (store {store_is}, files {files_are}; "
                     f"exit {code}: {said.strip()[:200]})"
                 )
-        return Kill(index, fraction, delay, outcome, "; ".join(problems) or None, rerun)
+        return Kill(index, fraction, delay, outcome, "; ".join(problems) or None, rerun, left)
 
     def campaign(self, kills: int, seed: int) -> Report:
         rng = random.Random(f"{seed}:{self.scenario.name}")

@@ -95,8 +95,8 @@ def bulky(path: Path, robots: int, tag: str) -> Path:
 
 
 def test_a_full_disk_during_an_import_is_one_line_and_changes_nothing(tmp_path: Path) -> None:
-    fleet(tmp_path / "a.db", 5, "A")
-    assert rpdstore(tmp_path, "import", "a.db").returncode == 0
+    with open_store(tmp_path / STORE) as store:  # setup in-process: one process less
+        store.import_file(fleet(tmp_path / "a.db", 5, "A"))
     bulky(tmp_path / "b.db", 40, "B")  # ~160 KB more in the store
     before = store_dump(tmp_path / STORE)
     size = (tmp_path / STORE).stat().st_size
@@ -104,34 +104,23 @@ def test_a_full_disk_during_an_import_is_one_line_and_changes_nothing(tmp_path: 
     line = one_line_error(done)
     assert "b.db" in line or STORE in line, line
     assert store_dump(tmp_path / STORE) == before
-    assert rpdstore(tmp_path, "import", "b.db").returncode == 0  # room again: it goes in
+    with open_store(tmp_path / STORE) as store:  # room again: it goes in
+        store.import_file(tmp_path / "b.db")
 
 
-@pytest.mark.parametrize(
-    "per_robot",
-    [
-        pytest.param(False, id="file"),
-        pytest.param(
-            True,
-            id="per-robot",
-            marks=pytest.mark.xfail(
-                strict=False,
-                reason="needs the all-or-nothing export --per-robot (issue 13, part 4): "
-                "files written before the one that fails are new",
-            ),
-        ),
-    ],
-)
+@pytest.mark.parametrize("per_robot", [False, True], ids=["file", "per-robot"])
 def test_a_full_disk_during_an_export_is_one_line_and_keeps_the_old_files(
     tmp_path: Path, per_robot: bool
 ) -> None:
-    bulky(tmp_path / "a.db", 20, "A")
-    assert rpdstore(tmp_path, "import", "a.db").returncode == 0
     target = ["--per-robot", "deploy"] if per_robot else ["out.db"]
-    assert rpdstore(tmp_path, "export", *target).returncode == 0
-    # Every file changes; the last robot's grows past what the limit lets through.
-    assert rpdstore(tmp_path, "param", "set", "small", "new", "--all").returncode == 0
-    with open_store(tmp_path / STORE) as store:  # too long for a command line
+    with open_store(tmp_path / STORE) as store:
+        store.import_file(bulky(tmp_path / "a.db", 20, "A"))
+        if per_robot:
+            store.export_per_robot(tmp_path / "deploy")
+        else:
+            store.export_file(tmp_path / "out.db")
+        # Every file changes; the last robot's grows past what the limit lets through.
+        store.set_param("small", "new", all_robots=True)
         store.set_param("big", "<" * 400_000, robots=["A19"])
     before = store_dump(tmp_path / STORE)
     old = {p: (tmp_path / p).read_bytes() for p in all_files(tmp_path) if p != STORE}
@@ -147,8 +136,8 @@ def test_a_full_disk_during_an_export_is_one_line_and_keeps_the_old_files(
 
 
 def exported(tmp_path: Path) -> tuple[object, dict[str, bytes]]:
-    fleet(tmp_path / "a.db", 3, "A")
-    assert rpdstore(tmp_path, "import", "a.db").returncode == 0
+    with open_store(tmp_path / STORE) as store:
+        store.import_file(fleet(tmp_path / "a.db", 3, "A"))
     return store_dump(tmp_path / STORE), {
         p: (tmp_path / p).read_bytes() for p in all_files(tmp_path) if p != STORE
     }
@@ -159,21 +148,7 @@ def unchanged(tmp_path: Path, before: tuple[object, dict[str, bytes]]) -> None:
     assert {p: (tmp_path / p).read_bytes() for p in all_files(tmp_path) if p != STORE} == before[1]
 
 
-@pytest.mark.parametrize(
-    "per_robot",
-    [
-        pytest.param(
-            False,
-            id="file",
-            marks=pytest.mark.xfail(
-                strict=False,
-                reason="atomic_write lets NotADirectoryError from stat() through (a traceback): "
-                "the fix waits for the temp-file cleanup work in atomic.py to land",
-            ),
-        ),
-        pytest.param(True, id="per-robot"),
-    ],
-)
+@pytest.mark.parametrize("per_robot", [False, True], ids=["file", "per-robot"])
 def test_a_target_under_a_file_is_one_line(tmp_path: Path, per_robot: bool) -> None:
     (tmp_path / "plain").write_text("not a folder\n")
     before = exported(tmp_path)
