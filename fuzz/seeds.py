@@ -62,9 +62,15 @@ TINY = 256
 
 
 def _tiny_documents(doc: LegacyDocument) -> Iterator[bytes]:
-    """One document per table: its first record, values cut to 8 characters."""
+    """One document per distinct field list: its first table's first record, values
+    cut to 8 characters and trimmed (so the writer needs no ``&#32;``, which would
+    send the file past the lxml fast path)."""
+    shapes: set[tuple[str, ...]] = set()
     for t in doc.tables:
-        records = tuple(tuple(v[:8] for v in r) for r in t.records[:1])
+        if t.fields in shapes:
+            continue
+        shapes.add(t.fields)
+        records = tuple(tuple(v[:8].strip() for v in r) for r in t.records[:1])
         xml = write_xml(LegacyDocument.from_tables([LegacyTable(t.name, t.fields, records)]))
         if len(xml) <= TINY:
             yield xml
