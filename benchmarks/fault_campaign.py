@@ -1,10 +1,12 @@
 """SIGKILL campaign: kill rpdstore commands at random moments, N times each, and check the state.
 
-usage: fault_campaign.py [--kills N] [--seed S] [--robots R] [--launcher fork|exec] [--only OP]
+usage: fault_campaign.py [--kills N] [--seed S] [--robots R] [--from F] [--launcher fork|exec]
+                         [--only OP]
 
 For each of import, param set --all, revert, sync, export and export
 --per-robot (tests/faultkit.py builds the folders), N kills at delays drawn
-from ``random.Random(f"{S}:{OP}")`` over the window of a complete run.  After
+from ``random.Random(f"{S}:{OP}")`` over the window of a complete run (from F
+of it, default 0, to 1.1: ``--from 0.6`` aims at the end, where the writes are).  After
 each kill: ``PRAGMA integrity_check``, the store's canonical dump equal to the
 before- or the after-state, every output file old or complete new, and after a
 rerun to the end no file a complete run does not leave (temporary files).
@@ -40,6 +42,7 @@ def main() -> int:
     parser.add_argument("--kills", type=int, default=200)
     parser.add_argument("--seed", type=int, default=20261217)
     parser.add_argument("--robots", type=int, default=10)
+    parser.add_argument("--from", dest="start", type=float, default=0.0)
     parser.add_argument("--launcher", choices=("fork", "exec"), default="fork")
     parser.add_argument("--only", action="append", help="one command (repeatable)")
     opts = parser.parse_args()
@@ -47,14 +50,14 @@ def main() -> int:
     names = opts.only or list(chosen)
     print(
         f"seed {opts.seed}, {opts.kills} kills per command, {opts.robots} robots, "
-        f"launcher {opts.launcher}"
+        f"delays from {opts.start} to 1.1 of the window, launcher {opts.launcher}"
     )
     bad = 0
     for name in names:
         t0 = time.monotonic()
         with tempfile.TemporaryDirectory() as tmp:
             campaign = faultkit.Campaign(chosen[name], Path(tmp), opts.launcher)
-            report = campaign.campaign(opts.kills, opts.seed)
+            report = campaign.campaign(opts.kills, opts.seed, opts.start)
         outcomes = report.outcomes
         killed = opts.kills - outcomes["finished"]
         print(

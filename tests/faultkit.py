@@ -324,11 +324,12 @@ class Campaign:
                 )
         return Kill(index, fraction, delay, outcome, "; ".join(problems) or None, rerun, left)
 
-    def campaign(self, kills: int, seed: int) -> Report:
+    def campaign(self, kills: int, seed: int, start: float = 0.0) -> Report:
+        """``kills`` kills at fractions of the window drawn uniformly from [start, 1.1]."""
         rng = random.Random(f"{seed}:{self.scenario.name}")
         report = Report(self.scenario.name, seed, self.window)
         for i in range(kills):
-            report.kills.append(self.kill_once(i, rng.uniform(0.0, 1.1)))
+            report.kills.append(self.kill_once(i, rng.uniform(start, 1.1)))
         return report
 
 
