@@ -26,7 +26,7 @@ if TYPE_CHECKING:
     from rpdstore import history as changes
     from rpdstore import ini, reports
     from rpdstore.db import timeline
-    from rpdstore.db.readonly import ResultTable
+    from rpdstore.db.readonly import Limits, ResultTable
     from rpdstore.db.timeline import Expect
     from rpdstore.devices import LogicalDevice
     from rpdstore.model import Fleet
@@ -102,19 +102,26 @@ class Store(EditMethods, FileMethods):
 
     # -- reporting ---------------------------------------------------------------------
 
-    def sql(self, text: str, params: Mapping[str, Any] | None = None) -> ResultTable:
-        """Run one query on a read-only connection: any write is refused, nothing changes."""
+    def sql(
+        self, text: str, params: Mapping[str, Any] | None = None, limits: Limits | None = None
+    ) -> ResultTable:
+        """Run one query on a read-only connection: any write is refused, nothing changes.
+
+        ``limits`` bound its time and its result (``rpdstore.db.readonly.Limits``).
+        """
         from rpdstore.db.readonly import run_readonly
 
         self.engine()  # a missing store or one behind the code's revision: one clear error
-        return run_readonly(self.url, text, params)
+        return run_readonly(self.url, text, params, limits)
 
-    def report(self, name: str, params: Mapping[str, str] | None = None) -> reports.Ran:
-        """Run a built-in report (``rpdstore.reports``), read-only."""
+    def report(
+        self, name: str, params: Mapping[str, str] | None = None, limits: Limits | None = None
+    ) -> reports.Ran:
+        """Run a built-in report (``rpdstore.reports``), read-only, within ``limits``."""
         from rpdstore import reports
 
         self.engine()
-        return reports.run(self.url, name, params)
+        return reports.run(self.url, name, params, limits)
 
     def plot(
         self,

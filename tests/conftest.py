@@ -45,6 +45,7 @@ SLOW_MODULES = frozenset(
         "test_interrupts",  # signals to real imports
         "test_serve_cli",  # real servers started and stopped
         "test_limits",  # real servers sent 1 GB bodies
+        "test_hostile_sql",  # statements run to their time limits, CLI processes
         "test_reader_limits",  # hostile files read in memory-limited child processes
         "test_faults",  # 120 SIGKILLs of real commands, full disks
         "test_concurrent_writers",  # two writers x 100 edits, CLI processes and a server

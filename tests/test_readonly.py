@@ -11,6 +11,7 @@ PostgreSQL also the sequences and the large objects.
 
 from __future__ import annotations
 
+import time
 import uuid
 from collections.abc import Callable, Iterator
 from concurrent.futures import ThreadPoolExecutor
@@ -24,12 +25,12 @@ from helpers import row_counts, rpd_file
 from rpdstore.data import sample_path
 from rpdstore.db.engine import SQLITE_SIDE_FILES, display_name, resolve_url, sqlite_path
 from rpdstore.db.readonly import ResultTable, run_readonly
+from rpdstore.db.readonly_postgresql_reader import reader_role
 from rpdstore.errors import InputError, StoreError
 from rpdstore.store import open_store
 
 SQLITE = pytest.mark.parametrize("backend", ["sqlite"], indirect=True)
 POSTGRESQL = pytest.mark.parametrize("backend", ["postgresql"], indirect=True)
-READER = "rpdstore_reader"
 NewStore = Callable[[str], str]
 
 
@@ -49,8 +50,30 @@ def make_store(location: str) -> str:
 
 
 @pytest.fixture
-def store(store_url: str) -> str:
-    return make_store(store_url)
+def store(store_url: str, _pg_admin: sa.Engine | None) -> Iterator[str]:
+    url = make_store(store_url)
+    yield url
+    if _pg_admin is not None and sqlite_path(url) is None:
+        drop_reader(_pg_admin, url)
+
+
+def schema_of(url: str) -> str:
+    return str(sa.make_url(url).query["options"]).removeprefix("-csearch_path=")
+
+
+def drop_reader(admin: sa.Engine, url: str) -> None:
+    """Drop the store's reader role: roles are cluster-wide, the schema goes with the test."""
+    role = reader_role(schema_of(url))
+    for attempt in range(10):  # catalog rows shared with other tests' teardowns
+        try:
+            with admin.connect() as conn:
+                found = "SELECT 1 FROM pg_roles WHERE rolname = %(r)s"
+                if conn.exec_driver_sql(found, {"r": role}).first():
+                    conn.exec_driver_sql(f'DROP OWNED BY "{role}"')
+                    conn.exec_driver_sql(f'DROP ROLE "{role}"')
+            return
+        except sa.exc.InternalError:  # "tuple concurrently updated"
+            time.sleep(0.1 * (attempt + 1))
 
 
 def state(url: str) -> dict[str, Any]:
@@ -275,19 +298,20 @@ def test_a_refusal_names_the_store_and_what_was_tried(store: str) -> None:
 @POSTGRESQL
 def test_postgresql_queries_run_as_the_reader(store: str) -> None:
     result = run_readonly(store, "SELECT current_user, session_user")
-    assert result.rows == [(READER, "postgres")]
+    reader = reader_role(schema_of(store))
+    assert result.rows == [(reader, "postgres")]
     engine = sa.create_engine(store)
     with engine.connect() as conn:
         attributes = conn.exec_driver_sql(
             "SELECT rolsuper, rolcanlogin, rolinherit, rolcreaterole, rolcreatedb "
             "FROM pg_roles WHERE rolname = %(r)s",
-            {"r": READER},
+            {"r": reader},
         ).one()
         others = conn.exec_driver_sql(
             "SELECT count(*) FROM information_schema.role_table_grants "
-            "WHERE grantee = %(r)s AND table_schema = current_schema() "
-            "AND privilege_type <> 'SELECT'",
-            {"r": READER},
+            "WHERE grantee = %(r)s AND (table_schema <> current_schema() "
+            "OR privilege_type <> 'SELECT')",
+            {"r": reader},
         ).scalar_one()
     engine.dispose()
     assert tuple(attributes) == (False, False, False, False, False)
@@ -329,8 +353,9 @@ def test_first_calls_at_once_set_up_the_reader_once(store: str) -> None:
 @POSTGRESQL
 def test_session_state_ends_with_the_call(store: str) -> None:
     # A session-level advisory lock (the writers' lock is of the same kind) is
+    # refused (tests/test_hostile_sql.py); had it been taken, it would be
     # released: the call's connection is closed, not returned to a pool.
-    assert run_readonly(store, "SELECT 1 FROM pg_advisory_lock(7, 7)").rows == [(1,)]
+    refused(store, "SELECT 1 FROM pg_advisory_lock(7, 7)")
     engine = sa.create_engine(store)
     with engine.connect() as conn:
         got = conn.exec_driver_sql("SELECT pg_try_advisory_lock(7, 7)").scalar_one()

@@ -17,12 +17,52 @@ from rpdstore.cli._output import emit_json, emit_table
 from rpdstore.errors import UsageError
 
 if TYPE_CHECKING:
-    from rpdstore.db.readonly import ResultTable
+    from rpdstore.db.readonly import Limits, ResultTable
+
+# The defaults of rpdstore.db.readonly.Limits (a test checks they agree): the
+# CLI does not import the library before a command runs.
+DEFAULT_TIMEOUT = 30.0
+DEFAULT_MAX_ROWS = 100_000
+DEFAULT_MAX_BYTES = 100_000_000
+
+
+def _limits(timeout: float, max_rows: int, max_bytes: int) -> Limits:
+    from rpdstore.db.readonly import Limits
+
+    return Limits(timeout=timeout, max_rows=max_rows, max_bytes=max_bytes)
+
 
 app = typer.Typer(no_args_is_help=True, help="Built-in SQL reports on the fleet.")
 
 CsvFlag = Annotated[bool, typer.Option("--csv", help="Print CSV (with a header row).")]
 JsonRowsFlag = Annotated[bool, typer.Option("--json", help="Print JSON: a list of objects.")]
+TimeoutOption = Annotated[
+    float,
+    typer.Option(
+        "--timeout",
+        metavar="SECONDS",
+        help="Stop the query after SECONDS (docs/reports.md: Your own SQL).",
+        min=0.001,
+    ),
+]
+MaxRowsOption = Annotated[
+    int,
+    typer.Option(
+        "--max-rows",
+        metavar="N",
+        help="Refuse a result of more than N rows (held in memory).",
+        min=1,
+    ),
+]
+MaxBytesOption = Annotated[
+    int,
+    typer.Option(
+        "--max-bytes",
+        metavar="N",
+        help="Refuse a result of more than N bytes of values (held in memory).",
+        min=1,
+    ),
+]
 ParamOption = Annotated[
     list[str] | None,
     typer.Option("--param", "-p", help="K=V: a value for the report's :K placeholder."),
@@ -127,6 +167,9 @@ def run(
         bool,
         typer.Option("--quiet", "-q", help="With --chart: no table, only the chart and its line."),
     ] = False,
+    timeout: TimeoutOption = DEFAULT_TIMEOUT,
+    max_rows: MaxRowsOption = DEFAULT_MAX_ROWS,
+    max_bytes: MaxBytesOption = DEFAULT_MAX_BYTES,
     db: DbOption = None,
 ) -> None:
     """Run a built-in report, read-only; a table by default.
@@ -142,7 +185,7 @@ def run(
         _one_format(as_csv, as_json)
         if quiet and chart is None:
             raise UsageError("--quiet goes with --chart: it leaves out the table")
-        ran = store.report(name, _params(param))
+        ran = store.report(name, _params(param), _limits(timeout, max_rows, max_bytes))
         drawn = None
         if chart is not None:
             from rpdstore import reports
@@ -160,17 +203,23 @@ def sql(
     param: ParamOption = None,
     as_csv: CsvFlag = False,
     as_json: JsonRowsFlag = False,
+    timeout: TimeoutOption = DEFAULT_TIMEOUT,
+    max_rows: MaxRowsOption = DEFAULT_MAX_ROWS,
+    max_bytes: MaxBytesOption = DEFAULT_MAX_BYTES,
     db: DbOption = None,
 ) -> None:
     """Run your own SQL on a read-only connection: any write is refused, nothing changes.
 
     The views v_params, v_settings, v_devices and v_device_inventory are the
-    store's SQL face; the tables are readable too.
+    store's SQL face; the tables are readable too.  A query past --timeout is
+    stopped, and a result past --max-rows or --max-bytes is refused: one line,
+    exit 1.
 
     Example: rpdstore sql "SELECT robot, value FROM v_settings WHERE key = 'baud_rate'" --csv
     """
     with cli_errors(), store_of(ctx) as store:
-        _emit(store.sql(query, _params(param)), as_csv=as_csv, as_json=as_json)
+        limits = _limits(timeout, max_rows, max_bytes)
+        _emit(store.sql(query, _params(param), limits), as_csv=as_csv, as_json=as_json)
 
 
 def plot(

@@ -17,47 +17,36 @@ which is ``STABLE``, so PostgreSQL also refuses any data-changing statement in i
 from __future__ import annotations
 
 import re
-from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any, cast
 
 from sqlalchemy import Engine
 
 from rpdstore.db.engine import unescape_nul
-from rpdstore.db.readonly import ResultTable, not_a_query, one_line, refused, several
+from rpdstore.db.readonly import (
+    Bounded,
+    Limits,
+    ResultTable,
+    not_a_query,
+    one_line,
+    refused,
+    several,
+    timed_out,
+)
+from rpdstore.db.readonly_postgresql_reader import reader_function, reader_ready
 from rpdstore.errors import InputError, StoreError
 
 if TYPE_CHECKING:
     import psycopg
     from psycopg.pq.abc import PGresult
 
-_READER = "rpdstore_reader"
-#: Advisory lock serialising the reader's setup ("rpdr"); not the writers' lock.
-_SETUP_LOCK = 0x72706472
 _USER_STATEMENT = b"rpdstore_user"
 _CALL_STATEMENT = b"rpdstore_call"
-
-_READY = f"""
-SELECT r.oid IS NOT NULL,
-       r.rolsuper OR r.rolcreaterole OR r.rolcreatedb OR r.rolreplication OR r.rolbypassrls
-         OR EXISTS (SELECT FROM pg_auth_members m WHERE m.member = r.oid),
-       has_schema_privilege(r.oid, s.oid, 'USAGE') AND NOT EXISTS (
-         SELECT FROM pg_class c WHERE c.relnamespace = s.oid
-         AND c.relkind IN ('r', 'p', 'v', 'm', 'f')
-         AND NOT has_table_privilege(r.oid, c.oid, 'SELECT')),
-       has_database_privilege(r.oid, current_database(), 'TEMPORARY'),
-       pg_has_role(current_user, r.oid, 'MEMBER'),
-       s.nspname, current_database()
-FROM pg_namespace s LEFT JOIN pg_roles r ON r.rolname = '{_READER}'
-WHERE s.nspname = current_schema()
-"""
-
-#: Type names for the reader function's signature; True for a pseudo-type
-#: (void...) that a function cannot return.
-_TYPES = """
-SELECT format_type(x.o, x.m), t.typtype = 'p' AND x.o <> 'record'::regtype
-FROM unnest(%s::oid[], %s::int4[]) WITH ORDINALITY AS x(o, m, n)
-JOIN pg_type t ON t.oid = x.o ORDER BY x.n
-"""
+#: Temporary files a statement may write (sorts and hashes past work_mem), in
+#: kB; setting it needs a superuser (or SET granted on it), else the server's
+#: own setting holds.
+TEMP_FILE_LIMIT_KB = 1_048_576
+#: Memory per sort or hash of a statement, past which it spills to temporary files.
+WORK_MEM = "16MB"
 
 _WORD = re.compile(r"[\w$]+")
 _E_STRING = re.compile(r"[Ee]'(?:[^'\\]|\\.|'')*'?", re.S)
@@ -110,7 +99,9 @@ def _numbered(sql: str) -> tuple[str, list[str]]:
     return "".join(out), names
 
 
-def run_postgresql(engine: Engine, shown: str, sql: str, values: dict[str, Any]) -> ResultTable:
+def run_postgresql(
+    engine: Engine, shown: str, sql: str, values: dict[str, Any], limits: Limits
+) -> ResultTable:
     import psycopg
     from psycopg.types.string import TextLoader
 
@@ -124,22 +115,32 @@ def run_postgresql(engine: Engine, shown: str, sql: str, values: dict[str, Any])
             if conn.info.transaction_status != psycopg.pq.TransactionStatus.IDLE:
                 conn.rollback()  # SQLAlchemy's first-connect checks may leave one open
             conn.autocommit = True
+            if conn.info.server_version < 140000:
+                raise StoreError(
+                    f"store {shown}: rpdstore sql needs PostgreSQL 14 or later (it checks "
+                    "the functions of a query parsed in a BEGIN ATOMIC function)"
+                )
             # json as text, as SQLite returns it (psycopg would parse it).
             for json_type in ("json", "jsonb"):
                 conn.adapters.register_loader(json_type, TextLoader)
-            return _query_postgresql(conn, shown, sql, query, [values[n] for n in names])
+            return _query_postgresql(conn, shown, sql, query, [values[n] for n in names], limits)
         except (psycopg.OperationalError, psycopg.errors.InternalError) as e:
             # The connection failed, or a catalog row changed under the reader's
             # setup ("tuple concurrently updated").
             raise StoreError(f"store {shown}: {one_line(str(e))}; retry") from None
         finally:
-            # Whatever the session kept (advisory locks, prepared statements,
-            # the reader function) ends with it: the connection is closed.
+            # Whatever the session kept (prepared statements, the reader
+            # function) ends with it: the connection is closed.
             sa_conn.invalidate()
 
 
 def _query_postgresql(
-    conn: psycopg.Connection[Any], shown: str, sql: str, query: str, values: list[Any]
+    conn: psycopg.Connection[Any],
+    shown: str,
+    sql: str,
+    query: str,
+    values: list[Any],
+    limits: Limits,
 ) -> ResultTable:
     from psycopg.adapt import PyFormat, Transformer
 
@@ -157,26 +158,77 @@ def _query_postgresql(
     if described.nparams != len(values):
         raise InputError(shown, "the SQL has $N placeholders: give parameters as :name")
     columns = tuple((described.fname(i) or b"").decode(encoding) for i in range(described.nfields))
-    statement = _USER_STATEMENT
-    if _reader_ready(conn, shown):
-        call = _reader_call(conn, shown, query, columns, described)
-        if call is not None:
-            param_types = [described.param_type(i) for i in range(described.nparams)]
-            _checked(pg.prepare(_CALL_STATEMENT, call.encode(encoding), param_types), shown)
-            statement = _CALL_STATEMENT
+    reader = reader_ready(conn, shown)
+    call = reader_function(conn, shown, reader, query, columns, described, _checked)
+    param_types = [described.param_type(i) for i in range(described.nparams)]
+    _checked(pg.prepare(_CALL_STATEMENT, call.encode(encoding), param_types), shown)
     _checked(pg.exec_(b"BEGIN READ ONLY"), shown)
     try:
-        # None is SQL NULL here, whatever the stub of exec_prepared says.
-        result = _checked(pg.exec_prepared(statement, cast("list[bytes]", dumped)), shown)
+        _limit(pg, shown, limits)
+        # None is SQL NULL here, whatever the stub of send_query_prepared says.
+        rows = _fetch(conn, shown, cast("list[bytes]", dumped), limits)
         written = _checked(pg.exec_(b"SELECT txid_current_if_assigned()"), shown)
-        if written.get_value(0, 0) is not None:  # e.g. lo_create(), which READ ONLY lets by
+        if written.get_value(0, 0) is not None:  # a belt: the allow-list lets none by
             raise refused(shown, "write to the database")
-        loader = Transformer(conn)
-        loader.set_pgresult(result)
-        rows = loader.load_rows(0, result.ntuples, tuple)
     finally:
         pg.exec_(b"ROLLBACK")
     return ResultTable(columns, [tuple(_unescaped(v) for v in row) for row in rows])
+
+
+def _limit(pg: Any, shown: str, limits: Limits) -> None:
+    """Bound the transaction's statement: time, locks, memory and temporary files."""
+    ms = max(1, round(limits.timeout * 1000))
+    for setting in (
+        f"statement_timeout = {ms}",
+        f"lock_timeout = {ms}",
+        # A client that stops mid-transaction (suspended, cut off) frees the
+        # server a little after the time limit.
+        f"idle_in_transaction_session_timeout = {ms + 10_000}",
+        f"work_mem = '{WORK_MEM}'",
+    ):
+        _checked(pg.exec_(f"SET LOCAL {setting}".encode()), shown)
+    # Only a superuser (or a role granted SET on it) may lower it: try.
+    _checked(pg.exec_(b"SAVEPOINT rpdstore_limits"), shown)
+    tried = pg.exec_(f"SET LOCAL temp_file_limit = {TEMP_FILE_LIMIT_KB}".encode())
+    if tried.status != _command_ok():
+        _checked(pg.exec_(b"ROLLBACK TO SAVEPOINT rpdstore_limits"), shown)
+    _checked(pg.exec_(b"RELEASE SAVEPOINT rpdstore_limits"), shown)
+
+
+def _command_ok() -> Any:
+    from psycopg.pq import ExecStatus
+
+    return ExecStatus.COMMAND_OK
+
+
+def _fetch(
+    conn: psycopg.Connection[Any], shown: str, dumped: list[bytes], limits: Limits
+) -> list[tuple[Any, ...]]:
+    """The call's rows, one at a time from the server, refused past ``limits``."""
+    from psycopg.adapt import Transformer
+    from psycopg.pq import ExecStatus
+
+    pg = conn.pgconn
+    pg.send_query_prepared(_CALL_STATEMENT, dumped)
+    pg.set_single_row_mode()
+    loader = Transformer(conn)
+    bounded = Bounded(shown, limits)
+    try:
+        while (result := pg.get_result()) is not None:
+            if result.status == ExecStatus.SINGLE_TUPLE:
+                loader.set_pgresult(result)
+                bounded.add(loader.load_rows(0, 1, tuple))
+            elif result.status != ExecStatus.TUPLES_OK:  # the end of the rows
+                while pg.get_result() is not None:  # the connection is ready again
+                    pass
+                _checked(result, shown, limits)
+    except InputError:
+        if pg.is_busy() or pg.transaction_status == 1:  # ACTIVE: rows still coming
+            pg.get_cancel().cancel()
+            while pg.get_result() is not None:
+                pass
+        raise
+    return bounded.rows
 
 
 def _unescaped(value: Any) -> Any:
@@ -185,7 +237,7 @@ def _unescaped(value: Any) -> Any:
     return unescape_nul(value) if isinstance(value, str) else value
 
 
-def _checked(result: PGresult, shown: str) -> PGresult:
+def _checked(result: PGresult, shown: str, limits: Limits | None = None) -> PGresult:
     """``result``, or the error it reports as one line (a refusal where it is one)."""
     from psycopg.pq import DiagnosticField, ExecStatus
 
@@ -201,6 +253,19 @@ def _checked(result: PGresult, shown: str) -> PGresult:
         if what == "SELECT":  # a SELECT that writes: WITH ... (DELETE ... RETURNING)
             what = "SELECT with a data-changing WITH"
         raise refused(shown, f"run {what}", "only a query that reads may run")
+    utility = re.fullmatch(r"(\w+) is not yet supported in unquoted SQL function body", primary)
+    if utility:  # EXPLAIN (ANALYZE runs the query, unchecked), SHOW...: rows, but no query
+        why = "only a query may run: SELECT, VALUES, TABLE or WITH ... SELECT"
+        raise refused(shown, f"run {utility.group(1)}", why)
+    # query_canceled by statement_timeout, lock_not_available by lock_timeout.
+    if limits is not None and state in ("57014", "55P03"):
+        raise timed_out(shown, limits)
+    if state == "53400" and "temp_file_limit" in primary:  # configuration_limit_exceeded
+        raise InputError(
+            shown,
+            f"the query needed more than {TEMP_FILE_LIMIT_KB // 1024:,} MB of temporary files "
+            "(temp_file_limit) and was stopped; narrow it (WHERE, LIMIT)",
+        )
     # read_only_sql_transaction, active_sql_transaction, insufficient_privilege.
     if state in ("25006", "25001", "42501"):
         raise InputError(
@@ -209,103 +274,3 @@ def _checked(result: PGresult, shown: str) -> PGresult:
             "allowed); nothing was changed",
         )
     raise InputError(shown, primary)
-
-
-def _reader_ready(conn: psycopg.Connection[Any], shown: str) -> bool:
-    """Whether the reader role may read the store, setting it up first if needed and allowed."""
-    import psycopg
-    from psycopg import sql
-
-    def check() -> tuple[bool, list[str], dict[str, sql.Composable]]:
-        row = conn.execute(_READY).fetchone()
-        if row is None:
-            raise StoreError(
-                f"store {shown}: no schema of its search_path exists; create it first "
-                "(CREATE SCHEMA ...)"
-            )
-        exists, too_strong, can_read, can_temp, is_member, schema, database = row
-        if too_strong:
-            raise StoreError(
-                f"role {_READER} may do more than read (superuser, CREATE..., or member of a "
-                "role): revoke that, or drop the role and rpdstore creates it again"
-            )
-        steps = (
-            [] if exists else ["CREATE ROLE {r} NOLOGIN NOINHERIT", "COMMENT ON ROLE {r} IS {c}"]
-        )
-        steps += [
-            "GRANT USAGE ON SCHEMA {s} TO {r}",
-            "GRANT SELECT ON ALL TABLES IN SCHEMA {s} TO {r}",
-        ]
-        steps += [] if can_temp else ["GRANT TEMPORARY ON DATABASE {d} TO {r}"]
-        steps += [] if is_member else ["GRANT {r} TO CURRENT_USER"]
-        names = {
-            "r": sql.Identifier(_READER),
-            "s": sql.Identifier(schema),
-            "d": sql.Identifier(database),
-            "c": sql.Literal("rpdstore: runs 'rpdstore sql' queries (SELECT on stores only)"),
-        }
-        return bool(exists and can_read and can_temp and is_member), steps, names
-
-    ready, steps, names = check()
-    if ready:
-        return True
-    for _ in range(2):  # twice when another process created the role meanwhile
-        try:
-            with conn.transaction():
-                conn.execute("SELECT pg_advisory_xact_lock(%s, 0)", [_SETUP_LOCK])
-                for step in steps:
-                    conn.execute(sql.SQL(step).format(**names))
-            break
-        except psycopg.errors.InsufficientPrivilege:  # no CREATEROLE, not the owner...
-            return False
-        except (psycopg.errors.DuplicateObject, psycopg.errors.UniqueViolation):
-            ready, steps, names = check()
-    return check()[0]  # a GRANT on what one may not grant only warns
-
-
-def _reader_call(
-    conn: psycopg.Connection[Any],
-    shown: str,
-    query: str,
-    columns: Sequence[str],
-    described: PGresult,
-) -> str | None:
-    """Create the reader's function running ``query``; the SQL that calls it.
-
-    None when the connecting user cannot become the reader after all.
-    """
-    import psycopg
-    from psycopg import sql
-
-    n_cols, n_params = described.nfields, described.nparams
-    oids = [described.ftype(i) for i in range(n_cols)] + [
-        described.param_type(i) for i in range(n_params)
-    ]
-    mods = [described.fmod(i) for i in range(n_cols)] + [-1] * n_params
-    types = conn.execute(_TYPES, [oids, mods]).fetchall()
-    for i, (name, pseudo) in enumerate(types[:n_cols]):
-        if pseudo:
-            raise InputError(
-                shown,
-                f"column {i + 1} ({columns[i]}) is of type {name}, which cannot be "
-                "returned; cast it, e.g. ::text",
-            )
-    args = ", ".join(name for name, _ in types[n_cols:])
-    using = " USING " + ", ".join(f"${i + 1}" for i in range(n_params)) if n_params else ""
-    body = sql.SQL("BEGIN RETURN QUERY EXECUTE {}{}; END").format(query, sql.SQL(using))
-    try:
-        with conn.transaction():
-            # Created by the reader, so SECURITY DEFINER runs the query as the
-            # reader; in pg_temp, so it ends with the session.
-            conn.execute(sql.SQL("SET LOCAL ROLE {}").format(sql.Identifier(_READER)))
-            conn.execute(
-                sql.SQL(
-                    "CREATE FUNCTION pg_temp.rpdstore_read({}) RETURNS SETOF record "
-                    "LANGUAGE plpgsql STABLE SECURITY DEFINER AS {}"
-                ).format(sql.SQL(args), body.as_string(conn))
-            )
-    except psycopg.errors.InsufficientPrivilege:
-        return None
-    result_types = ", ".join(f"c{i + 1} {name}" for i, (name, _) in enumerate(types[:n_cols]))
-    placeholders = ", ".join(f"${i + 1}" for i in range(n_params))
-    return f"SELECT * FROM pg_temp.rpdstore_read({placeholders}) AS r({result_types})"

@@ -8,19 +8,26 @@ runs one statement per call.
 
 from __future__ import annotations
 
+import re
 import sqlite3
+import time
 from functools import partial
 from pathlib import Path
 from typing import Any
 
-from rpdstore.db.direct import connect_read_only, error_for
+from rpdstore.db.direct import PROGRESS_STEPS, connect_read_only, error_for
 from rpdstore.db.readonly import (
+    MAX_VALUE_BYTES,
+    Bounded,
+    Limits,
     ResultTable,
     first_word,
     not_a_query,
     one_line,
     refused,
     several,
+    timed_out,
+    too_big,
 )
 from rpdstore.errors import InputError, StoreError
 
@@ -101,26 +108,158 @@ def _sqlite_action(action: int, arg1: str | None, arg2: str | None) -> str:
     return f"{verb} {arg1!r}" if arg1 else verb
 
 
-def run_sqlite(path: Path, sql: str, values: dict[str, Any]) -> ResultTable:
+#: SQLite limits for a user's statement (``sqlite3_limit``), beyond the values
+#: (MAX_VALUE_BYTES): its text, and the program SQLite compiles it to.
+_SQL_LIMITS = {
+    sqlite3.SQLITE_LIMIT_SQL_LENGTH: 1_000_000,
+    # LIKE and GLOB compare a pattern at every place of the text: a pattern of
+    # 20,000 characters against a value of 40 MB is hours in one call, which
+    # no progress handler interrupts (SQLite's security advice: keep it small).
+    sqlite3.SQLITE_LIMIT_LIKE_PATTERN_LENGTH: 100,
+    sqlite3.SQLITE_LIMIT_VDBE_OP: 1_000_000,
+    sqlite3.SQLITE_LIMIT_ATTACHED: 0,
+}
+
+
+#: The largest width or precision printf() and format() take: SQLite 3.40
+#: writes ``%.*c`` character by character even past SQLITE_LIMIT_LENGTH, and
+#: returns NULL after it (9e8: 20 s in one call, no progress handler call).
+MAX_PRINTF_WIDTH = 100_000
+_PRINTF_SPEC = re.compile(r"%[-+ 0#,!]*(\*|\d+)?(?:\.(\*|\d+))?(.)", re.S)
+
+
+def _number(value: Any) -> float:
+    try:
+        return abs(float(value))
+    except (TypeError, ValueError):
+        return 0.0
+
+
+def _printf(aux: sqlite3.Connection, problems: list[str], fmt: Any, *args: Any) -> Any:
+    """SQLite's own printf(), run on ``aux``, once no width or precision is too large."""
+    if isinstance(fmt, str):
+        used = 0
+        for spec in _PRINTF_SPEC.finditer(fmt):
+            for part in spec.group(1), spec.group(2):
+                if part == "*":
+                    size = _number(args[used]) if used < len(args) else 0.0
+                    used += 1
+                else:
+                    size = float(part or 0)
+                if size > MAX_PRINTF_WIDTH:
+                    # sqlite3 reports only "user-defined function raised exception".
+                    problems.append(
+                        f"asked printf() for a width or precision of {size:.0f}: "
+                        f"at most {MAX_PRINTF_WIDTH:,}"
+                    )
+                    raise ValueError(problems[-1])
+            used += spec.group(3) != "%"
+    return _builtin(aux, problems, "printf", (fmt, *args))
+
+
+def _builtin(aux: sqlite3.Connection, problems: list[str], name: str, args: tuple[Any, ...]) -> Any:
+    """SQLite's own function ``name`` on ``args``, run on the connection ``aux``."""
+    marks = ", ".join("?" * len(args))
+    try:
+        return aux.execute(f"SELECT {name}({marks})", args).fetchone()[0]
+    except sqlite3.Error as e:  # sqlite3 reports "user-defined function raised exception"
+        if "too big" in str(e):
+            problems.append(
+                "made a value too big (string or blob too big): a value may hold at most "
+                f"{MAX_VALUE_BYTES:,} bytes"
+            )
+        else:
+            problems.append(f"failed in {name}(): {e}")
+        raise ValueError(problems[-1]) from None
+
+
+#: Comparisons instr(), replace() and trim() may make in one call: SQLite
+#: compares the pattern at every place of the text (a text of 4 MB and a
+#: pattern of 40 kB: 16 s in one call, no progress handler call).
+MAX_COMPARISONS = 1_000_000_000
+_COMPARING = ("instr", "replace", "trim", "ltrim", "rtrim")
+
+
+def _length(value: Any) -> int:
+    return len(value) if isinstance(value, str | bytes) else 32
+
+
+def _compare(
+    aux: sqlite3.Connection, problems: list[str], name: str, text: Any, pattern: Any, *rest: Any
+) -> Any:
+    """SQLite's own ``name()``, run on ``aux``, when its text and pattern are not too long."""
+    work = _length(text) * _length(pattern)
+    if work > MAX_COMPARISONS:
+        problems.append(
+            f"asked {name}() to compare a pattern of {_length(pattern):,} at every place of "
+            f"a text of {_length(text):,}: at most {MAX_COMPARISONS:,} comparisons"
+        )
+        raise ValueError(problems[-1])
+    return _builtin(aux, problems, name, (text, pattern, *rest))
+
+
+class _Deadline:
+    """A progress handler that stops the statement once its time is up.
+
+    SQLite calls it every PROGRESS_STEPS virtual-machine steps (about a
+    millisecond), while it runs and while rows are fetched; a true answer
+    interrupts the statement (SQLITE_INTERRUPT).  Being a Python call, it also
+    lets Ctrl-C and SIGTERM run, as ``direct.interruptible`` does.
+    """
+
+    def __init__(self, seconds: float) -> None:
+        self.end = time.monotonic() + seconds
+        self.passed = False
+
+    def __call__(self) -> int:
+        if time.monotonic() > self.end:
+            self.passed = True
+        return self.passed
+
+
+def run_sqlite(path: Path, sql: str, values: dict[str, Any], limits: Limits) -> ResultTable:
     shown = str(path)
     denied: list[str] = []
+    problems: list[str] = []  # of _printf and _compare
     # Never creates or writes the file (query_only; mode=ro where you may not
     # write it), each statement its own read transaction, Ctrl-C stops a long one.
     conn = connect_read_only(path)
+    deadline = _Deadline(limits.timeout)
+    aux: sqlite3.Connection | None = None
     try:
-        conn.setlimit(sqlite3.SQLITE_LIMIT_ATTACHED, 0)
+        conn.setlimit(sqlite3.SQLITE_LIMIT_LENGTH, MAX_VALUE_BYTES)
+        for limit, value in _SQL_LIMITS.items():
+            conn.setlimit(limit, value)
         for function in _TABLE_FUNCTIONS:
             conn.execute(f"SELECT * FROM {function}('[]')").fetchall()
+        aux = sqlite3.connect(":memory:", check_same_thread=False)
+        aux.setlimit(sqlite3.SQLITE_LIMIT_LENGTH, MAX_VALUE_BYTES)
+        for name in ("printf", "format"):
+            conn.create_function(name, -1, partial(_printf, aux, problems), deterministic=True)
+        for name in _COMPARING:  # their one-argument forms are linear: SQLite's own
+            nargs = 3 if name == "replace" else 2
+            guarded = partial(_compare, aux, problems, name)
+            conn.create_function(name, nargs, guarded, deterministic=True)
         conn.set_authorizer(partial(_authorize, denied))
+        conn.set_progress_handler(deadline, PROGRESS_STEPS)
         cursor = conn.execute(sql, values)
         if cursor.description is None:
             raise not_a_query(shown, sql)
         columns = tuple(d[0] for d in cursor.description)
-        return ResultTable(columns, cursor.fetchall())
+        result = Bounded(shown, limits)
+        while batch := cursor.fetchmany(result.next_batch()):
+            result.add(batch)
+        return ResultTable(columns, result.rows)
     except sqlite3.Error as e:
+        if deadline.passed:
+            raise timed_out(shown, limits) from None
+        if problems:
+            raise InputError(shown, f"the query {problems[0]}; nothing was changed") from None
         raise _sqlite_error(e, denied, path, sql) from None
     finally:
         conn.close()
+        if aux is not None:
+            aux.close()
 
 
 def _sqlite_error(
@@ -138,4 +277,8 @@ def _sqlite_error(
         return store_level
     if isinstance(e, sqlite3.ProgrammingError) and "one statement at a time" in str(e):
         return several(shown)
+    if code == sqlite3.SQLITE_TOOBIG or (
+        isinstance(e, sqlite3.DataError) and "too big" in str(e)  # a parameter
+    ):
+        return too_big(shown, "made or read a value too big (string or blob too big)")
     return InputError(shown, one_line(str(e)))

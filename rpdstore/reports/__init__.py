@@ -25,7 +25,7 @@ from operator import itemgetter
 from pathlib import Path
 from typing import Any
 
-from rpdstore.db.readonly import ResultTable, run_readonly
+from rpdstore.db.readonly import Limits, ResultTable, run_readonly
 from rpdstore.errors import NotFoundError, UsageError
 from rpdstore.suggest import did_you_mean
 
@@ -156,10 +156,13 @@ class Ran:
     table: ResultTable  # as shown (pivoted where the report says so)
 
 
-def run(url: str, name: str, params: Mapping[str, str] | None = None) -> Ran:
-    """Run report ``name`` on the store at ``url``, read-only."""
+def run(
+    url: str, name: str, params: Mapping[str, str] | None = None, limits: Limits | None = None
+) -> Ran:
+    """Run report ``name`` on the store at ``url``, read-only, within ``limits``
+    (time and result size, as ``rpdstore sql``: :class:`rpdstore.db.readonly.Limits`)."""
     report = get(name)
-    raw = run_readonly(url, report.sql, report.bind(params or {}))
+    raw = run_readonly(url, report.sql, report.bind(params or {}), limits)
     table = pivoted(raw, report.pivot) if report.pivot else raw
     return Ran(report, raw, table)
 
