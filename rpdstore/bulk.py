@@ -20,6 +20,7 @@ from sqlalchemy import Engine
 from rpdstore.db.engine import flush_to_disk, read_connection
 from rpdstore.db.load import last_imports
 from rpdstore.errors import InputError, Interrupted, RpdstoreError, StoreError
+from rpdstore.importers.csimpledb import limits
 from rpdstore.pipeline import ImportSummary, OnConflict, ReadFile, read_for_import, write_import
 
 
@@ -201,6 +202,8 @@ def _read_all(
             [sys.executable, "-m", "rpdstore._reader"],
             stdin=subprocess.PIPE,
             stdout=subprocess.PIPE,
+            # The limits in force here (the CLI's --max-* options) hold there too.
+            env={**os.environ, limits.ENV: limits.to_env(limits.current())},
         )
     except OSError:  # no second process to be had: read here
         for p in files:

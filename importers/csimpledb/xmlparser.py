@@ -42,6 +42,7 @@ _TEXT_BODY = re.compile(rb"(?:[^\x00\t\n\r /<>=\xc2-\xf4]++|" + _LEAD + rb"|/(?!
 _QUOTED_BODY = {
     q: re.compile(rb"(?:[^\x00<" + bytes([q]) + rb"\xc2-\xf4]++|" + _LEAD + rb")*+") for q in b"\"'"
 }
+_ONE_STEP_RUN = re.compile(rb"[\x01-\xc1\xf5-\xff]*+")
 _STEPS_EXACTLY = re.compile(rb"(?:[^\x00\xc2-\xf4]++|" + _LEAD + rb")*+")
 
 _CLEAR_TAGS: tuple[tuple[bytes, bytes], ...] = (
@@ -513,6 +514,18 @@ class _Parser:
         buf = self.buf
         line, col, i = 1, 1, 0
         while i < upto:
+            # A run of bytes that step by one is counted at C speed (a byte loop
+            # over a 72 MB file took half a minute for one error message).
+            j = _ONE_STEP_RUN.match(buf, i, upto).end()  # type: ignore[union-attr]
+            if j > i:
+                newlines = buf.count(b"\n", i, j)
+                if newlines:
+                    line += newlines
+                    col = j - buf.rfind(b"\n", i, j)
+                else:
+                    col += j - i
+                i = j
+                continue
             ch = buf[i]
             i += _STEP[ch]
             if ch == 0:

@@ -11,8 +11,9 @@ them equal.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
+import click
 import typer
 
 from rpdstore.cli._context import Options
@@ -42,6 +43,44 @@ DbOption = Annotated[
         expose_value=False,
         help="The store, as the global --db (rpdstore --db STORE COMMAND), which it overrides.",
     ),
+]
+
+
+def _limit(ctx: typer.Context, param: click.Parameter, value: int | None) -> None:
+    # The limits of this command's reads, in force until the command ends (so a
+    # second command run in the same process starts from the defaults again).
+    if value is not None and param.name is not None:
+        from rpdstore.importers.csimpledb import limits
+
+        token = limits.lift(**{param.name: value})
+        ctx.call_on_close(lambda: limits.reset(token))
+
+
+def _limit_option(name: str, what: str, default: str) -> Any:
+    return typer.Option(
+        name,
+        callback=_limit,
+        expose_value=False,
+        min=0,
+        metavar="N",
+        help=f"Refuse a legacy file holding more than N {what} (README: Input limits).",
+        show_default=default,
+    )
+
+
+# The legacy-file limits (rpdstore.importers.csimpledb.limits), one option each,
+# for every command that reads legacy files.  Their defaults are that module's.
+MaxSizeOption = Annotated[
+    int | None, _limit_option("--max-size", "bytes after decompression", "1 GiB")
+]
+MaxRecordsOption = Annotated[
+    int | None, _limit_option("--max-records", "records in all", "5,000,000")
+]
+MaxCellsOption = Annotated[
+    int | None, _limit_option("--max-cells", "cells (records x fields) in all", "50,000,000")
+]
+MaxValueOption = Annotated[
+    int | None, _limit_option("--max-value", "bytes in one value or name", "64 MiB")
 ]
 
 

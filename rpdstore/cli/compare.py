@@ -8,7 +8,13 @@ import typer
 
 from rpdstore.cli._context import store_of
 from rpdstore.cli._errors import cli_errors
-from rpdstore.cli._options import DbOption
+from rpdstore.cli._options import (
+    DbOption,
+    MaxCellsOption,
+    MaxRecordsOption,
+    MaxSizeOption,
+    MaxValueOption,
+)
 from rpdstore.cli._output import JsonFlag, emit_json, emit_text
 
 
@@ -17,6 +23,10 @@ def diff(
     a: Annotated[str, typer.Argument(help="A legacy file, store or store:ROBOT.")],
     b: Annotated[str, typer.Argument(help="The other side, the same kinds.")],
     json: JsonFlag = False,
+    max_size: MaxSizeOption = None,
+    max_records: MaxRecordsOption = None,
+    max_cells: MaxCellsOption = None,
+    max_value: MaxValueOption = None,
     db: DbOption = None,
 ) -> None:
     """Show what changes from A to B, robot by robot; exit 0 if equal, 3 if not.

@@ -9,6 +9,12 @@ from typing import Annotated
 import typer
 
 from rpdstore.cli._errors import cli_errors
+from rpdstore.cli._options import (
+    MaxCellsOption,
+    MaxRecordsOption,
+    MaxSizeOption,
+    MaxValueOption,
+)
 
 app = typer.Typer(no_args_is_help=True, help="Inspect legacy CSimpleDatabase files.")
 
@@ -18,6 +24,10 @@ def dump(
     file: Annotated[
         Path, typer.Argument(help="A legacy file (XML, binary or gzip).", readable=False)
     ],
+    max_size: MaxSizeOption = None,
+    max_records: MaxRecordsOption = None,
+    max_cells: MaxCellsOption = None,
+    max_value: MaxValueOption = None,
 ) -> None:
     """Print what MRPT would read from FILE, as JSON in the test vectors' shape.
 

@@ -9,7 +9,15 @@ import typer
 
 from rpdstore.cli._context import store_of
 from rpdstore.cli._errors import cli_errors
-from rpdstore.cli._options import DbOption, OnConflictChoice, PreferChoice
+from rpdstore.cli._options import (
+    DbOption,
+    MaxCellsOption,
+    MaxRecordsOption,
+    MaxSizeOption,
+    MaxValueOption,
+    OnConflictChoice,
+    PreferChoice,
+)
 from rpdstore.cli._output import ActorOption, JsonFlag, MessageOption, emit_json, emit_text
 
 if TYPE_CHECKING:
@@ -63,6 +71,10 @@ def sync(
     json: JsonFlag = False,
     actor: ActorOption = None,
     message: MessageOption = None,
+    max_size: MaxSizeOption = None,
+    max_records: MaxRecordsOption = None,
+    max_cells: MaxCellsOption = None,
+    max_value: MaxValueOption = None,
     db: DbOption = None,
 ) -> None:
     """Two-way sync of linked legacy files with the store.

@@ -9,7 +9,15 @@ import typer
 
 from rpdstore.cli._context import store_of
 from rpdstore.cli._errors import cli_errors, fail
-from rpdstore.cli._options import DbOption, FormatChoice, OnConflictChoice
+from rpdstore.cli._options import (
+    DbOption,
+    FormatChoice,
+    MaxCellsOption,
+    MaxRecordsOption,
+    MaxSizeOption,
+    MaxValueOption,
+    OnConflictChoice,
+)
 from rpdstore.cli._output import ActorOption, MessageOption, emit_text
 from rpdstore.errors import RpdstoreError
 
@@ -45,6 +53,10 @@ def import_(
     ] = False,
     actor: ActorOption = None,
     message: MessageOption = None,
+    max_size: MaxSizeOption = None,
+    max_records: MaxRecordsOption = None,
+    max_cells: MaxCellsOption = None,
+    max_value: MaxValueOption = None,
     db: DbOption = None,
 ) -> None:
     """Import legacy RPD files and folders (recursively), each file in one transaction.
@@ -54,6 +66,8 @@ def import_(
     store is an error naming both files unless --on-conflict skip|replace.  A file
     whose content is what was last imported from it is reported unchanged.  Each
     file imported is one changeset in the history and is linked for 'rpdstore sync'.
+    A file past an input limit (--max-size, --max-records, --max-cells,
+    --max-value) fails with the limit named.
 
     Example: rpdstore import fleet/ --glob '*.db' --on-conflict replace
     """
