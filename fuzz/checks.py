@@ -353,6 +353,9 @@ def _kind(text: str) -> str:
     # set_ini_value does not see: a key it adds after such a line is never read.
     if any(line.lstrip(" \t").startswith("[") and "]" not in line for line in _LINES.split(text)):
         return "edit-unclosed-header"
+    # str.splitlines also ends lines at \v \f \x1c-\x1e \x85 \u2028 \u2029; MRPT only at CR, LF.
+    if len(text.splitlines()) != len(_LINES.split(text.rstrip("\r\n"))):
+        return "edit-splitlines"
     # A backslash ending the text joins nothing, until a key is added after it.
     if text.endswith("\\"):
         return "edit-trailing-backslash"

@@ -42,6 +42,11 @@ KNOWN: dict[str, str] = {
         "set_ini_value keeps what follows the old value when it matches \\s (Unicode "
         "whitespace: \\v, \\f, \\x1c-\\x1f), which MRPT does not trim: 'new\\x1f' is read"
     ),
+    "ini/edit-splitlines-formfeed": (
+        "set_ini_value splits lines with str.splitlines (\\f, \\v, \\x1c-\\x1e, \\x85, "
+        "\\u2028 end lines there, not for MRPT): ';\\f[s]' gets a line end after the \\f, "
+        "[s] becomes a header and b moves into section s"
+    ),
     "ini/edit-after-trailing-backslash": (
         "the text ends in a backslash (joining nothing); set_ini_value appends a line end and "
         "the new key, which the backslash then joins to the last line: key 'bfuzz_new_key'"
