@@ -20,9 +20,21 @@ from rpdstore.errors import EditError, SectionNeededError
 
 __all__ = ["set_ini_value"]
 
-_SECTION = re.compile(r"^\s*\[([^\]]*)\]")
-_TAIL = re.compile(r"(\s+//.*|\s*)$", re.S)
+# Only what SimpleIni skips or trims: spaces and tabs before a header or around a
+# value, C's isspace() before a "//" comment; lines end at LF, CR or CR LF only
+# (not at the form feeds, \x1c-\x1e or U+2028 that str.splitlines and \s take).
+_SECTION = re.compile(r"^[ \t]*\[([^\]]*)\]")
+_TAIL = re.compile(r"([ \t\n\v\f\r]+//.*|[ \t]*)$", re.S)
 _LINE_END = re.compile(r"(\r\n|\r|\n)")
+
+
+def _lines(text: str) -> list[str]:
+    """``text`` cut after each line end MRPT knows, ends kept (``"".join`` gives it back)."""
+    parts = _LINE_END.split(text)  # line, end, line, end, ..., line
+    out = [parts[i] + parts[i + 1] for i in range(0, len(parts) - 1, 2)]
+    if parts[-1]:
+        out.append(parts[-1])
+    return out
 
 
 def _replace_value(line: str, value: str) -> str:
@@ -91,7 +103,7 @@ def _change_line(text: str, line: int, key: str, value: str) -> str:
 
 def _add_line(text: str, section: str | None, key: str, value: str, table: str | None) -> str:
     newline = "\r\n" if "\r\n" in text else "\n"
-    lines = text.splitlines(keepends=True)
+    lines = _lines(text)
     if section is None:
         sections = _sections(lines)
         if sections:

@@ -349,6 +349,13 @@ def test_set_ini_value_reads_a_value_with_a_comment_as_mrpt_does() -> None:
     assert set_ini_value("k = 1\n", None, "k", "a // b") == "k = a // b\n"
 
 
+def test_set_ini_value_knows_only_mrpts_line_ends_and_blanks() -> None:
+    # A form feed ends no line for MRPT (str.splitlines would make "[s]" a header)...
+    assert set_ini_value("a=1\n;\f[s]\nb=2", "", "c", "3") == "a=1\n;\f[s]\nb=2\nc = 3\n"
+    # ... and \x1f after a value is part of it, not a blank to keep after the new one.
+    assert set_ini_value("k=1\x1f", None, "k", "new") == "k=new"
+
+
 def test_a_missing_key_needs_its_section_where_the_text_has_sections() -> None:
     # Added before the first section, MRPT would read it as a key of no section.
     with pytest.raises(SectionNeededError) as e:
