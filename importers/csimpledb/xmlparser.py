@@ -77,7 +77,7 @@ def c_str(b: bytes) -> bytes:
     return b if n < 0 else b[:n]
 
 
-@dataclass(eq=False)
+@dataclass(eq=False, slots=True)
 class Node:
     """An XMLParser node: element children, attributes, texts and clears in order."""
 
@@ -87,8 +87,8 @@ class Node:
     pos: int = 0
     children: list[Node] = field(default_factory=list)
     attrs: list[tuple[bytes, bytes | None]] = field(default_factory=list)
-    # order entries: [0, text] / [1, clear-open-tag] / [2, child]
-    order: list[list[object]] = field(default_factory=list)
+    # order entries: (0, text) / (1, clear-open-tag) / _CHILD (only its kind is read)
+    order: list[tuple[int, bytes | None]] = field(default_factory=list)
     n_text: int = 0
     n_clear: int = 0
 
@@ -121,6 +121,11 @@ class Node:
             if c_str(k).lower() == want:
                 return True, v
         return False, None
+
+
+# A child's entry in Node.order: a Node per element keeps its memory small (slots,
+# tuples, one shared entry for children) for files that must take this path.
+_CHILD: tuple[int, bytes | None] = (2, None)
 
 
 class ParseError(Exception):
@@ -345,9 +350,9 @@ class _Parser:
             node.n_clear -= 1
             prev = order[-1][1]
             assert isinstance(prev, bytes)
-            order[-1][1] = c_str(prev) + value
+            order[-1] = (0, c_str(prev) + value)
             return False
-        order.append([0, value])
+        order.append((0, value))
         node.n_text += 1
         return False
 
@@ -375,7 +380,7 @@ class _Parser:
             self.error = ERR_UNMATCHED_CLEAR
             return True
         self.i = found + len(close)
-        node.order.append([1, open_tag])
+        node.order.append((1, open_tag))
         node.n_clear += 1
         return False
 
@@ -424,7 +429,7 @@ class _Parser:
                         return False
                     new = Node(buf[start : start + length], typ == DECL, node, start)
                     node.children.append(new)
-                    node.order.append([2, new])
+                    node.order.append(_CHILD)
                     if not self.parse_element(new):
                         return False
                     if self.end_tag_len:
