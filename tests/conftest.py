@@ -18,13 +18,15 @@ The value a test gets is exactly what rpdstore prints for the store
 from __future__ import annotations
 
 import os
+import time
 import uuid
 from collections.abc import Callable, Iterator
 from importlib.resources import files
 from pathlib import Path
 
 import pytest
-from sqlalchemy import Engine, create_engine, make_url, text
+from sqlalchemy import Connection, Engine, create_engine, make_url, text
+from sqlalchemy.exc import InternalError
 
 from rpdstore.store import Store, open_store
 
@@ -142,6 +144,24 @@ def new_store(backend: str, tmp_path: Path, _pg_admin: Engine | None) -> Iterato
                 {"name": schema},
             )
             conn.exec_driver_sql(f'DROP SCHEMA "{schema}" CASCADE')
+            _drop_reader(conn, schema)
+
+
+def _drop_reader(conn: Connection, schema: str) -> None:
+    """Drop the reader role 'rpdstore sql' made for the store in ``schema``: roles are
+    cluster-wide and would outlive the schema."""
+    from rpdstore.db.readonly_postgresql_reader import reader_role
+
+    role = reader_role(schema)
+    for attempt in range(10):
+        try:
+            found = conn.execute(text("SELECT 1 FROM pg_roles WHERE rolname = :r"), {"r": role})
+            if found.first():
+                conn.exec_driver_sql(f'DROP OWNED BY "{role}"')
+                conn.exec_driver_sql(f'DROP ROLE "{role}"')
+            return
+        except InternalError:  # "tuple concurrently updated": another test's GRANT
+            time.sleep(0.1 * (attempt + 1))
 
 
 @pytest.fixture

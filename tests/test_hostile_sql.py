@@ -15,8 +15,6 @@ stop a statement, never for a statement to finish.
 from __future__ import annotations
 
 import subprocess
-import time
-from collections.abc import Iterator
 from typing import Any
 
 import pytest
@@ -48,38 +46,13 @@ def schema_of(url: str) -> str:
     return str(sa.make_url(url).query["options"]).removeprefix("-csearch_path=")
 
 
-def drop_reader(admin: sa.Engine, url: str) -> None:
-    """Drop the store's reader role (roles are cluster-wide; schemas are dropped by conftest)."""
-    role = reader_role(schema_of(url))
-    for attempt in range(10):  # catalog rows shared with other tests' teardowns
-        try:
-            with admin.connect() as conn:
-                found = "SELECT 1 FROM pg_roles WHERE rolname = %(r)s"
-                if conn.exec_driver_sql(found, {"r": role}).first():
-                    conn.exec_driver_sql(f'DROP OWNED BY "{role}"')
-                    conn.exec_driver_sql(f'DROP ROLE "{role}"')
-            return
-        except sa.exc.InternalError:  # "tuple concurrently updated"
-            time.sleep(0.1 * (attempt + 1))
-
-
 @pytest.fixture
-def store(new_store: Any, _pg_admin: sa.Engine | None) -> Iterator[str]:
-    """The sample imported into a fresh store; its URL."""
-    urls: list[str] = []
-
-    def make(name: str) -> str:
-        location = new_store(name)
-        with open_store(location) as s:
-            s.import_file(sample_path())
-        urls.append(resolve_url(location))
-        return urls[-1]
-
-    yield make("store")
-    if _pg_admin is not None:
-        for url in urls:
-            if sqlite_path(url) is None:
-                drop_reader(_pg_admin, url)
+def store(new_store: Any) -> str:
+    """The sample imported into a fresh store; its URL (conftest drops its reader role)."""
+    location = new_store("store")
+    with open_store(location) as s:
+        s.import_file(sample_path())
+    return resolve_url(location)
 
 
 def content(url: str) -> dict[str, Any]:
@@ -450,16 +423,11 @@ def test_harmless_postgresql_queries_answer(store: str, sql: str) -> None:
 
 
 @pytest.fixture
-def two_stores(
-    store: str, new_store: Any, _pg_admin: sa.Engine | None
-) -> Iterator[tuple[str, str]]:
+def two_stores(store: str, new_store: Any) -> tuple[str, str]:
     location = new_store("other")
     with open_store(location) as s:
         s.import_file(sample_path())
-    other = resolve_url(location)
-    yield store, other
-    assert _pg_admin is not None
-    drop_reader(_pg_admin, other)
+    return store, resolve_url(location)
 
 
 @POSTGRESQL
@@ -497,9 +465,10 @@ def test_the_shared_reader_of_earlier_versions_loses_its_grants(
     assert _pg_admin is not None
     schema = schema_of(store)
     with _pg_admin.connect() as conn:
-        if not conn.exec_driver_sql(
+        created = not conn.exec_driver_sql(
             "SELECT 1 FROM pg_roles WHERE rolname = %(r)s", {"r": SHARED_READER}
-        ).first():
+        ).first()
+        if created:
             conn.exec_driver_sql(f'CREATE ROLE "{SHARED_READER}" NOLOGIN NOINHERIT')
         conn.exec_driver_sql(f'GRANT USAGE ON SCHEMA "{schema}" TO "{SHARED_READER}"')
         conn.exec_driver_sql(
@@ -513,6 +482,9 @@ def test_the_shared_reader_of_earlier_versions_loses_its_grants(
             "AND table_schema = %(s)s",
             {"r": SHARED_READER, "s": schema},
         ).one()
+        if created:  # the cluster is shared: leave it as found
+            conn.exec_driver_sql(f'DROP OWNED BY "{SHARED_READER}"')
+            conn.exec_driver_sql(f'DROP ROLE "{SHARED_READER}"')
     assert tuple(left) == (False, 0)
 
 

@@ -11,7 +11,6 @@ PostgreSQL also the sequences and the large objects.
 
 from __future__ import annotations
 
-import time
 import uuid
 from collections.abc import Callable, Iterator
 from concurrent.futures import ThreadPoolExecutor
@@ -50,30 +49,12 @@ def make_store(location: str) -> str:
 
 
 @pytest.fixture
-def store(store_url: str, _pg_admin: sa.Engine | None) -> Iterator[str]:
-    url = make_store(store_url)
-    yield url
-    if _pg_admin is not None and sqlite_path(url) is None:
-        drop_reader(_pg_admin, url)
+def store(store_url: str) -> str:
+    return make_store(store_url)
 
 
 def schema_of(url: str) -> str:
     return str(sa.make_url(url).query["options"]).removeprefix("-csearch_path=")
-
-
-def drop_reader(admin: sa.Engine, url: str) -> None:
-    """Drop the store's reader role: roles are cluster-wide, the schema goes with the test."""
-    role = reader_role(schema_of(url))
-    for attempt in range(10):  # catalog rows shared with other tests' teardowns
-        try:
-            with admin.connect() as conn:
-                found = "SELECT 1 FROM pg_roles WHERE rolname = %(r)s"
-                if conn.exec_driver_sql(found, {"r": role}).first():
-                    conn.exec_driver_sql(f'DROP OWNED BY "{role}"')
-                    conn.exec_driver_sql(f'DROP ROLE "{role}"')
-            return
-        except sa.exc.InternalError:  # "tuple concurrently updated"
-            time.sleep(0.1 * (attempt + 1))
 
 
 def state(url: str) -> dict[str, Any]:

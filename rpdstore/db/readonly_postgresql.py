@@ -201,30 +201,40 @@ def _command_ok() -> Any:
     return ExecStatus.COMMAND_OK
 
 
+#: Rows per result from the server where libpq has chunked mode (17 and
+#: later): one result per row (single-row mode) costs a Python round per row.
+_CHUNK_ROWS = 100
+
+
 def _fetch(
     conn: psycopg.Connection[Any], shown: str, dumped: list[bytes], limits: Limits
 ) -> list[tuple[Any, ...]]:
-    """The call's rows, one at a time from the server, refused past ``limits``."""
+    """The call's rows, a few at a time from the server, refused past ``limits``."""
+    from psycopg import pq
     from psycopg.adapt import Transformer
     from psycopg.pq import ExecStatus
 
     pg = conn.pgconn
     pg.send_query_prepared(_CALL_STATEMENT, dumped)
-    pg.set_single_row_mode()
+    if pq.version() >= 170000:
+        pg.set_chunked_rows_mode(_CHUNK_ROWS)
+    else:
+        pg.set_single_row_mode()
     loader = Transformer(conn)
     bounded = Bounded(shown, limits)
+    rows = (ExecStatus.SINGLE_TUPLE, ExecStatus.TUPLES_CHUNK)
     try:
         while (result := pg.get_result()) is not None:
-            if result.status == ExecStatus.SINGLE_TUPLE:
+            if result.status in rows:
                 loader.set_pgresult(result)
-                bounded.add(loader.load_rows(0, 1, tuple))
-            elif result.status != ExecStatus.TUPLES_OK:  # the end of the rows
+                bounded.add(loader.load_rows(0, result.ntuples, tuple))
+            elif result.status != ExecStatus.TUPLES_OK:  # TUPLES_OK: the end of the rows
                 while pg.get_result() is not None:  # the connection is ready again
                     pass
                 _checked(result, shown, limits)
     except InputError:
-        if pg.is_busy() or pg.transaction_status == 1:  # ACTIVE: rows still coming
-            pg.get_cancel().cancel()
+        if pg.is_busy() or pg.transaction_status == pq.TransactionStatus.ACTIVE:
+            pg.get_cancel().cancel()  # rows still coming: stop the server sending them
             while pg.get_result() is not None:
                 pass
         raise
