@@ -356,8 +356,9 @@ def _kind(text: str) -> str:
     # str.splitlines also ends lines at \v \f \x1c-\x1e \x85 \u2028 \u2029; MRPT only at CR, LF.
     if len(text.splitlines()) != len(_LINES.split(text.rstrip("\r\n"))):
         return "edit-splitlines"
-    # A backslash ending the text joins nothing, until a key is added after it.
-    if text.endswith("\\"):
+    # A backslash ending the text (or before its last line end) joins nothing, until
+    # a line is added after it.
+    if text.endswith("\\") or text.rstrip("\r\n").endswith("\\"):
         return "edit-trailing-backslash"
     return "edit"
 

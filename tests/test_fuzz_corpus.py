@@ -42,6 +42,10 @@ KNOWN: dict[str, str] = {
         "set_ini_value keeps what follows the old value when it matches \\s (Unicode "
         "whitespace: \\v, \\f, \\x1c-\\x1f), which MRPT does not trim: 'new\\x1f' is read"
     ),
+    "ini/edit-after-backslash-newline": (
+        "the last line ends in a backslash and a line end (joining the empty rest); "
+        "set_ini_value appends [fuzz_new_section] there, which the backslash joins to 'x'"
+    ),
     "ini/edit-splitlines-formfeed": (
         "set_ini_value splits lines with str.splitlines (\\f, \\v, \\x1c-\\x1e, \\x85, "
         "\\u2028 end lines there, not for MRPT): ';\\f[s]' gets a line end after the \\f, "
