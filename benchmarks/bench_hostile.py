@@ -38,6 +38,8 @@ import zlib
 from collections.abc import Callable
 from pathlib import Path
 
+from fleet import fleet_xml
+
 MB = 1 << 20
 HEAD = b'<?xml version="1.0" encoding="utf-8"?>\n'
 ROOT_OPEN, ROOT_CLOSE = b"<CSimpleDatabase-MRPT-Object>", b"</CSimpleDatabase-MRPT-Object>\n"
@@ -100,6 +102,11 @@ def empties() -> bytes:
     return _gz(head) + _zeros_gz(400_000_000) + _gz(b"\x88\x88")
 
 
+def fleet_crlf() -> bytes:
+    """An honest 20,000-robot fleet (72 MB) saved with CRLF line ends: a CR forces the tokenizer."""
+    return fleet_xml(20_000).replace(b"\n", b"\r\n")
+
+
 #: name, generator, file suffix, what the issue measured before
 CASES: list[tuple[str, Callable[[], bytes], str, str]] = [
     ("40,000 attributes", wide, ".db", "52 s"),
@@ -108,6 +115,7 @@ CASES: list[tuple[str, Callable[[], bytes], str, str]] = [
     ("gzip bomb (2.2 GB)", bomb, ".gz", "2.2 GB RSS"),
     ("zero-field tables, 45M rec.", zero_fields, ".bin", "~1 GB, a minute"),
     ("gzip of 400 MB empty strings", empties, ".gz", "minutes"),
+    ("honest 72 MB fleet, CRLF (tokenizer)", fleet_crlf, ".xml", "~1.1 GB"),
 ]
 
 _CHILD = r"""

@@ -30,6 +30,7 @@ from rpdstore.importers.csimpledb.document import LegacyDocument, LegacyTable
 from rpdstore.importers.csimpledb.files import decode, read_fleet, read_legacy
 from rpdstore.importers.csimpledb.limits import ReadLimits
 from rpdstore.importers.csimpledb.reader import read_xml
+from rpdstore.importers.csimpledb.writer import write_xml
 
 MB = 1 << 20
 HEAD = b'<?xml version="1.0" encoding="utf-8"?>\n'
@@ -356,3 +357,75 @@ def test_limits_reach_the_bulk_reader_process() -> None:
         [sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=60
     )
     assert done.stdout.strip() == repr(lim)
+
+
+# -- an honest fleet that must take the tokenizer ------------------------------------------
+
+
+def _fleet(robots: int) -> LegacyDocument:
+    """A fleet shaped like benchmarks/fleet.py's: a list and ~10 small tables per robot."""
+    names = [f"R{i:05d}" for i in range(robots)]
+    tables = [LegacyTable("RPD_list", ("robot_name",), tuple((r,) for r in names))]
+    for i, r in enumerate(names):
+        params = (("shape_2D", f"[ -0.{i % 7}0 0.40; 0.3{i % 9} 0.20 ]"), ("model", "SENA"))
+        tables.append(LegacyTable(f"{r}:global_params", ("param", "value"), params))
+        for m in range(10):
+            lines = [f"// block {m} of {r}", f"[module{m}]"]
+            lines += [f"key_{k} = {(i * 31 + m * 7 + k) % 1000 / 7:.3f}" for k in range(6)]
+            tables.append(LegacyTable(f"{r}:HAD_{m}:0", ("config",), (("\n".join(lines),),)))
+    return LegacyDocument.from_tables(tables)
+
+
+def test_an_honest_crlf_fleet_takes_the_tokenizer_within_the_memory_bound(tmp_path: Path) -> None:
+    """Saved with CRLF line ends, a fleet must take the tokenizer: its tables are read
+    as they end, not kept as a tree (fifteen times the file: a 72 MB fleet took 1.1 GB)."""
+    doc = _fleet(12_000)
+    data = write_xml(doc).replace(b"\n", b"\r\n")
+    assert len(data) > 20 * MB
+    path = tmp_path / "crlf.xml"
+    path.write_bytes(data)
+    # The CRs stay in the values (trimming only takes them at the ends).
+    crlf = LegacyDocument.from_tables(
+        [
+            LegacyTable(
+                t.name,
+                t.fields,
+                tuple(tuple(v.replace("\n", "\r\n") for v in r) for r in t.records),
+            )
+            for t in doc.tables
+        ]
+    )
+    assert read_xml(data, fast=True) == crlf  # the fast path falls back: a CR blocks it
+    assert read_bounded(path, len(data), "fleet") == "doc"
+
+
+def test_tables_read_as_they_end_keep_mrpts_rules() -> None:
+    """Records that are not one cell per field, tables under a nested root, and
+    errors: the compacted tables give what the whole tree gave (lxml agrees)."""
+    body = (
+        b'<table name="odd"><!-- c --><fields><a/><B/><a/><c/></fields>'
+        b"<record><c>3</c><A>1<!-- x -->2</A><a>no</a><b><i>in</i>out</b></record>"
+        b"<RECORD/><record><b>x</b></record><Fields><z/></Fields></table>"
+        b'<table name="two"><fields><f/></fields><record><f>&amp;</f></record></table>'
+        b'<table name="late"><record><f>before fields</f></record><fields><f/></fields></table>'
+    )
+    head = b'<?xml version="1.0"?>'
+    for data in (
+        head + b"<CSimpleDatabase-MRPT-Object>" + body + b"</CSimpleDatabase-MRPT-Object>",
+        # No declaration beside it: the element around the root is what MRPT looks into.
+        b"<r><CSimpleDatabase-MRPT-Object>" + body + b"</CSimpleDatabase-MRPT-Object></r>",
+    ):
+        doc = read_xml(data, fast=False)
+        assert read_xml(data, fast=True) == doc
+        odd = doc.table("odd")
+        assert odd is not None and odd.fields == ("a", "B", "a", "c")
+        assert odd.records == (("12", "out", "12", "3"), ("", "", "", ""), ("", "x", "", ""))
+        assert doc.table("two") == LegacyTable("two", ("f",), (("&",),))
+        assert doc.table("late") == LegacyTable("late", ("f",), (("before fields",),))
+    # A table without a name is refused with its line, unless a parse error follows.
+    nameless = head + b"<CSimpleDatabase-MRPT-Object>\n<table/>\n</CSimpleDatabase-MRPT-Object>"
+    with pytest.raises(InputError, match="no name attribute") as e:
+        read_xml(nameless, fast=False)
+    assert e.value.line == 2
+    with pytest.raises(InputError, match="Unmatched end tag"):
+        read_xml(nameless + b"</x>", fast=False)

@@ -30,7 +30,7 @@ from lxml import etree
 from rpdstore.errors import InputError
 
 from .._xml import DEFAULT_DEPTH, safe_iterparse
-from . import xmlparser
+from . import xmlparser, xmltables
 from .document import LegacyDocument, LegacyTable, from_bytes
 from .limits import Budget, ReadLimits, resolve
 
@@ -397,32 +397,39 @@ def _read_mrpt(
             "no <CSimpleDatabase-MRPT-Object> element where MRPT looks for it "
             "(MRPT needs the <?xml ...?> declaration before the root element)",
         )
-    body = data[3:] if data.startswith(_BOM) else data
+    compact = xmltables.tables_of(main)
+    assert compact is not None  # the compactor marks every node the root can be
     budget = Budget(limits, path)
     max_value = limits.max_value
+    decoded: dict[tuple[bytes, ...], tuple[str, ...]] = {}  # shared field tuples
     tables = []
-    for t in main.children_named(b"table"):
-        _found, raw_name = t.attribute(b"name")
-        if raw_name is None:
-            raise _missing_name(path, xmlparser.line_of(body, t.pos))
-        raw = xmlparser.c_str(raw_name)
+    compact.reverse()
+    while compact:
+        t = compact.pop()  # dropped once read: its bytes go as its strings come
+        if t.raw_name is None:
+            raise _missing_name(path, _line(data, t.pos))
+        raw = xmlparser.c_str(t.raw_name)
         budget.value(len(raw))
         name = from_bytes(raw)
-        fields_el = t.child(b"fields")
-        if fields_el is None:
-            raise _missing_fields(path, name, xmlparser.line_of(body, t.pos))
-        raw_fields = [xmlparser.c_str(c.name or b"") for c in fields_el.children]
+        raw_fields = t.fields
+        if raw_fields is None:
+            raise _missing_fields(path, name, _line(data, t.pos))
         for f in raw_fields:
             budget.value(len(f), name)
-        rows = t.children_named(b"record")
-        budget.take(len(rows), len(raw_fields), name)
+        budget.take(len(t.texts), len(raw_fields), name)
+        fields = decoded.get(raw_fields)
+        if fields is None:
+            fields = decoded[raw_fields] = tuple(from_bytes(f) for f in raw_fields)
+        lowered = tuple(f.lower() for f in raw_fields)
         records = []
         empty = ("",) * len(raw_fields)
-        for r in rows:
+        for keys, texts in zip(t.keys, t.texts, strict=True):
+            if keys != lowered:
+                # Not exactly one child per field, in order: look each field up.
+                first = dict(zip(keys, texts, strict=True))
+                texts = tuple(first.get(f) for f in lowered)
             values = []
-            for f in raw_fields:
-                el = r.child(f)
-                text = el.first_text() if el is not None else None
+            for text in texts:
                 if text:
                     text = xmlparser.c_str(text)
                     if len(text) > max_value:
@@ -430,8 +437,13 @@ def _read_mrpt(
                 values.append(from_bytes(text) if text else "")
             record = tuple(values)
             records.append(empty if record == empty else record)  # share the empty ones
-        tables.append(LegacyTable(name, tuple(from_bytes(f) for f in raw_fields), tuple(records)))
+        tables.append(LegacyTable(name, fields, tuple(records)))
     return LegacyDocument.from_tables(tables)
+
+
+def _line(data: bytes, pos: int) -> int:
+    """The line of ``pos`` in the parsed buffer (the file without its BOM)."""
+    return xmlparser.line_of(data[3:] if data.startswith(_BOM) else data, pos)
 
 
 def _missing_name(path: str | os.PathLike[str] | None, line: int | None) -> InputError:

@@ -20,6 +20,10 @@ from __future__ import annotations
 
 import re
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from .xmltables import Compactor
 
 # XMLParser's UTF-8 byte table: how far getNextChar() steps from a byte.  NUL
 # stops (0), 0xC2-0xDF step 2, 0xE0-0xEF step 3, 0xF0-0xF4 step 4, anything
@@ -91,6 +95,7 @@ class Node:
     order: list[tuple[int, bytes | None]] = field(default_factory=list)
     n_text: int = 0
     n_clear: int = 0
+    compact: object = None  # xmltables' mark and data (parse_file with compact)
 
     def first_text(self) -> bytes | None:
         for kind, value in self.order:
@@ -139,8 +144,9 @@ class ParseError(Exception):
 
 
 class _Parser:
-    def __init__(self, buf: bytes) -> None:
+    def __init__(self, buf: bytes, compactor: Compactor | None = None) -> None:
         self.buf = buf
+        self.compactor = compactor
         self.i = 0
         self.error: str | None = None
         self.text_at: int | None = None  # pXML->lpszText
@@ -430,8 +436,16 @@ class _Parser:
                     new = Node(buf[start : start + length], typ == DECL, node, start)
                     node.children.append(new)
                     node.order.append(_CHILD)
-                    if not self.parse_element(new):
-                        return False
+                    comp = self.compactor
+                    if comp is None:
+                        if not self.parse_element(new):
+                            return False
+                    else:
+                        record = comp.start(node, new)
+                        ok = self.parse_element(new)
+                        comp.end(node, new, record)
+                        if not ok:
+                            return False
                     if self.end_tag_len:
                         if node.name is None:
                             self.error = ERR_UNMATCHED_END_TAG
@@ -564,8 +578,16 @@ def _is_wide_char_text(data: bytes) -> bool:
     return any(v == 0 for v in vals)
 
 
-def parse_file(data: bytes) -> Node:
-    """parseFile() with no tag: the node loadFromXML looks into, or ParseError."""
+def parse_file(data: bytes, compact: bool = True) -> Node:
+    """parseFile() with no tag: the node loadFromXML looks into, or ParseError.
+
+    With ``compact`` (what the reader needs), each ``<table>`` where MRPT may look
+    is read as it ends and leaves the tree: ``xmltables.tables_of(main)`` has
+    them.  Without, the whole tree is kept (about fifteen times the file).
+    """
+    from . import xmltables  # it builds on this module
+
+    compactor = xmltables.Compactor() if compact else None
     if not data:
         raise ParseError(ERR_EMPTY, 0, 0)
     if _is_wide_char_text(data):
@@ -584,9 +606,9 @@ def parse_file(data: bytes) -> Node:
         data = bytes(chars)
         if not data:
             raise ParseError(ERR_NO_TAG, 1, 1)
-    elif data.startswith(b"\xef\xbb\xbf"):
-        data = data[3:]
-    parser = _Parser(data + _PAD)
+    head = 3 if data.startswith(b"\xef\xbb\xbf") else 0
+    # One copy of a big file, not two (data[3:] + _PAD would make both).
+    parser = _Parser(b"".join((memoryview(data)[head:], _PAD)), compactor)
     doc = Node(None)
     try:
         parser.parse_element(doc)
