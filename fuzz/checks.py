@@ -344,7 +344,8 @@ def _check_edit(text: str, before: list[ini.Entry], section: str, key: str) -> N
 
 
 def _kind(text: str) -> str:
-    """The known findings of set_ini_value (tests/test_fuzz_corpus.py KNOWN), not fixed yet."""
+    """The kind of a set_ini_value finding, for FUZZ_TOLERATE (each kind below was found
+    and fixed once: rpdstore.ini_edit now reads every edit back)."""
     # MRPT reads nothing after a NUL, which a binary file's settings text can hold,
     # while set_ini_value edits the whole text.
     if "\0" in text:

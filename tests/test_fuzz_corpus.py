@@ -21,41 +21,7 @@ FUZZ = Path(__file__).resolve().parent.parent / "fuzz"
 HARNESSES = ("xml", "binary", "ini")
 
 #: Saved crash inputs whose bug is known and not fixed yet: "harness/file" -> why.
-KNOWN: dict[str, str] = {
-    "ini/edit-after-nul": (
-        "set_ini_value edits the whole text while MRPT reads a settings text only up to its "
-        "first NUL (which a binary file can carry): a new key is appended after it, unread"
-    ),
-    "ini/edit-removes-nul": (
-        "set_ini_value replaces a value that holds a NUL, NUL included: the text after it, "
-        "hidden from MRPT until then, becomes entries (j=1 here)"
-    ),
-    "ini/edit-after-unclosed-header": (
-        "set_ini_value does not see a '[' line without ']' (which starts a section no read "
-        "can name): a key added to the section before it lands after it, unread"
-    ),
-    "ini/edit-after-bare-bracket": (
-        "set_ini_value appends a key after a '[' alone on the last line, which then names "
-        "the section (SimpleIni reads the name on the next line): the key is never read"
-    ),
-    "ini/edit-keeps-control-space": (
-        "set_ini_value keeps what follows the old value when it matches \\s (Unicode "
-        "whitespace: \\v, \\f, \\x1c-\\x1f), which MRPT does not trim: 'new\\x1f' is read"
-    ),
-    "ini/edit-after-backslash-newline": (
-        "the last line ends in a backslash and a line end (joining the empty rest); "
-        "set_ini_value appends [fuzz_new_section] there, which the backslash joins to 'x'"
-    ),
-    "ini/edit-splitlines-formfeed": (
-        "set_ini_value splits lines with str.splitlines (\\f, \\v, \\x1c-\\x1e, \\x85, "
-        "\\u2028 end lines there, not for MRPT): ';\\f[s]' gets a line end after the \\f, "
-        "[s] becomes a header and b moves into section s"
-    ),
-    "ini/edit-after-trailing-backslash": (
-        "the text ends in a backslash (joining nothing); set_ini_value appends a line end and "
-        "the new key, which the backslash then joins to the last line: key 'bfuzz_new_key'"
-    ),
-}
+KNOWN: dict[str, str] = {}
 
 
 def _load(name: str) -> ModuleType:
