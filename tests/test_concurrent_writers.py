@@ -17,9 +17,11 @@ and the changeset it reported.  Then:
   acknowledged edit strictly followed (started after its acknowledgement):
   "the last acknowledged" where that is defined.
 
-Counts: 100 edits per writer for the API and HTTP on both backends, and for the
-CLI on SQLite; the CLI on PostgreSQL makes 25 per writer (an edit there is a
-~0.4 s process start, and these 2 cores are shared).
+Counts: 100 edits per writer for the API and HTTP on both backends; the CLI makes
+$RPDSTORE_TEST_CLI_EDITS per writer (default 20): a CLI edit is a whole process,
+~1.5 s of CPU (most of it importing the write path), so 2 x 100 of them take five
+minutes or more of a CI run's 2 cores.  ``RPDSTORE_TEST_CLI_EDITS=100`` runs the
+full count (it passed on SQLite when this was written; PostgreSQL ran 25).
 """
 
 from __future__ import annotations
@@ -38,6 +40,8 @@ import pytest
 
 ROBOT = "Guide"
 PARAM = "counter"
+#: Edits per writer through the CLI (module doc).
+CLI_EDITS = int(os.environ.get("RPDSTORE_TEST_CLI_EDITS", "20"))
 DEVICES = Path(str(files("rpdstore.data").joinpath("devices.db")))
 
 
@@ -180,7 +184,7 @@ def new_store(store_url: str) -> list[int]:
 @pytest.mark.parametrize("mode", ["cli", "api"])
 def test_two_writers_lose_no_acknowledged_edit(store_url: str, backend: str, mode: str) -> None:
     before = new_store(store_url)
-    count = 25 if (mode, backend) == ("cli", "postgresql") else 100
+    count = CLI_EDITS if mode == "cli" else 100
     check(run_writers(mode, store_url, count), before, store_url)
 
 
