@@ -441,9 +441,13 @@ class _Parser:
                         if not self.parse_element(new):
                             return False
                     else:
-                        record = comp.start(node, new)
+                        # Only a child of the document, of its first child or of a
+                        # marked node can be marked (cells skip both calls).
+                        marked = node.compact is not None or self.depth <= 2
+                        record = marked and comp.start(node, new)
                         ok = self.parse_element(new)
-                        comp.end(node, new, record)
+                        if record or new.compact is not None:
+                            comp.end(node, new, record)
                         if not ok:
                             return False
                     if self.end_tag_len:
