@@ -22,6 +22,7 @@ code at faf2411, read from a ``git worktree``):
 | gzip bomb, 2.2 GB of zeros | 2.2 MB | 0.21 s, 63 MB | 30.6 s, 2,103 MB |
 | zero-field tables claiming 45M records | 207 B | 0.00 s, 63 MB | 1.8 s, 368 MB |
 | gzip of a 400 MB binary of empty strings | 389 KB | 0.04 s, 63 MB | killed at 150 s |
+| honest 72 MB fleet, CRLF (tokenizer) | 75.5 MB | 70.1 s, 505 MB | 61.2 s, 1,104 MB (ca42007) |
 
 63 MB is the interpreter with the reader imported.
 """
