@@ -231,18 +231,18 @@ def test_58_bytes_claiming_45_million_records_are_refused(tmp_path: Path) -> Non
     assert path.stat().st_size < 300
     out = read_bounded(path, path.stat().st_size)
     assert out == (
-        f"error: {path}: table 't0': 9,000,000 records, over the limit of 5,000,000 records "
+        f"error: {path}: table 't0': 9,000,000 records, over the limit of 2,500,000 records "
         "(--max-records lifts it)"
     )
 
 
 def test_the_record_limit_counts_the_whole_file_not_each_table(tmp_path: Path) -> None:
     path = tmp_path / "zero.bin"
-    path.write_bytes(zero_field_binary(3, 4_000_000))  # each table is under the limit
-    with pytest.raises(InputError, match="table 't1': 8,000,000 records, over the limit"):
+    path.write_bytes(zero_field_binary(3, 2_000_000))  # each table is under the limit
+    with pytest.raises(InputError, match="table 't1': 4,000,000 records, over the limit"):
         read_legacy(path)
-    doc = read_legacy(path, limits=ReadLimits(max_records=12_000_000)).document
-    assert [len(t.records) for t in doc.tables] == [4_000_000] * 3
+    doc = read_legacy(path, limits=ReadLimits(max_records=6_000_000)).document
+    assert [len(t.records) for t in doc.tables] == [2_000_000] * 3
 
 
 def test_a_small_gzip_of_a_400_mb_binary_of_empty_strings_is_refused(tmp_path: Path) -> None:
@@ -298,10 +298,10 @@ def rpdstore(*args: object) -> subprocess.CompletedProcess[str]:
 def test_the_cli_refuses_in_one_line_and_an_option_lifts_the_limit(tmp_path: Path) -> None:
     store = tmp_path / "s.sqlite"
     giant = tmp_path / "giant.bin"
-    giant.write_bytes(zero_field_binary(1, 6_000_000))  # over the default 5,000,000
+    giant.write_bytes(zero_field_binary(1, 6_000_000))  # over the default 2,500,000
     done = rpdstore("--db", store, "import", giant)
     assert done.returncode == 1 and done.stderr.splitlines() == [
-        f"error: {giant}: table 't0': 6,000,000 records, over the limit of 5,000,000 records "
+        f"error: {giant}: table 't0': 6,000,000 records, over the limit of 2,500,000 records "
         "(--max-records lifts it)"
     ]
     assert not store.exists()  # the store the failed import created is gone again

@@ -10,7 +10,7 @@ The defaults let a 20,000-robot fleet through by a wide margin (72 MB of XML,
 266,566 tables, 326,565 records, 386,565 cells, largest value under 1 KB) while
 bounding what a hostile file can cost: a record costs a reader at most about
 100 bytes (a tuple and its strings), a cell 8 (a pointer; equal short strings
-are shared), so 5 million records and 50 million cells stay within a few
+are shared), so 2.5 million records and 50 million cells stay within a few
 hundred megabytes whatever the file claims.
 """
 
@@ -31,7 +31,7 @@ PathArg = str | os.PathLike[str] | None
 #: Total bytes of a file's content after decompression.
 MAX_SIZE: Final = 1 << 30
 #: Records in all of a file's tables together.
-MAX_RECORDS: Final = 5_000_000
+MAX_RECORDS: Final = 2_500_000
 #: Cells (records times fields) in all of a file's tables together.
 MAX_CELLS: Final = 50_000_000
 #: Bytes of the largest single value, field name or table name.

@@ -17,6 +17,7 @@ import click
 import typer
 
 from rpdstore.cli._context import Options
+from rpdstore.importers.csimpledb import limits
 
 OnConflictChoice = Literal["error", "skip", "replace"]
 FormatChoice = Literal["xml", "binary", "gzip"]
@@ -50,8 +51,6 @@ def _limit(ctx: typer.Context, param: click.Parameter, value: int | None) -> Non
     # The limits of this command's reads, in force until the command ends (so a
     # second command run in the same process starts from the defaults again).
     if value is not None and param.name is not None:
-        from rpdstore.importers.csimpledb import limits
-
         token = limits.lift(**{param.name: value})
         ctx.call_on_close(lambda: limits.reset(token))
 
@@ -74,10 +73,11 @@ MaxSizeOption = Annotated[
     int | None, _limit_option("--max-size", "bytes after decompression", "1 GiB")
 ]
 MaxRecordsOption = Annotated[
-    int | None, _limit_option("--max-records", "records in all", "5,000,000")
+    int | None, _limit_option("--max-records", "records in all", f"{limits.MAX_RECORDS:,}")
 ]
 MaxCellsOption = Annotated[
-    int | None, _limit_option("--max-cells", "cells (records x fields) in all", "50,000,000")
+    int | None,
+    _limit_option("--max-cells", "cells (records x fields) in all", f"{limits.MAX_CELLS:,}"),
 ]
 MaxValueOption = Annotated[
     int | None, _limit_option("--max-value", "bytes in one value or name", "64 MiB")
