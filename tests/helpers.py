@@ -90,3 +90,26 @@ def row_counts(store: str) -> dict[str, int]:
             }
     finally:
         engine.dispose()
+
+
+def store_content(store: str) -> dict[str, object]:
+    """Every table's rows (sorted), and on PostgreSQL the store's sequences and the
+    database's large objects: what a statement that writes anything would change."""
+    engine = sa.create_engine(resolve_url(store))
+    seen: dict[str, object] = {}
+    try:
+        with engine.connect() as conn:
+            for table in sa.inspect(conn).get_table_names():
+                rows = conn.exec_driver_sql(f'SELECT * FROM "{table}"').all()
+                seen[f"rows {table}"] = sorted(repr(tuple(r)) for r in rows)
+            if conn.dialect.name == "postgresql":
+                seen["sequences"] = conn.exec_driver_sql(
+                    "SELECT sequencename, last_value FROM pg_sequences "
+                    "WHERE schemaname = current_schema() ORDER BY 1"
+                ).all()
+                seen["large objects"] = conn.exec_driver_sql(
+                    "SELECT count(*) FROM pg_largeobject_metadata"
+                ).scalar_one()
+    finally:
+        engine.dispose()
+    return seen

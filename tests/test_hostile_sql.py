@@ -19,7 +19,7 @@ from typing import Any
 
 import pytest
 import sqlalchemy as sa
-from helpers import RPDSTORE
+from helpers import RPDSTORE, store_content
 
 from rpdstore import reports
 from rpdstore.data import sample_path
@@ -55,26 +55,6 @@ def store(new_store: Any) -> str:
     return resolve_url(location)
 
 
-def content(url: str) -> dict[str, Any]:
-    """Every table's rows; on PostgreSQL the sequences and large objects too."""
-    engine = sa.create_engine(url)
-    seen: dict[str, Any] = {}
-    with engine.connect() as conn:
-        for table in sa.inspect(conn).get_table_names():
-            rows = conn.exec_driver_sql(f'SELECT * FROM "{table}"').all()
-            seen[table] = sorted(repr(tuple(r)) for r in rows)
-        if conn.dialect.name == "postgresql":
-            seen["sequences"] = conn.exec_driver_sql(
-                "SELECT sequencename, last_value FROM pg_sequences "
-                "WHERE schemaname = current_schema() ORDER BY 1"
-            ).all()
-            seen["large objects"] = conn.exec_driver_sql(
-                "SELECT count(*) FROM pg_largeobject_metadata"
-            ).scalar_one()
-    engine.dispose()
-    return seen
-
-
 def locks_held(url: str) -> list[Any]:
     """Locks held by any session of this store (conftest names them by schema)."""
     engine = sa.create_engine(url)
@@ -90,13 +70,13 @@ def locks_held(url: str) -> list[Any]:
 
 def stopped(url: str, sql: str, says: str, limits: Limits = SHORT) -> str:
     """``sql`` ends with a one-line InputError saying ``says``; the store unchanged."""
-    before = content(url)
+    before = store_content(url)
     with pytest.raises(InputError) as caught:
         run_readonly(url, sql, limits=limits)
     message = str(caught.value)
     assert "\n" not in message and "Traceback" not in message
     assert says in message, message
-    assert content(url) == before
+    assert store_content(url) == before
     if sqlite_path(url) is None:
         assert locks_held(url) == []
     return message
@@ -264,9 +244,9 @@ def test_sqlite_reaches_nothing_outside(store: str, sql: str) -> None:
     ],
 )
 def test_harmless_sqlite_functions_answer(store: str, sql: str) -> None:
-    before = content(store)
+    before = store_content(store)
     assert len(run_readonly(store, sql).rows) == 1
-    assert content(store) == before
+    assert store_content(store) == before
 
 
 # -- PostgreSQL: functions with side effects -------------------------------------------

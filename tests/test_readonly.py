@@ -19,7 +19,7 @@ from typing import Any
 
 import pytest
 import sqlalchemy as sa
-from helpers import row_counts, rpd_file
+from helpers import row_counts, rpd_file, store_content
 
 from rpdstore.data import sample_path
 from rpdstore.db.engine import SQLITE_SIDE_FILES, display_name, resolve_url, sqlite_path
@@ -74,17 +74,8 @@ def state(url: str) -> dict[str, Any]:
         seen["views"] = sorted(inspector.get_view_names())
         for table in inspector.get_table_names():
             seen[f"indexes {table}"] = sorted(i["name"] or "" for i in inspector.get_indexes(table))
-            rows = conn.exec_driver_sql(f'SELECT * FROM "{table}"').all()
-            seen[f"rows {table}"] = sorted(repr(tuple(row)) for row in rows)
-        if conn.dialect.name == "postgresql":
-            seen["sequences"] = conn.exec_driver_sql(
-                "SELECT sequencename, last_value FROM pg_sequences "
-                "WHERE schemaname = current_schema() ORDER BY 1"
-            ).all()
-            seen["large objects"] = conn.exec_driver_sql(
-                "SELECT count(*) FROM pg_largeobject_metadata"
-            ).scalar_one()
     engine.dispose()
+    seen.update(store_content(url))
     return seen
 
 
