@@ -37,6 +37,15 @@ _LONGEST = 200
 
 
 def _umask() -> int:
+    """The process's umask, read where Linux shows it: setting it to read it back would
+    leave other threads (the server's) creating files under umask 0 for a moment."""
+    try:
+        with open("/proc/self/status", "rb") as f:
+            for line in f:
+                if line.startswith(b"Umask:"):
+                    return int(line.split()[1], 8)
+    except (OSError, ValueError, IndexError):
+        pass
     current = os.umask(0)
     os.umask(current)
     return current

@@ -110,6 +110,10 @@ def test_exports_keep_file_modes_and_follow_symlinks(tmp_path: Path, store_url: 
         link.symlink_to(out)
         assert run("--db", db, "export", link, "--format", "binary").exit_code == 0
         assert link.is_symlink() and read_legacy(out).format == "binary"
+        os.umask(0o027)  # a new file takes the umask in force (read, not set, by atomic)
+        assert run("--db", db, "export", tmp_path / "new.db").exit_code == 0
+        assert stat.S_IMODE((tmp_path / "new.db").stat().st_mode) == 0o640
+        assert os.umask(0o027) == 0o027
     finally:
         os.umask(old)
 
