@@ -78,7 +78,14 @@ def set_ini_value(
             "edit the whole text with 'settings set'"
         )
     before = ini.entries(text)
-    hits = ini.lookup(text, key, section)
+    want = ini.fold(key.strip(" \t"))
+    in_section = None if section is None else ini.fold(section.strip(" \t"))
+    # ini.lookup's rule, on the entries read once for the read-back check too.
+    hits = [
+        e
+        for e in before
+        if ini.fold(e.key) == want and (in_section is None or ini.fold(e.section) == in_section)
+    ]
     if hits:
         edited = _change_line(text, hits[0].line, key, value)
         slot = (ini.fold(hits[0].section), ini.fold(hits[0].key))

@@ -344,6 +344,11 @@ def test_set_ini_value_refuses_an_edit_mrpt_would_not_read_back(
     assert "settings A:M:0" in str(e.value) and "'settings set'" in str(e.value)
 
 
+def test_set_ini_value_refuses_a_value_holding_a_nul() -> None:
+    with pytest.raises(EditError, match="the value of 'k' holds a NUL character"):
+        set_ini_value("k = 1\n", None, "k", "a\0b")
+
+
 def test_set_ini_value_reads_a_value_with_a_comment_as_mrpt_does() -> None:
     # " // note" in the value is MRPT's comment: the key reads "a", as asked.
     assert set_ini_value("k = 1\n", None, "k", "a // b") == "k = a // b\n"
