@@ -113,3 +113,17 @@ def store_content(store: str) -> dict[str, object]:
     finally:
         engine.dispose()
     return seen
+
+
+def settings_sequence(store: str) -> str:
+    """The PostgreSQL sequence behind ``module_settings.id`` (attacks name it)."""
+    engine = sa.create_engine(resolve_url(store))
+    try:
+        with engine.connect() as conn:
+            return str(
+                conn.exec_driver_sql(
+                    "SELECT pg_get_serial_sequence('module_settings', 'id')"
+                ).scalar_one()
+            )
+    finally:
+        engine.dispose()

@@ -19,7 +19,7 @@ from typing import Any
 
 import pytest
 import sqlalchemy as sa
-from helpers import RPDSTORE, store_content
+from helpers import RPDSTORE, settings_sequence, store_content
 
 from rpdstore import reports
 from rpdstore.data import sample_path
@@ -302,13 +302,7 @@ SIDE_EFFECTS = [
 
 
 def _filled(url: str, sql: str) -> str:
-    engine = sa.create_engine(url)
-    with engine.connect() as conn:
-        seq = conn.exec_driver_sql(
-            "SELECT pg_get_serial_sequence('module_settings', 'id')"
-        ).scalar_one()
-    engine.dispose()
-    return sql.format(lock=WRITERS_LOCK, seq=seq)
+    return sql.format(lock=WRITERS_LOCK, seq=settings_sequence(url))
 
 
 @POSTGRESQL

@@ -19,7 +19,7 @@ from typing import Any
 
 import pytest
 import sqlalchemy as sa
-from helpers import row_counts, rpd_file, store_content
+from helpers import row_counts, rpd_file, settings_sequence, store_content
 
 from rpdstore.data import sample_path
 from rpdstore.db.engine import SQLITE_SIDE_FILES, display_name, resolve_url, sqlite_path
@@ -207,14 +207,7 @@ POSTGRESQL_ONLY = [
 
 
 def _attack(url: str, sql: str, tmp: Path) -> str:
-    seq = ""
-    if sqlite_path(url) is None:
-        engine = sa.create_engine(url)
-        with engine.connect() as conn:
-            seq = conn.exec_driver_sql(
-                "SELECT pg_get_serial_sequence('module_settings', 'id')"
-            ).scalar_one()
-        engine.dispose()
+    seq = "" if sqlite_path(url) is not None else settings_sequence(url)
     return sql.format(tmp=tmp, seq=seq, uid=uuid.uuid4().hex)
 
 
