@@ -329,7 +329,8 @@ def test_a_hard_descriptor_limit_below_max_waiters_is_said(db: Path, tmp_path: P
     )  # fmt: skip
     try:
         assert proc.stdout is not None and proc.stdout.readline().startswith("serving ")
-        time.sleep(1.0)  # the warning comes as uvicorn starts
+        # No wait: the warning comes before "serving" (it lost a race with this
+        # SIGINT on a loaded CI machine when it came as uvicorn started).
         proc.send_signal(signal.SIGINT)
         _out, err = proc.communicate(timeout=30)
     finally:

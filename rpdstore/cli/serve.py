@@ -88,7 +88,7 @@ def serve(
     Example: rpdstore serve --port 8642  (then: curl localhost:8642/api/v1/robots)
     """
     with cli_errors():  # Ctrl-C during the imports: one line, as for any command
-        from rpdstore.server import asgi, listen, run, stop_on_signals
+        from rpdstore.server import asgi, listen, reserve_descriptors, run, stop_on_signals
         from rpdstore.server.auth import default_token_file, load_or_create_token
         from rpdstore.server.limits import Limits, parse_size
 
@@ -108,6 +108,7 @@ def serve(
                     token, created = load_or_create_token(path)
                 shown = f"[{host}]" if ":" in host else host
                 url = f"http://{shown}:{port}"
+                reserve_descriptors(max_waiters)
                 typer.echo(f"serving {store.display} on {url}/api/v1 (Ctrl-C stops)")
                 if token is None:
                     typer.echo("read-only: writes are refused")

@@ -21,6 +21,6 @@ and error shapes; ``running`` and ``workers`` start and stop uvicorn.
 """
 
 from rpdstore.server.app import asgi, create_app
-from rpdstore.server.running import listen, run, stop_on_signals
+from rpdstore.server.running import listen, reserve_descriptors, run, stop_on_signals
 
-__all__ = ["asgi", "create_app", "listen", "run", "stop_on_signals"]
+__all__ = ["asgi", "create_app", "listen", "reserve_descriptors", "run", "stop_on_signals"]

@@ -148,6 +148,24 @@ def raise_fd_limit(wanted: int) -> int | None:
     return int(soft)
 
 
+def reserve_descriptors(connections: int, *, warn: bool = True) -> None:
+    """Raise the descriptor limit for ``connections`` clients; say so if the hard limit holds fewer.
+
+    ``serve`` calls it before it prints "serving": the warning then comes
+    before anything else, however soon a signal follows.
+    """
+    wanted = connections + 2 * FD_RESERVE
+    limit = raise_fd_limit(wanted)
+    if warn and limit is not None and limit < wanted:
+        log.warning(
+            "rpdstore serve: the open-file limit (%d) holds fewer connections than "
+            "--max-waiters asks (%d); past it clients get 503: raise the hard limit "
+            "(ulimit -Hn, systemd's LimitNOFILE=)",
+            limit,
+            connections,
+        )
+
+
 def run(
     app: ASGIApp,
     sock: socket.socket,
@@ -169,16 +187,7 @@ def run(
 
     if stop.received is not None:
         return  # a signal came while starting: do not start
-    wanted = connections + 2 * FD_RESERVE
-    limit = raise_fd_limit(wanted)
-    if limit is not None and limit < wanted:
-        log.warning(
-            "rpdstore serve: the open-file limit (%d) holds fewer connections than "
-            "--max-waiters asks (%d); past it clients get 503: raise the hard limit "
-            "(ulimit -Hn, systemd's LimitNOFILE=)",
-            limit,
-            connections,
-        )
+    reserve_descriptors(connections, warn=False)  # serve said it already, before "serving"
     config = uvicorn.Config(
         # A worker's own uvicorn handles its signals; _forced_stop_is_503 is
         # for the one process that holds ``stop``.
