@@ -1,0 +1,35 @@
+"""The visual RPD editor at ``/``: server-rendered pages that work with plain forms.
+
+Pages: the fleet (filter, counts by model and device type, add a robot), a
+robot (parameters, settings by module and alias, a top view with its
+devices, add a sensor, copy/rename/remove, its history with revert), a
+changeset, and the login.  Every change goes through a preview of its diff
+first, then saves as one changeset guarded by the robot's revision: an
+editor whose robot was saved meanwhile by somebody else gets a conflict
+banner with their change and keeps everything typed.  A small script
+(``static/editor.js``) only moves the device preview while a sensor form is
+filled in; without it the Preview button draws the same.
+
+Every POST passes :meth:`Editor.guard`: a same-origin request (``Sec-Fetch-Site``
+and ``Origin``), a live session (cookie ``SameSite=Strict``, ``HttpOnly``)
+and the session's form token.  Pages carry a Content-Security-Policy that
+allows nothing from elsewhere.
+"""
+
+from __future__ import annotations
+
+from fastapi import FastAPI
+
+from rpdstore.server.auth import Auth
+from rpdstore.server.editor import changesets, fleet, robot, session
+from rpdstore.server.editor.pages import Editor
+from rpdstore.store import Store
+
+__all__ = ["add_editor_routes"]
+
+
+def add_editor_routes(app: FastAPI, store: Store, auth: Auth | None) -> None:
+    """The editor's pages and forms on ``app``."""
+    ed = Editor(store, auth)
+    for routes in (session, fleet, robot, changesets):
+        routes.add_routes(app, ed)

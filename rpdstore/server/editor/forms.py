@@ -1,0 +1,176 @@
+"""The editor's forms: typed fields of a settings text, diffs to preview, form values."""
+
+from __future__ import annotations
+
+import difflib
+import math
+import re
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+
+from rpdstore import devices, ini
+from rpdstore.edit import NewDevice
+from rpdstore.errors import RpdstoreError
+from rpdstore.ini_edit import set_ini_value
+
+_NUMBER = re.compile(r"-?(?:\d+(?:\.\d+)?|\.\d+)(?:[eE][-+]?\d+)?")
+_BOOLS = {"true": "false", "false": "true", "yes": "no", "no": "yes", "on": "off", "off": "on"}
+
+
+@dataclass(frozen=True, slots=True)
+class Field:
+    """One key of a settings table as a typed form field."""
+
+    name: str  # form field name: f<line>
+    section: str
+    key: str
+    value: str
+    kind: str  # number, bool or text
+    choices: tuple[str, ...] = ()
+
+
+def fields_of(config: str) -> list[Field]:
+    out = []
+    for e in ini.entries(config):
+        value = e.value
+        kind, choices = "text", ()  # type: tuple[str, tuple[str, ...]]
+        if e.number is not None and _NUMBER.fullmatch(value.strip()):
+            kind = "number"
+        elif value.strip().lower() in _BOOLS:
+            other = _BOOLS[value.strip().lower()]
+            other = (
+                other.upper() if value.isupper() else other.title() if value.istitle() else other
+            )
+            kind, choices = "bool", (value, other)
+        out.append(Field(f"f{e.line}", e.section, e.key, value, kind, choices))
+    return out
+
+
+def apply_fields(shown: str, raw: str, form: Mapping[str, str]) -> str:
+    """The text to save: the raw text as submitted, with every typed field that
+    differs from the text the fields were drawn from set on top of it."""
+    text = raw
+    for f in fields_of(shown):
+        value = form.get(f.name)
+        if value is not None and value != f.value:
+            text = set_ini_value(text, f.section, f.key, value)
+    return text
+
+
+def line_ends(text: str, crlf: bool) -> str:
+    """A text from a form with the line ends it had: browsers send every line break
+    of a form as CRLF (HTML's form encoding), so LF texts would turn CRLF on save.
+    ``crlf``: the stored text had CRLF (a hidden flag, which no browser rewrites)."""
+    lf = text.replace("\r\n", "\n")
+    return lf.replace("\n", "\r\n") if crlf else lf
+
+
+def diff_lines(a: str, b: str, a_name: str, b_name: str) -> list[tuple[str, str]]:
+    """A unified diff as (css class, line) pairs; empty when equal."""
+    out = []
+    for line in difflib.unified_diff(
+        a.splitlines(), b.splitlines(), a_name, b_name, lineterm="", n=2
+    ):
+        cls = "hunk" if line.startswith("@@") else "meta" if line[:3] in ("---", "+++") else ""
+        if not cls:
+            cls = "add" if line.startswith("+") else "del" if line.startswith("-") else "ctx"
+        out.append((cls, line))
+    return out
+
+
+def diff_classes(lines: Sequence[str]) -> list[tuple[str, str]]:
+    """Lines of a store diff (``rpdstore diff``), each with its css class."""
+    return [(_sign(x.lstrip()), x) for x in lines]
+
+
+def _sign(x: str) -> str:
+    if x.startswith(("+++", "---")):
+        return "meta"
+    return "add" if x.startswith("+") else "del" if x.startswith("-") else "ctx"
+
+
+def params_text(params: Sequence[tuple[str, str]]) -> str:
+    return "".join(f"{n} = {v}\n" for n, v in params)
+
+
+@dataclass
+class Pending:
+    """What a robot page shows in place of the stored values: a preview or a conflict."""
+
+    params: list[tuple[str, str]] | None = None
+    settings: dict[tuple[str, str], str] = field(default_factory=dict)
+    sensor: dict[str, str] | None = None
+    new_table: dict[str, str] | None = None  # the "add a settings table" form, as typed
+    #: The revision the forms carry: the one the editor started from, until a save
+    #: succeeds or a conflict was shown (None: the robot's current one).
+    rev: int | None = None
+
+
+def form_float(form: Mapping[str, str], key: str) -> float:
+    text = form.get(key, "").strip()
+    if not text:
+        return 0.0
+    try:
+        x = float(text)
+    except ValueError:
+        raise FormError(f"{key} {text!r} is not a number") from None
+    if not math.isfinite(x):
+        raise FormError(f"{key} {text!r} is not a finite number")
+    return x
+
+
+def form_int(form: Mapping[str, str], key: str) -> int | None:
+    text = form.get(key, "").strip()
+    if not text:
+        return None
+    if not (text.isascii() and text.isdigit()) or int(text) > devices.MAX_ID:
+        raise FormError(f"{key} {text!r} is not a device id")
+    return int(text)
+
+
+class FormError(Exception):
+    """A form value that cannot be read: one line."""
+
+
+def sensor_device(form: Mapping[str, str]) -> NewDevice:
+    return NewDevice(
+        type=form.get("type", "").strip(),
+        x=form_float(form, "x"),
+        y=form_float(form, "y"),
+        z=form_float(form, "z"),
+        yaw=form_float(form, "yaw"),
+        pitch=form_float(form, "pitch"),
+        roll=form_float(form, "roll"),
+        base=form_int(form, "base"),
+        chaining=form.get("chaining") == "1",
+        joint=form.get("joint") or None,
+        module=form.get("module", "").strip() or None,
+        alias=(form.get("alias", "").strip() or "0") if form.get("module", "").strip() else None,
+        id=form_int(form, "id"),
+    )
+
+
+def params_of(form: Mapping[str, str]) -> list[tuple[str, str]]:
+    """The parameters form's rows ``name<i>``/``value<i>``, less those ``drop<i>`` ticks off."""
+    out = []
+    i = 0
+    while f"name{i}" in form:
+        name, value = form[f"name{i}"].strip(), form.get(f"value{i}", "")
+        if name and form.get(f"drop{i}") != "1":
+            out.append((name, value))
+        i += 1
+    return out
+
+
+def settings_text(form: Mapping[str, str], *, strict: bool = True) -> str:
+    """The text to save; ``strict=False``: the raw text when a field cannot be set
+    (to show the form again as typed, with the error)."""
+    crlf = form.get("crlf") == "1"
+    shown = line_ends(form.get("shown", ""), crlf)
+    raw = line_ends(form.get("config", ""), crlf)
+    try:
+        return apply_fields(shown, raw, form)
+    except RpdstoreError:
+        if strict:
+            raise
+        return raw
