@@ -341,3 +341,15 @@ def test_a_robot_named_like_a_form_address_gets_its_own_forms(
     assert web.post("/robots/Guide%2Fparams/params", data=data).status_code == 200
     assert store.get_param("model", "Guide/params") == "Z"
     assert store.get_param("model", "Guide") == "PatrolBot"
+
+
+def test_a_save_keeps_the_message_typed_with_it(store: Store, web: TestClient) -> None:
+    html = web.get("/robots/Guide").text
+    assert html.count('name="message"') >= 3  # parameters, each settings table, add a sensor
+    data = {**form(web, "Guide"), "name0": "model", "value0": "X", "action": "save"}
+    data["message"] = "  new model\tfor the  trial \n"
+    assert web.post("/robots/Guide/params", data=data).status_code == 200
+    assert store.history("Guide")[0].message == "new model for the trial"  # one line
+    generated = {**form(web, "Guide"), "name0": "model", "value0": "Y", "action": "save"}
+    assert web.post("/robots/Guide/params", data=generated).status_code == 200
+    assert store.history("Guide")[0].message  # none typed: the store's own, not empty

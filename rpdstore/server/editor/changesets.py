@@ -7,7 +7,7 @@ from fastapi.responses import Response
 
 from rpdstore.errors import RpdstoreError
 from rpdstore.server.editor.forms import diff_classes
-from rpdstore.server.editor.pages import ACTOR, Editor
+from rpdstore.server.editor.pages import Editor
 from rpdstore.server.writes import reverted
 
 
@@ -31,7 +31,14 @@ def add_routes(app: FastAPI, ed: Editor) -> None:
             back = "/"
         try:
             r = await ed.write(
-                lambda: reverted(ed.store.revert(cs, force=form.get("force") == "1", actor=ACTOR))
+                lambda: reverted(
+                    ed.store.revert(
+                        cs,
+                        force=form.get("force") == "1",
+                        actor=ed.actor(request),
+                        message=ed.reason(form),
+                    )
+                )
             )
         except RpdstoreError as e:
             return ed.error_page(request, 409, str(e))

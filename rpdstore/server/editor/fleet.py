@@ -6,7 +6,7 @@ from fastapi import FastAPI, Request
 from fastapi.responses import Response
 
 from rpdstore.errors import RpdstoreError
-from rpdstore.server.editor.pages import ACTOR, Editor, robot_url
+from rpdstore.server.editor.pages import Editor, robot_url
 
 
 def add_routes(app: FastAPI, ed: Editor) -> None:
@@ -24,9 +24,17 @@ def add_routes(app: FastAPI, ed: Editor) -> None:
         source = form.get("copy_of", "").strip()
         try:
             if source:
-                await ed.write(lambda: ed.store.copy_robot(source, name, actor=ACTOR))
+                await ed.write(
+                    lambda: ed.store.copy_robot(
+                        source, name, actor=ed.actor(request), message=ed.reason(form)
+                    )
+                )
             else:
-                await ed.write(lambda: ed.store.add_robot(name, actor=ACTOR))
+                await ed.write(
+                    lambda: ed.store.add_robot(
+                        name, actor=ed.actor(request), message=ed.reason(form)
+                    )
+                )
         except RpdstoreError as e:
             return ed.page(
                 request,

@@ -26,6 +26,8 @@ from rpdstore.store import Edited, Store
 from rpdstore.view import RobotView
 
 ACTOR = "editor"
+#: The longest message a save keeps (longer ones are cut).
+MAX_MESSAGE = 500
 HEADERS = {
     "Content-Security-Policy": (
         "default-src 'none'; script-src 'self'; style-src 'self'; img-src 'self' data:; "
@@ -140,6 +142,18 @@ class Editor:
             conflict=conflict,
             error=error,
         )
+
+    # -- who and why ---------------------------------------------------------------------
+
+    def actor(self, request: Request) -> str:
+        """Who saves: the changesets' ``actor`` for a request of this session."""
+        return ACTOR
+
+    @staticmethod
+    def reason(form: dict[str, str]) -> str | None:
+        """The message typed with a save (None: the store writes what was done)."""
+        text = " ".join(form.get("message", "").split())
+        return text[:MAX_MESSAGE] or None
 
     # -- the checks every POST passes ----------------------------------------------------
 

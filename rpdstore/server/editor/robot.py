@@ -19,7 +19,7 @@ from rpdstore.server.editor.forms import (
     sensor_device,
     settings_text,
 )
-from rpdstore.server.editor.pages import ACTOR, Editor, robot_url
+from rpdstore.server.editor.pages import Editor, robot_url
 from rpdstore.server.writes import exactly
 from rpdstore.store import Edited
 from rpdstore.view import RobotView
@@ -88,7 +88,9 @@ def add_routes(app: FastAPI, ed: Editor) -> None:
                 return ed.robot_page(
                     request, view, pending=Pending(params=new, rev=int(form["rev"]))
                 )
-            return lambda: ed.store.replace_params(robot, new, actor=ACTOR, expect=ex)
+            return lambda: ed.store.replace_params(
+                robot, new, actor=ed.actor(request), message=ed.reason(form), expect=ex
+            )
 
         return await robot_post(
             request,
@@ -104,7 +106,12 @@ def add_routes(app: FastAPI, ed: Editor) -> None:
             module, alias = form.get("module", ""), form.get("alias", "")
             if form.get("action") == "remove":
                 return lambda: ed.store.remove_settings(
-                    module, alias, robots=[exactly(robot)], actor=ACTOR, expect=ex
+                    module,
+                    alias,
+                    robots=[exactly(robot)],
+                    actor=ed.actor(request),
+                    message=ed.reason(form),
+                    expect=ex,
                 )
             text = settings_text(form)
             if form.get("action") == "preview":
@@ -119,7 +126,8 @@ def add_routes(app: FastAPI, ed: Editor) -> None:
                 text,
                 robots=[exactly(robot)],
                 allow_named_alias=form.get("named") == "1",
-                actor=ACTOR,
+                actor=ed.actor(request),
+                message=ed.reason(form),
                 expect=ex,
             )
 
@@ -155,7 +163,8 @@ def add_routes(app: FastAPI, ed: Editor) -> None:
                 robot,
                 device,
                 settings=settings if module else None,
-                actor=ACTOR,
+                actor=ed.actor(request),
+                message=ed.reason(form),
                 expect=ex,
             )
 
@@ -173,7 +182,9 @@ def add_routes(app: FastAPI, ed: Editor) -> None:
             request,
             robot,
             lambda form, view, ex: (
-                lambda: ed.store.remove_device(robot, device_id, actor=ACTOR, expect=ex)
+                lambda: ed.store.remove_device(
+                    robot, device_id, actor=ed.actor(request), message=ed.reason(form), expect=ex
+                )
             ),
             lambda form: Pending(),
             message=lambda f: f"device {device_id} removed",
@@ -186,15 +197,23 @@ def add_routes(app: FastAPI, ed: Editor) -> None:
         def act(form: dict[str, str], view: RobotView, ex: Expect) -> Any:
             action, name = form.get("action"), form.get("name", "").strip()
             if action == "select":
-                return lambda: ed.store.select(robot, actor=ACTOR, expect=ex)
+                return lambda: ed.store.select(
+                    robot, actor=ed.actor(request), message=ed.reason(form), expect=ex
+                )
             if action == "copy":
-                return lambda: ed.store.copy_robot(robot, name, actor=ACTOR)
+                return lambda: ed.store.copy_robot(
+                    robot, name, actor=ed.actor(request), message=ed.reason(form)
+                )
             if action == "rename":
-                return lambda: ed.store.rename_robot(robot, name, actor=ACTOR, expect=ex)
+                return lambda: ed.store.rename_robot(
+                    robot, name, actor=ed.actor(request), message=ed.reason(form), expect=ex
+                )
             if action == "remove":
                 if form.get("confirm") != "1":
                     raise FormError("tick 'yes, remove it' to remove the robot")
-                return lambda: ed.store.remove_robots([exactly(robot)], actor=ACTOR, expect=ex)
+                return lambda: ed.store.remove_robots(
+                    [exactly(robot)], actor=ed.actor(request), message=ed.reason(form), expect=ex
+                )
             raise FormError(f"unknown action {action!r}")
 
         def after(form: dict[str, str]) -> str:
