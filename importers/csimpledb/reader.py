@@ -37,6 +37,8 @@ from .limits import Budget, ReadLimits, resolve
 ROOT = "csimpledatabase-mrpt-object"
 _BOM = b"\xef\xbb\xbf"
 _WS = " \t\r\n"
+#: What may follow ``<?xml`` in a declaration (XML 1.0 production 23: S).
+_DECL_SPACE = (b" ", b"\t", b"\n", b"\r")
 # Byte sequences that lxml reads differently from MRPT (see module doc), each
 # behind a rarer "gate" to look for first: bytes.find of one byte is a memchr,
 # while a pattern starting with the frequent '<' costs several times more.
@@ -111,8 +113,13 @@ def read_xml(
 
 
 def _blocked(body: bytes) -> bool:
-    """Whether lxml must not read ``body`` (BOM stripped): see the module doc."""
-    return not body.startswith(b"<?xml") or _contains_blocker(body, 5)
+    """Whether lxml must not read ``body`` (BOM stripped): see the module doc.
+
+    The body must open with the XML declaration itself: ``<?xml`` and a space.
+    A processing instruction whose name only starts so (``<?xmlver ...?>``) is
+    read by lxml as any PI, by MRPT as a tag (a ``</`` in it is an error).
+    """
+    return body[:5] != b"<?xml" or body[5:6] not in _DECL_SPACE or _contains_blocker(body, 5)
 
 
 class FastPathScan:
@@ -134,7 +141,7 @@ class FastPathScan:
     def feed(self, chunk: bytes) -> None:
         if not self._started:
             self._head += chunk
-            if len(self._head) < 8 and chunk:
+            if len(self._head) < 9 and chunk:  # BOM, <?xml and one more byte
                 return
             self._started = True
             body = self._head[3:] if self._head.startswith(_BOM) else self._head
