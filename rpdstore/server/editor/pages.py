@@ -40,6 +40,10 @@ HEADERS = {
 }
 
 
+def _changeset_id(text: str) -> int | None:
+    return int(text) if text.isascii() and text.isdigit() and len(text) < 19 else None
+
+
 def robot_url(name: str) -> str:
     return "/robots/" + quote(name, safe="")
 
@@ -72,6 +76,7 @@ class Editor:
             logged_in=csrf is not None,
             writable=self.auth is not None,
             message=request.query_params.get("msg", ""),
+            message_changeset=_changeset_id(request.query_params.get("cs", "")),
             **context,
         )
         return HTMLResponse(html, status_code=status, headers=HEADERS)
@@ -192,9 +197,11 @@ class Editor:
     # -- answers ---------------------------------------------------------------------------
 
     @staticmethod
-    def done(url: str, msg: str) -> RedirectResponse:
-        """303 to ``url`` with a banner."""
-        return RedirectResponse(f"{url}?{urlencode({'msg': msg})}", status_code=303)
+    def done(url: str, msg: str, changeset: int | None = None) -> RedirectResponse:
+        """303 to ``url`` with a banner; ``changeset``: what the action wrote (the banner
+        links it, and offers its undo: a revert)."""
+        query = {"msg": msg} if changeset is None else {"msg": msg, "cs": str(changeset)}
+        return RedirectResponse(f"{url}?{urlencode(query)}", status_code=303)
 
     def conflict_of(self, robot: str, e: StaleError) -> dict[str, Any]:
         """What the conflict banner shows: who saved ``robot`` meanwhile, and what."""

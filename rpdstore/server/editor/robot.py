@@ -58,7 +58,7 @@ def add_routes(app: FastAPI, ed: Editor) -> None:
             todo = act(form, view, Expect({robot: started}))
             if isinstance(todo, Response):
                 return todo
-            await ed.write(todo)
+            edited = await ed.write(todo)
         except StaleError as e:
             try:
                 now = ed.store.robot_view(robot)
@@ -78,7 +78,7 @@ def add_routes(app: FastAPI, ed: Editor) -> None:
             pending.rev = started
             return ed.robot_page(request, view, status=400, pending=pending, error=str(e))
         url = after(form) if after is not None else robot_url(robot)
-        return ed.done(url, message(form) if message is not None else "saved")
+        return ed.done(url, message(form) if message is not None else "saved", edited.changeset)
 
     @app.post("/robots/{robot:rpath}/params", include_in_schema=False)
     async def save_params(request: Request, robot: str) -> Response:
