@@ -379,12 +379,9 @@ def _fleet(robots: int) -> LegacyDocument:
 def test_an_honest_crlf_fleet_takes_the_tokenizer_within_the_memory_bound(tmp_path: Path) -> None:
     """Saved with CRLF line ends, a fleet must take the tokenizer: its tables are read
     as they end, not kept as a tree (fifteen times the file: a 72 MB fleet took 1.1 GB)."""
-    doc = _fleet(12_000)
-    data = write_xml(doc).replace(b"\n", b"\r\n")
-    assert len(data) > 20 * MB
-    path = tmp_path / "crlf.xml"
-    path.write_bytes(data)
-    # The CRs stay in the values (trimming only takes them at the ends).
+    # What it reads, on a small fleet: the CRs stay in the values (trimming only takes
+    # them at the ends), and the fast path falls back (a CR blocks it).
+    small = _fleet(40)
     crlf = LegacyDocument.from_tables(
         [
             LegacyTable(
@@ -392,10 +389,16 @@ def test_an_honest_crlf_fleet_takes_the_tokenizer_within_the_memory_bound(tmp_pa
                 t.fields,
                 tuple(tuple(v.replace("\n", "\r\n") for v in r) for r in t.records),
             )
-            for t in doc.tables
+            for t in small.tables
         ]
     )
-    assert read_xml(data, fast=True) == crlf  # the fast path falls back: a CR blocks it
+    assert read_xml(write_xml(small).replace(b"\n", b"\r\n"), fast=True) == crlf
+    # Its memory, on a fleet big enough that a whole tree would pass the bound (the
+    # child reads it with the import's reader, so this is one tokenizer pass, not two).
+    data = write_xml(_fleet(12_000)).replace(b"\n", b"\r\n")
+    assert len(data) > 20 * MB
+    path = tmp_path / "crlf.xml"
+    path.write_bytes(data)
     assert read_bounded(path, len(data), "fleet") == "doc"
 
 
