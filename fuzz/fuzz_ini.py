@@ -1,3 +1,4 @@
+#!/usr/bin/env python3
 """Fuzz ``rpdstore.ini`` (settings text to entries) and ``edit.set_ini_value``.
 
     python fuzz/fuzz_ini.py -atheris_runs=1000001 -max_len=4096 fuzz/corpus/ini

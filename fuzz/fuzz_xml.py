@@ -1,3 +1,4 @@
+#!/usr/bin/env python3
 """Fuzz ``read_xml`` (both paths) and the lxml fast paths against the tokenizer.
 
     python fuzz/fuzz_xml.py -atheris_runs=1000001 -max_len=4096 fuzz/corpus/xml
