@@ -5,7 +5,7 @@ from __future__ import annotations
 import difflib
 import math
 import re
-from collections.abc import Mapping, Sequence
+from collections.abc import Collection, Mapping, Sequence
 from dataclasses import dataclass, field
 
 from rpdstore import devices, ini
@@ -53,7 +53,10 @@ def apply_fields(shown: str, raw: str, form: Mapping[str, str]) -> str:
     for f in fields_of(shown):
         value = form.get(f.name)
         if value is not None and value != f.value:
-            text = set_ini_value(text, f.section, f.key, value)
+            try:
+                text = set_ini_value(text, f.section, f.key, value)
+            except RpdstoreError as e:
+                raise FormError(str(e), field=f.name) from None
     return text
 
 
@@ -113,9 +116,9 @@ def form_float(form: Mapping[str, str], key: str) -> float:
     try:
         x = float(text)
     except ValueError:
-        raise FormError(f"{key} {text!r} is not a number") from None
+        raise FormError(f"{key} {text!r} is not a number", field=key) from None
     if not math.isfinite(x):
-        raise FormError(f"{key} {text!r} is not a finite number")
+        raise FormError(f"{key} {text!r} is not a finite number", field=key)
     return x
 
 
@@ -124,12 +127,17 @@ def form_int(form: Mapping[str, str], key: str) -> int | None:
     if not text:
         return None
     if not (text.isascii() and text.isdigit()) or int(text) > devices.MAX_ID:
-        raise FormError(f"{key} {text!r} is not a device id")
+        raise FormError(f"{key} {text!r} is not a device id", field=key)
     return int(text)
 
 
 class FormError(Exception):
-    """A form value that cannot be read: one line."""
+    """A form value that cannot be read: one line; ``field``: the name of the form field
+    it is about (None: the form as a whole), where the page shows it."""
+
+    def __init__(self, message: str, field: str | None = None) -> None:
+        super().__init__(message)
+        self.field = field
 
 
 def sensor_device(form: Mapping[str, str]) -> NewDevice:
@@ -170,7 +178,52 @@ def settings_text(form: Mapping[str, str], *, strict: bool = True) -> str:
     raw = line_ends(form.get("config", ""), crlf)
     try:
         return apply_fields(shown, raw, form)
-    except RpdstoreError:
+    except FormError:
         if strict:
             raise
         return raw
+
+
+@dataclass(frozen=True, slots=True)
+class FieldError:
+    """A form error as the robot page shows it: next to the element ``target`` (its id)."""
+
+    target: str
+    message: str
+
+
+def field_error(
+    form_kind: str, form: Mapping[str, str], error: Exception, tables: Collection[tuple[str, str]]
+) -> FieldError | None:
+    """Where on the robot page ``error`` of a ``form_kind`` form (the last part of its
+    address: params, settings, sensors, manage) goes; None: the form as a whole.
+    ``tables``: the robot's (module, alias) pairs (the other settings form adds one).
+    The ids are the ones the robot_*.html partials give their fields."""
+    name = error.field if isinstance(error, FormError) else None
+    text = str(error)
+    if form_kind == "params":
+        i = 0
+        while name is None and f"name{i}" in form:
+            # a store error names the parameter it refuses: ``parameter 'x' ...``, or
+            # the parameter and its value: ``shape_2D '1 2' is not a matrix``
+            row = form[f"name{i}"].strip()
+            if row and (repr(row) in text or f"{row} {form.get(f'value{i}', '')!r}" in text):
+                name = f"value{i}"
+            i += 1
+        return None if name is None else FieldError(f"params-{name}", text)
+    if form_kind == "sensors":
+        if name is None and text.startswith("device joint"):
+            name = "joint"
+        return None if name is None else FieldError(f"sensor-{name}", text)
+    if form_kind == "manage":
+        if name is None and form.get("action") in ("copy", "rename"):
+            name = "name"  # the one field those actions read
+        return None if name is None else FieldError(f"manage-{name}", text)
+    if form_kind == "settings":
+        module, alias = form.get("module", ""), form.get("alias", "")
+        if (module, alias) in tables:
+            return None if name is None else FieldError(f"{module}-{alias}-{name}", text)
+        if name is None and text.startswith(("module name", "alias")):
+            name = text.split()[0]  # the store's key check names the part it refuses
+        return None if name is None else FieldError(f"add-table-{name}", text)
+    return None

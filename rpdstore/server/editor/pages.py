@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from typing import Any
 from urllib.parse import quote, urlencode
 
@@ -19,6 +19,7 @@ from rpdstore.server.editor.forms import (
     Pending,
     diff_classes,
     diff_lines,
+    field_error,
     fields_of,
     params_text,
 )
@@ -92,10 +93,18 @@ class Editor:
         status: int = 200,
         pending: Pending | None = None,
         conflict: dict[str, Any] | None = None,
-        error: str | None = None,
+        error: str | Exception | None = None,
+        form: Mapping[str, str] | None = None,
         preview: svg.Marker | None = None,
     ) -> HTMLResponse:
+        """``error``: why the ``form`` posted was refused, shown as a banner and, where
+        it is about one field, next to that field too."""
         pending = pending or Pending()
+        invalid = None
+        if isinstance(error, Exception) and form is not None:
+            kind = request.url.path.rsplit("/", 1)[-1]
+            tables = {(s.module, s.alias) for s in view.settings}
+            invalid = field_error(kind, form, error, tables)
         settings: list[dict[str, Any]] = []
         for s in view.settings:
             text = pending.settings.get((s.module, s.alias), s.config)
@@ -145,7 +154,8 @@ class Editor:
             new_table=new_table,
             rev=view.revision if pending.rev is None else pending.rev,
             conflict=conflict,
-            error=error,
+            error=None if error is None else str(error),
+            invalid=invalid,
         )
 
     # -- who and why ---------------------------------------------------------------------

@@ -76,7 +76,9 @@ def add_routes(app: FastAPI, ed: Editor) -> None:
         except (RpdstoreError, FormError) as e:
             pending = pending_of(form)
             pending.rev = started
-            return ed.robot_page(request, view, status=400, pending=pending, error=str(e))
+            return ed.robot_page(
+                request, view, status=400, pending=pending, error=e, form=form
+            )
         url = after(form) if after is not None else robot_url(robot)
         return ed.done(url, message(form) if message is not None else "saved", edited.changeset)
 
@@ -210,7 +212,7 @@ def add_routes(app: FastAPI, ed: Editor) -> None:
                 )
             if action == "remove":
                 if form.get("confirm") != "1":
-                    raise FormError("tick 'yes, remove it' to remove the robot")
+                    raise FormError("tick 'yes, remove it' to remove the robot", field="confirm")
                 return lambda: ed.store.remove_robots(
                     [exactly(robot)], actor=ed.actor(request), message=ed.reason(form), expect=ex
                 )

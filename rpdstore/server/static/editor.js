@@ -1,6 +1,7 @@
-// rpdstore editor: the one script. It only moves the "new device" marker on the
-// top view while the add-sensor form is filled in (the Preview button draws the
-// same on the server when scripts are off). No other behaviour depends on it.
+// rpdstore editor: the one script, and nothing depends on it. It moves the "new
+// device" marker on the top view while the add-sensor form is filled in (the
+// Preview button draws the same on the server when scripts are off), and saves
+// the form being edited on Ctrl+S / Cmd+S / Ctrl+Enter (its primary button).
 "use strict";
 (function () {
   const NS = "http://www.w3.org/2000/svg";
@@ -64,6 +65,35 @@
     t.textContent = "new " + (form.elements.type.value || "device");
     g.dataset.x = String(p.x); g.dataset.y = String(p.y);
   }
+  // The button a save shortcut presses: the primary ("save") button of the form
+  // that has focus; none outside a form, or in a form with no primary button
+  // (copy, rename, remove, revert are never a keystroke away).
+  function saveButton(target) {
+    const form = target && target.closest ? target.closest("form") : null;
+    if (!form) return null;
+    const button = form.querySelector("button.primary[type=submit], button.primary:not([type])");
+    return button && !button.disabled ? button : null;
+  }
+  function onKey(e) {
+    const save = (e.key === "s" || e.key === "S") && (e.ctrlKey || e.metaKey) && !e.altKey && !e.shiftKey;
+    const enter = e.key === "Enter" && (e.ctrlKey || e.metaKey) && !e.altKey;
+    if (!save && !enter) return;
+    const button = saveButton(document.activeElement);
+    if (!button) return;  // the browser's own Ctrl+S (save the page) outside a form
+    e.preventDefault();
+    if (e.repeat) return;
+    // requestSubmit runs the form's own validation and sends the button's name=value
+    // (action=save), as a click would.
+    button.form.requestSubmit(button);
+  }
+  document.addEventListener("keydown", onKey);
+  document.addEventListener("DOMContentLoaded", function () {
+    // Say so on the buttons the shortcut presses (read out by screen readers, shown on hover).
+    for (const b of document.querySelectorAll("form button.primary")) {
+      b.setAttribute("aria-keyshortcuts", "Control+S Meta+S Control+Enter");
+      if (!b.title) b.title = "Ctrl+S or Ctrl+Enter in the form";
+    }
+  });
   document.addEventListener("DOMContentLoaded", function () {
     const svg = document.getElementById("topview"), form = document.getElementById("sensor-form");
     if (!svg || !form) return;
