@@ -22,8 +22,15 @@ from rpdstore.store import Store, open_store
 CHROMIUM = Path("/usr/bin/chromium")
 SAMPLE = Path(str(files("rpdstore.data").joinpath("devices.db")))
 TOKEN = "p" * 43
-ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking",
-        "--disable-component-update", "--disable-sync", "--no-first-run", "--disable-quic"]  # fmt: skip
+ARGS = [
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--no-first-run",
+    "--disable-quic",
+]
 #: A robot whose every name and value is longer than a phone is wide, with no space to break at.
 LONG = "Warehouse-North-Forklift-" + "X" * 60
 PHONE = {"width": 390, "height": 844}
@@ -208,7 +215,9 @@ def test_an_error_is_shown_next_to_its_field_and_focused(
         ".getBoundingClientRect()).reduce((f, n) => n.top - f.bottom)"
     )
     assert 0 <= gap < 20  # right under the field
-    assert page.locator("#error a[href='#sensor-id']").count() == 1  # type: ignore[attr-defined]
+    page.locator("#sensor-form input[name=type]").focus()  # type: ignore[attr-defined]
+    page.locator("#error a[href='#sensor-id']").click()  # type: ignore[attr-defined]
+    assert page.evaluate("document.activeElement.id") == "sensor-id"  # type: ignore[attr-defined]
     assert len(check.all_logical_devices("Porter")) == before
     assert page_width(page) <= 390
     shot(request, page, full=False)  # the screen as it opens: on the field, its error under it

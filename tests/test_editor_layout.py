@@ -81,7 +81,8 @@ def nav_links(html: str) -> list[tuple[str, str]]:
 def test_the_section_links_land_on_the_robot_pages_sections(
     store: Store, web: TestClient, anon: TestClient
 ) -> None:
-    store.set_settings("HAD MY/DEV&1", "front", "[a]\nb = 1\n", robots=["Guide"], allow_named_alias=True)  # fmt: skip
+    odd = "HAD MY/DEV&1"  # a module name that needs quoting in a link
+    store.set_settings(odd, "front", "[a]\nb = 1\n", robots=["Guide"], allow_named_alias=True)
     html = web.get("/robots/Guide").text
     links = nav_links(html)
     ids = Tags(html).ids()
@@ -91,7 +92,7 @@ def test_the_section_links_land_on_the_robot_pages_sections(
     assert sections == {"shape", "add-sensor", "params", "settings", "manage", "history"}
     modules = [unescape(text) for t, text in links if t.startswith("settings-")]
     assert modules == list(dict.fromkeys(s.module for s in store.robot_view("Guide").settings))
-    assert "HAD MY/DEV&1" in modules  # a module name that needs quoting in a link
+    assert odd in modules
     web.post("/logout", data={"csrf": hidden(web, "Guide")["csrf"]})
     html = anon.get("/robots/Guide").text  # no forms to add or manage: no links to them
     ids = Tags(html).ids()
@@ -139,7 +140,7 @@ def test_a_settings_field_that_cannot_be_set_is_marked(store: Store, web: TestCl
         ("manage", {"action": "rename", "name": "bad:name"}, "manage-name", "contains &#39;:&#39;"),
         ("params", {"name0": "shape_2D", "value0": "garbage", "action": "save"},
          "params-value0", "is not a matrix"),
-        ("sensors", {"type": "laser", "id": "x1", "action": "save"}, "sensor-id", "not a device id"),
+        ("sensors", {"type": "laser", "id": "x1"}, "sensor-id", "not a device id"),
     ],
 )  # fmt: skip
 def test_each_form_marks_the_field_its_error_is_about(

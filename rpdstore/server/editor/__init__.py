@@ -7,8 +7,9 @@ changeset, and the login.  Every change goes through a preview of its diff
 first, then saves as one changeset guarded by the robot's revision: an
 editor whose robot was saved meanwhile by somebody else gets a conflict
 banner with their change and keeps everything typed.  A small script
-(``static/editor.js``) only moves the device preview while a sensor form is
-filled in; without it the Preview button draws the same.
+(``static/editor.js``) moves the device preview while a sensor form is filled
+in (without it the Preview button draws the same) and saves the focused form on
+Ctrl+S or Ctrl+Enter.
 
 Every POST passes :meth:`Editor.guard`: a same-origin request (``Sec-Fetch-Site``
 and ``Origin``), a live session (cookie ``SameSite=Strict``, ``HttpOnly``)

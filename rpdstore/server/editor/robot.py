@@ -76,9 +76,7 @@ def add_routes(app: FastAPI, ed: Editor) -> None:
         except (RpdstoreError, FormError) as e:
             pending = pending_of(form)
             pending.rev = started
-            return ed.robot_page(
-                request, view, status=400, pending=pending, error=e, form=form
-            )
+            return ed.robot_page(request, view, status=400, pending=pending, error=e, form=form)
         url = after(form) if after is not None else robot_url(robot)
         return ed.done(url, message(form) if message is not None else "saved", edited.changeset)
 

@@ -87,6 +87,14 @@
     button.form.requestSubmit(button);
   }
   document.addEventListener("keydown", onKey);
+  // A link to a form field (the error banner's "Go to the field") focuses the field
+  // too, not only scrolls to it.
+  document.addEventListener("click", function (e) {
+    const a = e.target.closest ? e.target.closest('a[href^="#"]') : null;
+    if (!a) return;
+    const el = document.getElementById(decodeURIComponent(a.hash.slice(1)));
+    if (el && el.matches("input, select, textarea")) el.focus();
+  });
   document.addEventListener("DOMContentLoaded", function () {
     // Say so on the buttons the shortcut presses (read out by screen readers, shown on hover).
     for (const b of document.querySelectorAll("form button.primary")) {
