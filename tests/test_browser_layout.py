@@ -180,6 +180,13 @@ def test_ctrl_s_saves_the_form_being_edited(
         page.keyboard.press("Control+s")  # type: ignore[attr-defined]
     assert "parameters saved" in page.locator(".banner.ok").inner_text()  # type: ignore[attr-defined]
     assert check.get_param("model", "Scout2") == "PatrolBot-S"
+    # a form without a save button (rename, copy, remove) is never a keystroke away
+    pressed = page.locator("#manage input[name=name]").evaluate(  # type: ignore[attr-defined]
+        """el => { const e = new KeyboardEvent("keydown", {key: "s", ctrlKey: true,
+                       bubbles: true, cancelable: true});
+                   el.dispatchEvent(e); return e.defaultPrevented; }"""
+    )
+    assert pressed is False
     # Ctrl+Enter in a settings field saves that settings table
     form = page.locator("#settings-HAD_GPS-0")  # type: ignore[attr-defined]
     form.locator("details.raw summary").click()
