@@ -96,7 +96,7 @@ def test_a_post_needs_session_form_token_and_same_origin(store: Store, web: Test
     assert r.status_code == 403
     web.cookies.clear()
     r = web.post("/robots/Guide/params", data=data, follow_redirects=False)
-    assert r.status_code == 303 and r.headers["location"].startswith("/login")
+    assert r.status_code == 401 and 'name="login_token"' in r.text  # log in, the form kept
     assert store.revision() == before
 
 
@@ -280,7 +280,7 @@ def test_the_robot_named_by_a_glob_is_edited_alone(store: Store, web: TestClient
 
 def test_login_by_link_and_logout(anon: TestClient) -> None:
     assert anon.get("/login", params={"token": "wrong"}).status_code == 403
-    r = anon.get("/login", params={"token": TOKEN}, follow_redirects=False)
+    r = anon.get("/login", params={"token": TOKEN, "name": "Ana"}, follow_redirects=False)
     assert r.status_code == 303 and r.headers["location"] == "/?msg=logged+in"
     assert "rpdstore_session" in r.headers["set-cookie"]
     csrf = csrf_of(anon.get("/").text)
@@ -288,7 +288,7 @@ def test_login_by_link_and_logout(anon: TestClient) -> None:
     assert r.status_code == 303
     anon.cookies.clear()  # the browser drops the cookie the answer deleted
     r = anon.post("/robots", data={"csrf": csrf, "name": "X"}, follow_redirects=False)
-    assert r.headers["location"].startswith("/login")
+    assert r.status_code == 401 and 'name="login_token"' in r.text
 
 
 def test_a_read_only_server_has_no_login(store: Store) -> None:

@@ -89,7 +89,7 @@ def serve(
     """
     with cli_errors():  # Ctrl-C during the imports: one line, as for any command
         from rpdstore.server import asgi, listen, reserve_descriptors, run, stop_on_signals
-        from rpdstore.server.auth import default_token_file, load_or_create_token
+        from rpdstore.server.auth import default_token_file, load_or_create_token, revoked_file
         from rpdstore.server.limits import Limits, parse_size
 
         limits = Limits(
@@ -119,9 +119,19 @@ def serve(
                     from rpdstore.server.workers import WorkerApp
 
                     typer.echo(f"{workers} worker processes")
-                    app: ASGIApp = WorkerApp(store.url, host, port, token, max_waiters, limits)
+                    app: ASGIApp = WorkerApp(
+                        store.url, host, port, token, max_waiters, limits, revoked_file(path)
+                    )
                 else:
-                    app = asgi(store, host, port, token, limits=limits, max_waiters=max_waiters)
+                    app = asgi(
+                        store,
+                        host,
+                        port,
+                        token,
+                        limits=limits,
+                        max_waiters=max_waiters,
+                        revoked=revoked_file(path),
+                    )
                 run(app, sock, stop, workers=workers, connections=max_waiters)
     why = f" ({stop.received.name})" if stop.received is not None else ""
     typer.echo(f"rpdstore serve: stopped{why}")

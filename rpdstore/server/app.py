@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
+from pathlib import Path
 
 from fastapi import FastAPI
 
@@ -24,12 +25,18 @@ API = "/api/v1"
 
 
 def create_app(
-    store: Store, token: str | None = None, *, max_waiters: int = MAX_WAITERS
+    store: Store,
+    token: str | None = None,
+    *,
+    max_waiters: int = MAX_WAITERS,
+    revoked: Path | None = None,
 ) -> FastAPI:
     """The HTTP app over ``store`` (an open :class:`~rpdstore.store.Store`).
 
     ``token``: the bearer token writes need (None: the server is read-only);
-    ``max_waiters``: the /changes long-polls it holds at once (more get 503).
+    ``max_waiters``: the /changes long-polls it holds at once (more get 503);
+    ``revoked``: the file where editor logouts are kept for every process and
+    restart (None: in this process's memory).
     """
     feed = ChangeFeed(store, max_waiters=max_waiters)
 
@@ -57,7 +64,7 @@ def create_app(
     app.add_middleware(LongPolls, feed=feed)
     add_read_routes(app, store)
     add_change_routes(app, feed)
-    auth = Auth(token) if token is not None else None
+    auth = Auth(token, revoked=revoked) if token is not None else None
     add_write_routes(app, store, auth)
     add_editor_routes(app, store, auth)
     app.state.auth = auth
@@ -73,9 +80,10 @@ def asgi(
     *,
     limits: Limits | None = None,
     max_waiters: int = MAX_WAITERS,
+    revoked: Path | None = None,
 ) -> ASGIApp:
     """The app as served: wrapped in the Host check for ``host``:``port``, and outside
     that in the request ``limits`` (default :class:`Limits`), which answer first."""
-    app = create_app(store, token, max_waiters=max_waiters)
+    app = create_app(store, token, max_waiters=max_waiters, revoked=revoked)
     checked = HostCheck(app, allowed_hosts(host, port))
     return RequestLimits(checked, limits or Limits())

@@ -3,10 +3,12 @@
 ``rpdstore serve`` keeps one secret token in a file only its owner can read
 (0600; created on first use, reused after, so clients keep working across
 restarts).  API writes send it as ``Authorization: Bearer TOKEN``; it is
-compared in constant time.  The editor logs in once with the token (the link
-``serve`` prints, or a form) and gets a random session id in a cookie that is
+compared in constant time.  The editor logs in once with the token and a name
+(the link ``serve`` prints, or a form) and gets a signed session cookie that is
 ``HttpOnly`` and ``SameSite=Strict``; each session has its own CSRF token that
-every form carries.  Sessions live in memory: a restart logs editors out.
+every form carries.  Sessions are kept by nobody but the browser
+(``rpdstore.server.sessions``): a restart or another worker process keeps
+them; a new token ends them all.
 """
 
 from __future__ import annotations
@@ -15,16 +17,16 @@ import hmac
 import os
 import secrets
 import stat
-from collections import OrderedDict
 from pathlib import Path
 
 from rpdstore.errors import TokenError
+from rpdstore.server.sessions import Sessions
 
 #: Where the token lives unless ``--token-file`` says otherwise.
 TOKEN_ENV = "RPDSTORE_TOKEN_FILE"
 COOKIE = "rpdstore_session"
-#: Sessions kept at once; the oldest is dropped beyond this.
-MAX_SESSIONS = 256
+#: The cookie of the banner the next page shows.
+FLASH_COOKIE = "rpdstore_flash"
 
 
 def default_token_file() -> Path:
@@ -34,6 +36,11 @@ def default_token_file() -> Path:
         return Path(env)
     base = os.environ.get("XDG_CONFIG_HOME") or str(Path.home() / ".config")
     return Path(base) / "rpdstore" / "token"
+
+
+def revoked_file(token_file: Path) -> Path:
+    """Where the sessions logged out with ``token_file``'s token are listed: beside it."""
+    return token_file.with_name(token_file.name + ".revoked")
 
 
 def load_or_create_token(path: Path) -> tuple[str, bool]:
@@ -77,11 +84,12 @@ def same(a: str, b: str) -> bool:
 
 
 class Auth:
-    """The server's token and the editor sessions logged in with it."""
+    """The server's token: API bearer checks, and the editor's sessions signed with it."""
 
-    def __init__(self, token: str) -> None:
+    def __init__(self, token: str, *, revoked: Path | None = None) -> None:
         self.token = token
-        self._sessions: OrderedDict[str, str] = OrderedDict()  # session id -> CSRF token
+        #: ``revoked``: the file listing logged-out sessions (None: in memory only).
+        self.sessions = Sessions(token, revoked)
 
     def bearer(self, header: str | None) -> bool:
         """Whether an ``Authorization`` header carries the token."""
@@ -90,23 +98,8 @@ class Auth:
         scheme, _, credential = header.partition(" ")
         return scheme.lower() == "bearer" and same(credential.strip(), self.token)
 
-    def login(self, token: str) -> str | None:
-        """A new session id for the right token, else None."""
+    def login(self, token: str, name: str) -> str | None:
+        """A new session's cookie for the right token, else None."""
         if not same(token.strip(), self.token):
             return None
-        session = secrets.token_urlsafe(32)
-        self._sessions[session] = secrets.token_urlsafe(32)
-        while len(self._sessions) > MAX_SESSIONS:
-            self._sessions.popitem(last=False)
-        return session
-
-    def logout(self, session: str | None) -> None:
-        if session:
-            self._sessions.pop(session, None)
-
-    def csrf(self, session: str | None) -> str | None:
-        """The form token of a live session, None for no or an unknown session."""
-        if not session:
-            return None
-        # A dict look-up on a random 256-bit id: its timing tells nothing useful.
-        return self._sessions.get(session)
+        return self.sessions.issue(name)

@@ -16,6 +16,7 @@ from __future__ import annotations
 import signal
 import socket
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import uvicorn
@@ -38,6 +39,7 @@ class WorkerApp:
     token: str | None
     max_waiters: int
     limits: Limits
+    revoked: Path | None = None  # the editor's logouts, shared by the workers
     _app: ASGIApp | None = field(default=None, repr=False, compare=False)
 
     def __getstate__(self) -> dict[str, Any]:
@@ -56,6 +58,7 @@ class WorkerApp:
             self.token,
             limits=self.limits,
             max_waiters=self.max_waiters,
+            revoked=self.revoked,
         )
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:

@@ -1,10 +1,11 @@
-"""The editor's pages: rendering (templates, security headers), the checks every POST passes."""
+"""The editor's pages: rendering (templates, security headers, the banner), who is editing,
+the checks every POST passes (and the login that replays a POST whose session had ended)."""
 
 from __future__ import annotations
 
 from collections.abc import Callable
 from typing import Any
-from urllib.parse import quote, urlencode
+from urllib.parse import quote, unquote, urlencode
 
 import jinja2
 from fastapi import Request
@@ -14,18 +15,22 @@ from fastapi.responses import HTMLResponse, RedirectResponse, Response
 from rpdstore import devices
 from rpdstore.errors import StaleError
 from rpdstore.server import svg
-from rpdstore.server.auth import COOKIE, Auth, same
+from rpdstore.server.auth import COOKIE, FLASH_COOKIE, Auth, same
+from rpdstore.server.editor import people
 from rpdstore.server.editor.forms import (
+    FormError,
     Pending,
     diff_classes,
     diff_lines,
     fields_of,
     params_text,
 )
+from rpdstore.server.sessions import FLASH_LIFETIME, LIFETIME, Flash, Session
 from rpdstore.store import Edited, Store
 from rpdstore.view import RobotView
 
-ACTOR = "editor"
+#: The fields of a login sent together with a form to replay (named apart from any form's).
+LOGIN_TOKEN, LOGIN_NAME = "login_token", "login_name"
 #: The longest message a save keeps (longer ones are cut).
 MAX_MESSAGE = 500
 HEADERS = {
@@ -48,6 +53,26 @@ def robot_url(name: str) -> str:
     return "/robots/" + quote(name, safe="")
 
 
+def set_session(request: Request, response: Response, cookie: str) -> None:
+    """Give the browser the session ``cookie``: script-proof, never sent by other sites."""
+    response.set_cookie(
+        COOKIE,
+        cookie,
+        max_age=LIFETIME,
+        httponly=True,
+        samesite="strict",
+        secure=request.url.scheme == "https",
+        path="/",
+    )
+
+
+def _here(request: Request) -> str:
+    """This page's address without its banner: where a login returns to."""
+    query = [(k, v) for k, v in request.query_params.multi_items() if k not in ("msg", "cs")]
+    path = people.target_of(request).partition("?")[0]
+    return path + ("?" + urlencode(query) if query else "")
+
+
 class Editor:
     def __init__(self, store: Store, auth: Auth | None) -> None:
         self.store = store
@@ -63,23 +88,60 @@ class Editor:
 
     # -- rendering -----------------------------------------------------------------------
 
+    def user(self, request: Request) -> Session | None:
+        """The request's live session (None: not logged in, ended or logged out)."""
+        if self.auth is None:
+            return None
+        try:  # checked once per request (the revoked list may be a file)
+            user: Session | None = request.state.editor_session
+        except AttributeError:
+            user = self.auth.sessions.live(request.cookies.get(COOKIE))
+            request.state.editor_session = user
+        return user
+
     def session(self, request: Request) -> str | None:
         """The form token of the request's session (None: not logged in)."""
-        return None if self.auth is None else self.auth.csrf(request.cookies.get(COOKIE))
+        user = self.user(request)
+        return None if user is None or self.auth is None else self.auth.sessions.csrf(user)
 
     def page(
         self, request: Request, template: str, status: int = 200, **context: Any
     ) -> HTMLResponse:
+        user = self.user(request)
         csrf = self.session(request)
+        message, changeset, flash = self._banner(request)
         html = self.env.get_template(template).render(
             csrf=csrf or "",
             logged_in=csrf is not None,
+            user_name=user.name if user is not None else "",
             writable=self.auth is not None,
-            message=request.query_params.get("msg", ""),
-            message_changeset=_changeset_id(request.query_params.get("cs", "")),
+            here=_here(request),
+            message=message,
+            message_changeset=changeset,
             **context,
         )
-        return HTMLResponse(html, status_code=status, headers=HEADERS)
+        r = HTMLResponse(html, status_code=status, headers=HEADERS)
+        if flash:
+            r.delete_cookie(FLASH_COOKIE, path="/")  # shown once
+        if user is not None and self.auth is not None:
+            renewed = self.auth.sessions.refreshed(user)
+            if renewed is not None:  # seen now: the idle time starts again
+                set_session(request, r, renewed)
+        return r
+
+    def _banner(self, request: Request) -> tuple[str, int | None, bool]:
+        """The banner's text and changeset, if the server chose them for this very page,
+        and whether there was one: ``?msg=`` and ``&cs=`` alone show nothing."""
+        if self.auth is None:
+            return "", None, False
+        flash = self.auth.sessions.flash_of(request.cookies.get(FLASH_COOKIE))
+        if flash is None or unquote(flash.path) != request.url.path:
+            return "", None, False
+        msg = request.query_params.get("msg", "")
+        cs = _changeset_id(request.query_params.get("cs", ""))
+        if (msg, cs) != (flash.message, flash.changeset):
+            return "", None, False
+        return flash.message, flash.changeset, True
 
     def error_page(self, request: Request, status: int, message: str) -> HTMLResponse:
         return self.page(request, "error.html", status=status, error=message)
@@ -151,8 +213,9 @@ class Editor:
     # -- who and why ---------------------------------------------------------------------
 
     def actor(self, request: Request) -> str:
-        """Who saves: the changesets' ``actor`` for a request of this session."""
-        return ACTOR
+        """Who saves: the changesets' ``actor``, the name given at this session's login."""
+        user = self.user(request)
+        return user.name if user is not None else people.ANONYMOUS
 
     @staticmethod
     def reason(form: dict[str, str]) -> str | None:
@@ -174,19 +237,69 @@ class Editor:
         return None
 
     async def guard(self, request: Request) -> tuple[dict[str, str], Response | None]:
-        """The form, or a refusal: foreign origin 403, no session 303 to login, bad token 403."""
+        """The form, or a refusal: foreign origin 403, bad form token 403, and for no live
+        session the login page holding the form, which it sends again (:meth:`relogin`)."""
         why = self.foreign(request)
         if why is not None:
             return {}, self.error_page(request, 403, why)
         if self.auth is None:
             return {}, self.error_page(request, 403, "this server is read-only")
+        items = [(k, v) for k, v in (await request.form()).multi_items() if isinstance(v, str)]
+        form = {k: v for k, v in items if k not in (LOGIN_TOKEN, LOGIN_NAME)}
         csrf = self.session(request)
         if csrf is None:
-            return {}, RedirectResponse("/login?msg=log+in+to+edit", status_code=303)
-        form = {k: v for k, v in (await request.form()).multi_items() if isinstance(v, str)}
-        if not same(form.get("csrf", ""), csrf):
+            return {}, self.relogin(request, items)
+        # A form sent again with the token after a login (see relogin): the token
+        # proves more than a form token does, and the old form token is stale.
+        again = dict(items).get(LOGIN_TOKEN, "")
+        if not (same(form.get("csrf", ""), csrf) or same(again, self.auth.token)):
             return {}, self.error_page(request, 403, "the form token is missing or wrong")
         return form, None
+
+    def relogin(self, request: Request, items: list[tuple[str, str]]) -> Response:
+        """A POST without a live session: nothing is lost.
+
+        Without the token: the login page, holding every field sent (hidden,
+        escaped) and sending them back to the same address with the token and
+        a name.  With the right token: a new session, and a 307 to the same
+        address, which makes the browser send the same form again, now with the
+        session; the route then saves it (under the form's revision, so a
+        robot saved meanwhile gives the conflict page with everything typed)."""
+        assert self.auth is not None
+        given = dict(items)
+        token = given.get(LOGIN_TOKEN)
+        ended = self.auth.sessions.read(request.cookies.get(COOKIE))
+        name = given.get(LOGIN_NAME, ended.name if ended is not None else "")
+        error = None
+        if token is not None:
+            try:
+                clean = people.clean_name(name)
+            except FormError as e:
+                error = str(e)
+            else:
+                cookie = self.auth.login(token, clean)
+                if cookie is not None:
+                    r = RedirectResponse(people.target_of(request), status_code=307)
+                    set_session(request, r, cookie)
+                    return r
+                error = "wrong token"
+        elif ended is not None:
+            error = "your session has ended: log in again to save"
+        kept = [(k, v) for k, v in items if k not in ("csrf", LOGIN_TOKEN, LOGIN_NAME)]
+        r = self.page(
+            request,
+            "login.html",
+            status=401,
+            error=error or "log in to save",
+            action=people.target_of(request),
+            replay=kept,
+            name=name,
+            token="",
+            back=people.referer_path(request),
+            next="",
+        )
+        r.headers["WWW-Authenticate"] = 'Bearer realm="rpdstore editor"'
+        return r
 
     # -- writing ---------------------------------------------------------------------------
 
@@ -196,12 +309,25 @@ class Editor:
 
     # -- answers ---------------------------------------------------------------------------
 
-    @staticmethod
-    def done(url: str, msg: str, changeset: int | None = None) -> RedirectResponse:
+    def done(self, url: str, msg: str, changeset: int | None = None) -> RedirectResponse:
         """303 to ``url`` with a banner; ``changeset``: what the action wrote (the banner
-        links it, and offers its undo: a revert)."""
+        links it, and offers its undo: a revert).  The address carries the text and a
+        signed cookie vouches for it: the page shows it only if both agree."""
         query = {"msg": msg} if changeset is None else {"msg": msg, "cs": str(changeset)}
-        return RedirectResponse(f"{url}?{urlencode(query)}", status_code=303)
+        r = RedirectResponse(
+            f"{url}{'&' if '?' in url else '?'}{urlencode(query)}", status_code=303
+        )
+        if self.auth is not None:
+            flash = self.auth.sessions.flash(Flash(url.partition("?")[0], msg, changeset))
+            r.set_cookie(
+                FLASH_COOKIE,
+                flash,
+                max_age=FLASH_LIFETIME,
+                httponly=True,
+                samesite="strict",
+                path="/",
+            )
+        return r
 
     def conflict_of(self, robot: str, e: StaleError) -> dict[str, Any]:
         """What the conflict banner shows: who saved ``robot`` meanwhile, and what."""
