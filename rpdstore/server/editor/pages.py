@@ -45,6 +45,24 @@ HEADERS = {
 }
 
 
+class _Compiled(jinja2.BytecodeCache):
+    """The templates compiled once per process, not once per app (tests build many)."""
+
+    def __init__(self) -> None:
+        self._code: dict[str, bytes] = {}
+
+    def load_bytecode(self, bucket: jinja2.bccache.Bucket) -> None:
+        code = self._code.get(bucket.key)
+        if code is not None:
+            bucket.bytecode_from_string(code)
+
+    def dump_bytecode(self, bucket: jinja2.bccache.Bucket) -> None:
+        self._code[bucket.key] = bucket.bytecode_to_string()
+
+
+_COMPILED = _Compiled()
+
+
 def _changeset_id(text: str) -> int | None:
     return int(text) if text.isascii() and text.isdigit() and len(text) < 19 else None
 
@@ -70,6 +88,8 @@ def _here(request: Request) -> str:
     """This page's address without its banner: where a login returns to."""
     query = [(k, v) for k, v in request.query_params.multi_items() if k not in ("msg", "cs")]
     path = people.target_of(request).partition("?")[0]
+    if path == "/login":
+        return "/"
     return path + ("?" + urlencode(query) if query else "")
 
 
@@ -82,6 +102,7 @@ class Editor:
             autoescape=jinja2.select_autoescape(default=True),
             trim_blocks=True,
             lstrip_blocks=True,
+            bytecode_cache=_COMPILED,
         )
         self.env.globals["robot_url"] = robot_url
         self.env.filters["urlq"] = lambda s: quote(str(s), safe="")
@@ -279,14 +300,14 @@ class Editor:
             else:
                 cookie = self.auth.login(token, clean)
                 if cookie is not None:
-                    r = RedirectResponse(people.target_of(request), status_code=307)
-                    set_session(request, r, cookie)
-                    return r
+                    again = RedirectResponse(people.target_of(request), status_code=307)
+                    set_session(request, again, cookie)
+                    return again
                 error = "wrong token"
         elif ended is not None:
             error = "your session has ended: log in again to save"
         kept = [(k, v) for k, v in items if k not in ("csrf", LOGIN_TOKEN, LOGIN_NAME)]
-        r = self.page(
+        page = self.page(
             request,
             "login.html",
             status=401,
@@ -298,8 +319,8 @@ class Editor:
             back=people.referer_path(request),
             next="",
         )
-        r.headers["WWW-Authenticate"] = 'Bearer realm="rpdstore editor"'
-        return r
+        page.headers["WWW-Authenticate"] = 'Bearer realm="rpdstore editor"'
+        return page
 
     # -- writing ---------------------------------------------------------------------------
 

@@ -4,9 +4,10 @@ A name is what history shows as a changeset's ``actor``.  The token is shared
 by the team, so a name is what a person says they are, not proof of it; it
 only has to be legible and unambiguous in one line of history: trimmed,
 Unicode NFC, inner runs of white space made one space, no control or format
-characters (no line breaks, tabs, or bidirectional overrides that could make
-history read wrongly), at most :data:`MAX_NAME` characters.  No name at all
-gives :data:`ANONYMOUS`, the actor of the editor's writes before names existed.
+characters (no line breaks, nor bidirectional overrides or zero-width
+characters that could make history read wrongly), at most :data:`MAX_NAME`
+characters.  No name at all gives :data:`ANONYMOUS`, the actor of the editor's
+writes before names existed.
 """
 
 from __future__ import annotations
@@ -31,9 +32,11 @@ def clean_name(text: str) -> str:
     """The name to keep for ``text`` as typed (:data:`ANONYMOUS` for none); a name that
     cannot be kept is a :class:`FormError`."""
     text = unicodedata.normalize("NFC", text).strip()
-    if any(unicodedata.category(c) in _REFUSED for c in text):
-        raise FormError("your name: one line, without control characters")
-    name = " ".join(text.split())
+    if len(text.splitlines()) > 1:
+        raise FormError("your name: one line")
+    name = " ".join(text.split())  # a tab too: white space
+    if any(unicodedata.category(c) in _REFUSED for c in name):
+        raise FormError("your name: no control or format characters")
     if len(name) > MAX_NAME:
         raise FormError(f"your name: at most {MAX_NAME} characters ({len(name)} typed)")
     return name or ANONYMOUS
