@@ -136,7 +136,9 @@ class Revoked:
         except OSError as e:
             raise _unusable(path, "read", e) from None
         mark = (info.st_ino, info.st_size, info.st_mtime_ns)
-        if mark == self._seen:
+        # A file changed within the file system's timestamp granularity may change
+        # again with the same size and time: reread it until it has been still a while.
+        if mark == self._seen and time.time() - info.st_mtime > 2:
             return
         try:
             with path.open("rb") as f:
