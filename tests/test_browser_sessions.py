@@ -27,8 +27,15 @@ from rpdstore.store import Store, open_store
 CHROMIUM = Path("/usr/bin/chromium")
 SAMPLE = Path(str(files("rpdstore.data").joinpath("devices.db")))
 TOKEN = "w" * 43
-ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking",
-        "--disable-component-update", "--disable-sync", "--no-first-run", "--disable-quic"]  # fmt: skip
+ARGS = [
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--no-first-run",
+    "--disable-quic",
+]
 
 if not CHROMIUM.exists():
     if os.environ.get("RPDSTORE_TEST_BROWSER") == "1":
