@@ -307,3 +307,19 @@ def test_login_returns_only_to_a_page_of_this_site(anon: TestClient) -> None:
     assert 'href="/login?next=%2Frobots%2FGuide"' not in page  # logged in: no login link
     anon.cookies.clear()
     assert 'href="/login?next=%2Frobots%2FGuide"' in anon.get("/robots/Guide").text
+
+
+def test_the_revoked_file_forgets_sessions_that_ended_anyway(store: Store, tmp_path: Path) -> None:
+    revoked = tmp_path / "token.revoked"
+
+    def log_in_and_out(c: TestClient) -> None:
+        log_in(c)
+        c.post("/logout", data={"csrf": csrf_of(c.get("/").text)})
+
+    with client(store, revoked=revoked) as web:
+        log_in_and_out(web)
+        log_in_and_out(web)
+        assert len(revoked.read_text().splitlines()) == 2
+        move_clock(web, LIFETIME + 1)  # those two would have ended by now
+        log_in_and_out(web)
+        assert len(revoked.read_text().splitlines()) == 1
