@@ -105,7 +105,7 @@ def session(browser: object, server: str, **context: object) -> object:
     """A logged-in page in a new browser context (``viewport``, ``color_scheme``...)."""
     ctx = browser.new_context(**context)  # type: ignore[attr-defined]
     page = ctx.new_page()
-    page.goto(f"{server}/login?token={TOKEN}")
+    page.goto(f"{server}/login?token={TOKEN}&name=Layout+Tester")
     return page
 
 
