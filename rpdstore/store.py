@@ -29,7 +29,7 @@ if TYPE_CHECKING:
     from rpdstore.db.readonly import Limits, ResultTable
     from rpdstore.db.timeline import Expect
     from rpdstore.devices import LogicalDevice
-    from rpdstore.model import Fleet
+    from rpdstore.model import Fleet, Robot
     from rpdstore.query import DevicePose
     from rpdstore.view import FleetView, RobotView
 
@@ -231,6 +231,16 @@ class Store(EditMethods, FileMethods):
 
         with db_engine.read_connection(self.engine()) as conn:
             return timeline.fleet_at(conn, changeset)
+
+    def robot_at(self, robot: str, changeset: int) -> Robot | None:
+        """Robot ``robot`` (exactly that name) as it was right after ``changeset``
+        (None: not there then): what the editor merges a conflicting save against."""
+        from rpdstore.db import engine as db_engine
+        from rpdstore.db import timeline
+
+        with db_engine.read_connection(self.engine()) as conn:
+            state = timeline.robot_at(conn, robot, changeset)
+        return None if state is None else state.robot
 
     def has_robot(self, robot: str) -> bool:
         """Whether the store has a robot of exactly that name."""

@@ -197,9 +197,32 @@ def robot_revisions(conn: Connection, names: Sequence[str]) -> dict[str, int]:
     return out
 
 
+#: A part of a robot a write can be based on: ``("params",)`` (all its parameters),
+#: ``("settings", module, alias)`` or ``("table", name)`` (an opaque table it carries).
+Part = tuple[str, ...]
+
+
+def part_of(state: RobotState, part: Part) -> object:
+    """What ``part`` of a robot holds (None: the robot has no such table)."""
+    robot = state.robot
+    if part == ("params",):
+        return robot.params
+    if part[0] == "settings" and len(part) == 3:
+        return next((s.config for s in robot.settings if (s.module, s.alias) == part[1:]), None)
+    if part[0] == "table" and len(part) == 2:
+        return next((t for t in state.opaque if t.name == part[1]), None)
+    raise ValueError(f"no such part of a robot: {part!r}")
+
+
 @dataclass(frozen=True, slots=True)
 class Expect:
     """What a guarded write was based on: robot revisions, and/or the store's revision.
+
+    ``parts`` guards a write per table: ``{robot: (revision, parts)}`` passes
+    when each of those parts of the robot is what it was at that revision,
+    whatever else of the robot changed since (the editor's settings form is
+    based on one settings table, not on the whole robot).  A robot that is gone,
+    or was not there at that revision, fails it.
 
     Checked inside the write's transaction (after its lock), so two writers
     based on the same revision cannot both pass: the second gets StaleError.
@@ -207,6 +230,7 @@ class Expect:
 
     robots: Mapping[str, int] = field(default_factory=dict)
     store: int | None = None
+    parts: Mapping[str, tuple[int, Sequence[Part]]] = field(default_factory=dict)
 
     def check(self, conn: Connection) -> None:
         if self.store is not None:
@@ -218,6 +242,26 @@ class Expect:
             for name, rev in self.robots.items():
                 if now_robots[name] != rev:
                     raise StaleError(name, rev, now_robots[name])
+        if self.parts:
+            now_robots = robot_revisions(conn, list(self.parts))
+            for name, (rev, parts) in self.parts.items():
+                if now_robots[name] != rev and not _same_parts(conn, name, rev, parts):
+                    raise StaleError(name, rev, now_robots[name])
+
+
+def _same_parts(conn: Connection, name: str, rev: int, parts: Sequence[Part]) -> bool:
+    """Whether each of ``parts`` of robot ``name`` is now what it was at ``rev``."""
+    was = states_after(conn, rev, [("robot", name)])[("robot", name)]
+    now = robot_states(conn, [name]).get(name)
+    if not isinstance(was, RobotState) or now is None:
+        return False
+    return all(part_of(was, p) == part_of(now, p) for p in parts)
+
+
+def robot_at(conn: Connection, name: str, cs: int) -> RobotState | None:
+    """Robot ``name`` as it was right after changeset ``cs`` (None: not there then)."""
+    state = states_after(conn, cs, [("robot", name)])[("robot", name)]
+    return state if isinstance(state, RobotState) else None
 
 
 def last_changes(conn: Connection, since: int) -> dict[Key, int]:

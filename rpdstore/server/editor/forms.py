@@ -1,17 +1,21 @@
-"""The editor's forms: typed fields of a settings text, diffs to preview, form values."""
+"""The editor's forms: typed fields of a settings text, diffs to preview, form values,
+and the merge a form carries after a conflict."""
 
 from __future__ import annotations
 
 import difflib
+import json
 import math
 import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 from rpdstore import devices, ini
 from rpdstore.edit import NewDevice
 from rpdstore.errors import RpdstoreError
 from rpdstore.ini_edit import set_ini_value
+from rpdstore.merge_fields import FieldConflict, choose_mine_params, choose_mine_text
 
 _NUMBER = re.compile(r"-?(?:\d+(?:\.\d+)?|\.\d+)(?:[eE][-+]?\d+)?")
 _BOOLS = {"true": "false", "false": "true", "yes": "no", "no": "yes", "on": "off", "off": "on"}
@@ -174,3 +178,146 @@ def settings_text(form: Mapping[str, str], *, strict: bool = True) -> str:
         if strict:
             raise
         return raw
+
+
+# -- merging a conflicting save (issue 14, part 5) ------------------------------------------
+
+#: What a merged form is about: ("params",) or ("settings", module, alias).
+Table = tuple[str, ...]
+
+
+@dataclass(frozen=True, slots=True)
+class MergeState:
+    """A merge the form carries until it is saved: the revisions it was between,
+    what merged by itself (labels), and the conflicts the user must choose on."""
+
+    table: Table
+    expected: int
+    current: int
+    theirs: list[str]
+    mine: list[str]
+    conflicts: list[FieldConflict]
+
+    def dump(self) -> str:
+        return json.dumps(
+            {
+                "expected": self.expected,
+                "current": self.current,
+                "theirs": self.theirs,
+                "mine": self.mine,
+                "conflicts": [
+                    [list(c.item), c.label, list(c.base), list(c.theirs), list(c.mine)]
+                    for c in self.conflicts
+                ],
+            },
+            separators=(",", ":"),
+        )
+
+
+def _strs(x: object) -> list[str]:
+    if not isinstance(x, list) or not all(isinstance(s, str) for s in x):
+        raise ValueError(x)
+    return x
+
+
+def merge_state(form: Mapping[str, str], table: Table) -> MergeState | None:
+    """The merge a form carries (hidden ``merge``; None: none)."""
+    text = form.get("merge", "")
+    if not text:
+        return None
+    try:
+        data = json.loads(text)
+        expected, current = data["expected"], data["current"]
+        if not (isinstance(expected, int) and isinstance(current, int)):
+            raise ValueError(data)
+        conflicts = []
+        for item, label, base, theirs, mine in data["conflicts"]:
+            if not isinstance(label, str):
+                raise ValueError(label)
+            conflicts.append(
+                FieldConflict(
+                    tuple(_strs(item)),
+                    label,
+                    tuple(_strs(base)),
+                    tuple(_strs(theirs)),
+                    tuple(_strs(mine)),
+                )
+            )
+        theirs_labels, mine_labels = _strs(data["theirs"]), _strs(data["mine"])
+    except (ValueError, KeyError, TypeError):
+        raise FormError("the form's merge data is damaged: reload the page") from None
+    return MergeState(table, expected, current, theirs_labels, mine_labels, conflicts)
+
+
+def unchosen(form: Mapping[str, str], state: MergeState | None) -> list[str]:
+    """The conflicts of ``state`` the form has no choice (``pick<i>``) for."""
+    if state is None:
+        return []
+    return [
+        c.label
+        for i, c in enumerate(state.conflicts)
+        if form.get(f"pick{i}") not in ("theirs", "mine")
+    ]
+
+
+def settings_table(form: Mapping[str, str]) -> Table:
+    return ("settings", form.get("module", ""), form.get("alias", ""))
+
+
+def resolved_text(form: Mapping[str, str], *, strict: bool = True) -> str:
+    """The settings text to save: the form's, with "mine" set where it was chosen."""
+    text = settings_text(form, strict=strict)
+    state = merge_state(form, settings_table(form))
+    if state is None:
+        return text
+    picked = [c for i, c in enumerate(state.conflicts) if form.get(f"pick{i}") == "mine"]
+    # The whole text first: a key chosen as mine then holds in it as well.
+    for c in sorted(picked, key=lambda c: c.item != ("text",)):
+        try:
+            text = choose_mine_text(text, c)
+        except RpdstoreError:
+            if strict:
+                raise
+    return text
+
+
+def resolved_params(form: Mapping[str, str]) -> list[tuple[str, str]]:
+    """The parameter rows to save: the form's, with "mine" where it was chosen."""
+    rows = params_of(form)
+    state = merge_state(form, ("params",))
+    for i, c in enumerate(state.conflicts if state else []):
+        if form.get(f"pick{i}") == "mine":
+            rows = choose_mine_params(rows, c)
+    return rows
+
+
+def _shown(values: tuple[str, ...]) -> str:
+    return ", ".join(values) if values else "(none)"
+
+
+def merge_view(state: MergeState, form: Mapping[str, str] | None = None) -> dict[str, Any]:
+    """What the merged form shows: the choices, each with base, theirs and mine
+    (and the one ``form`` made, when shown again)."""
+    form = form or {}
+    choices = []
+    for i, c in enumerate(state.conflicts):
+        text = c.item == ("text",)
+        choices.append(
+            {
+                "i": i,
+                "label": c.label,
+                "text": text,
+                "base": "" if text else _shown(c.base),
+                "theirs": "" if text else _shown(c.theirs),
+                "mine": "" if text else _shown(c.mine),
+                "diff": diff_lines(c.theirs[0], c.mine[0], "theirs", "yours") if text else [],
+                "picked": form.get(f"pick{i}", ""),
+            }
+        )
+    return {
+        "table": state.table,
+        "theirs": state.theirs,
+        "mine": state.mine,
+        "choices": choices,
+        "data": state.dump(),
+    }

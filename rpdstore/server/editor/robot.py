@@ -2,22 +2,31 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any
 
 from fastapi import FastAPI, Request
 from fastapi.responses import Response
 
-from rpdstore.db.timeline import Expect
+from rpdstore import devices
+from rpdstore.db.timeline import Expect, Part
 from rpdstore.errors import NotFoundError, RpdstoreError, StaleError
+from rpdstore.merge_fields import merge_params, merge_settings
 from rpdstore.server import svg
 from rpdstore.server.editor.forms import (
     FormError,
+    MergeState,
     Pending,
     line_ends,
+    merge_state,
+    merge_view,
     params_of,
+    resolved_params,
+    resolved_text,
     sensor_device,
+    settings_table,
     settings_text,
+    unchosen,
 )
 from rpdstore.server.editor.pages import Editor, robot_url
 from rpdstore.server.writes import exactly
@@ -41,8 +50,17 @@ def add_routes(app: FastAPI, ed: Editor) -> None:
         pending_of: Callable[[dict[str, str]], Pending],
         after: Callable[[dict[str, str]], str] | None = None,
         message: Callable[[dict[str, str]], str] | None = None,
+        *,
+        parts: Callable[[dict[str, str], RobotView], Sequence[Part] | None] | None = None,
+        merge: Callable[[dict[str, str], RobotView, StaleError], Response | None] | None = None,
     ) -> Response:
-        """A form on a robot's page: read, then preview or save under the robot's revision."""
+        """A form on a robot's page: read, then preview or save under the robot's revision.
+
+        ``parts``: the tables of the robot the form was drawn from (None: all of it);
+        the save is guarded by those alone, so a save to another table meanwhile is
+        no conflict.  ``merge``: the page to answer a conflict with (None: the form
+        as typed, under the conflict banner).
+        """
         form, refused = await ed.guard(request)
         if refused is not None:
             return refused
@@ -54,8 +72,14 @@ def add_routes(app: FastAPI, ed: Editor) -> None:
         if not (rev.isascii() and rev.isdigit()) or len(rev) > 19:
             return ed.error_page(request, 400, "the form has no robot revision")
         started = int(rev)
+        based_on = parts(form, view) if parts is not None else None
+        expect = (
+            Expect({robot: started})
+            if based_on is None
+            else Expect(parts={view.name: (started, tuple(based_on))})
+        )
         try:
-            todo = act(form, view, Expect({robot: started}))
+            todo = act(form, view, expect)
             if isinstance(todo, Response):
                 return todo
             edited = await ed.write(todo)
@@ -66,6 +90,9 @@ def add_routes(app: FastAPI, ed: Editor) -> None:
                 return ed.error_page(
                     request, 409, f"robot {robot!r} was removed while you were editing it"
                 )
+            answer = merge(form, now, e) if merge is not None else None
+            if answer is not None:
+                return answer
             return ed.robot_page(
                 request,
                 now,
@@ -80,10 +107,58 @@ def add_routes(app: FastAPI, ed: Editor) -> None:
         url = after(form) if after is not None else robot_url(robot)
         return ed.done(url, message(form) if message is not None else "saved", edited.changeset)
 
+    def merged_page(
+        request: Request,
+        view: RobotView,
+        state: MergeState,
+        pending: Pending,
+        form: dict[str, str] | None = None,
+        *,
+        status: int = 409,
+        error: str | None = None,
+    ) -> Response:
+        """The robot page with a merged form: the banner says what merged by itself,
+        the form asks a choice for each field both sides changed.  The forms carry
+        ``pending.rev`` (None: the revision merged against), so saving it again can
+        only overwrite what was shown."""
+        try:
+            conflict = ed.conflict_of(
+                view.name, StaleError(view.name, state.expected, state.current)
+            )
+        except RpdstoreError:  # a changeset the form names that is no more
+            conflict = {"expected": state.expected, "current": state.current, "diff": []}
+        conflict["merge"] = merge_view(state, form)
+        return ed.robot_page(
+            request, view, status=status, pending=pending, conflict=conflict, error=error
+        )
+
+    def still_open(
+        request: Request,
+        form: dict[str, str],
+        view: RobotView,
+        state: MergeState | None,
+        pending: Pending,
+    ) -> Response | None:
+        """The merged form again if it is a preview, or has conflicts left unchosen."""
+        if state is None:
+            return None
+        pending.rev = int(form["rev"])
+        if form.get("action") == "preview":
+            return merged_page(request, view, state, pending, form, status=200)
+        missing = unchosen(form, state)
+        if not missing:
+            return None
+        why = f"choose theirs or yours for {', '.join(missing)}"
+        return merged_page(request, view, state, pending, form, status=400, error=why)
+
     @app.post("/robots/{robot:rpath}/params", include_in_schema=False)
     async def save_params(request: Request, robot: str) -> Response:
         def act(form: dict[str, str], view: RobotView, ex: Expect) -> Any:
-            new = params_of(form)
+            state = merge_state(form, ("params",))
+            kept = still_open(request, form, view, state, Pending(params=params_of(form)))
+            if kept is not None:
+                return kept
+            new = resolved_params(form)
             if form.get("action") == "preview":
                 return ed.robot_page(
                     request, view, pending=Pending(params=new, rev=int(form["rev"]))
@@ -92,12 +167,22 @@ def add_routes(app: FastAPI, ed: Editor) -> None:
                 robot, new, actor=ed.actor(request), message=ed.reason(form), expect=ex
             )
 
+        def merge(form: dict[str, str], now: RobotView, e: StaleError) -> Response:
+            was = ed.store.robot_at(now.name, e.expected)
+            base = [(p.name, p.value) for p in was.params] if was is not None else []
+            theirs = [(p.name, p.value) for p in now.params]
+            m = merge_params(base, theirs, resolved_params(form))
+            state = MergeState(("params",), e.expected, now.revision, m.theirs, m.mine, m.conflicts)
+            return merged_page(request, now, state, Pending(params=m.value))
+
         return await robot_post(
             request,
             robot,
             act,
             lambda form: Pending(params=params_of(form)),
             message=lambda form: "parameters saved",
+            parts=lambda form, view: [("params",)],
+            merge=merge,
         )
 
     @app.post("/robots/{robot:rpath}/settings", include_in_schema=False)
@@ -113,7 +198,12 @@ def add_routes(app: FastAPI, ed: Editor) -> None:
                     message=ed.reason(form),
                     expect=ex,
                 )
-            text = settings_text(form)
+            state = merge_state(form, settings_table(form))
+            typed = Pending(settings={(module, alias): settings_text(form, strict=False)})
+            kept = still_open(request, form, view, state, typed)
+            if kept is not None:
+                return kept
+            text = resolved_text(form)
             if form.get("action") == "preview":
                 return ed.robot_page(
                     request,
@@ -135,12 +225,29 @@ def add_routes(app: FastAPI, ed: Editor) -> None:
             key = (form.get("module", ""), form.get("alias", ""))
             return Pending(settings={key: settings_text(form, strict=False)}, new_table=form)
 
+        def merge(form: dict[str, str], now: RobotView, e: StaleError) -> Response | None:
+            key = (form.get("module", ""), form.get("alias", ""))
+            if form.get("action") == "remove":  # shown as it is now, to remove again or not
+                return ed.robot_page(request, now, status=409, conflict=ed.conflict_of(robot, e))
+            theirs = next((s.config for s in now.settings if (s.module, s.alias) == key), None)
+            if theirs is None:  # they removed it: the form comes back as a new table
+                return None
+            was = ed.store.robot_at(now.name, e.expected)
+            then = [s.config for s in (was.settings if was else ()) if (s.module, s.alias) == key]
+            m = merge_settings(then[0] if then else "", theirs, resolved_text(form, strict=False))
+            state = MergeState(
+                settings_table(form), e.expected, now.revision, m.theirs, m.mine, m.conflicts
+            )
+            return merged_page(request, now, state, Pending(settings={key: m.value}))
+
         return await robot_post(
             request,
             robot,
             act,
             pending,
             message=lambda f: f"{f.get('module')}:{f.get('alias')} saved",
+            parts=lambda form, view: [settings_table(form)],
+            merge=merge,
         )
 
     @app.post("/robots/{robot:rpath}/sensors", include_in_schema=False)
@@ -168,12 +275,22 @@ def add_routes(app: FastAPI, ed: Editor) -> None:
                 expect=ex,
             )
 
+        def parts(form: dict[str, str], view: RobotView) -> list[Part] | None:
+            if not view.device_table:  # devices inferred from every module: all of it
+                return None
+            out: list[Part] = [("table", devices.table_name(view.name))]
+            module = form.get("module", "").strip()
+            if module:
+                out.append(("settings", module, form.get("alias", "").strip() or "0"))
+            return out
+
         return await robot_post(
             request,
             robot,
             act,
             lambda form: Pending(sensor=form),
             message=lambda f: f"sensor {f.get('type', '')} added",
+            parts=parts,
         )
 
     @app.post("/robots/{robot:rpath}/devices/{device_id}/remove", include_in_schema=False)
