@@ -318,6 +318,18 @@ def test_a_damaged_merge_field_is_one_line(store: Store, web: TestClient) -> Non
     assert r.status_code == 400 and "merge data is damaged: reload the page" in r.text
 
 
+def test_the_http_client_refuses_a_per_table_guard_rather_than_drop_it(store: Store) -> None:
+    from rpdstore.client import RemoteStore
+    from rpdstore.errors import UsageError
+
+    with TestClient(asgi(store, "127.0.0.1", 8642, TOKEN), base_url=BASE) as http:
+        remote = RemoteStore(http=http, token=TOKEN)
+        ex = Expect(parts={"Guide": (1, [("params",)])})
+        with pytest.raises(UsageError, match=r"not Expect\.parts"):
+            remote.set_param("max_speed", "1", robots=["Guide"], expect=ex)
+    assert store.revision() == 1
+
+
 # -- the merge itself ------------------------------------------------------------------------
 
 

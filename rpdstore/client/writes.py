@@ -102,6 +102,8 @@ class WriteMethods(ReadMethods):
     ) -> Edited:
         """A bulk edit as ``POST /edits`` (the store's answer, globs and all), or, checked
         against one robot's revision, that robot's own ``route`` (method, path, body)."""
+        if expect is not None and not isinstance(expect, int) and expect.parts:  # not dropped
+            raise UsageError("over HTTP, an edit is checked against revisions, not Expect.parts")
         by_robot = isinstance(expect, int) or (expect is not None and bool(expect.robots))
         if not by_robot and not robot_only:
             stored = None if expect is None or isinstance(expect, int) else expect.store
