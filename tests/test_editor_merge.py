@@ -16,9 +16,13 @@ from html.parser import HTMLParser
 
 import pytest
 from fastapi.testclient import TestClient
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
+from rpdstore import ini
 from rpdstore.db.timeline import Expect
 from rpdstore.errors import StaleError
+from rpdstore.ini_edit import set_ini_value
 from rpdstore.merge_fields import drop_key, merge_lines, merge_params, merge_settings
 from rpdstore.server import asgi
 from rpdstore.store import Store, open_store
@@ -312,6 +316,19 @@ def test_removing_a_table_someone_changed_shows_their_text(store: Store, web: Te
     assert form_of(page.text, "settings-HAD_GPS-0")["config"] == gps(store)
 
 
+def test_adding_a_sensor_is_guarded_by_the_device_table(store: Store, web: TestClient) -> None:
+    html = web.get("/robots/Guide").text
+    hidden = {k: v for k, v in form_of(html, "params-form").items() if k in ("csrf", "rev")}
+    sensor = {**hidden, "type": "sonar", "x": "0.1", "action": "save"}
+    store.set_key("HAD_GPS", "0", "baud_rate", "9600", robots=["Guide"], actor="Bob")
+    added = web.post("/robots/Guide/sensors", data=sensor, follow_redirects=False)
+    assert added.is_redirect  # another table changed: no conflict
+    before = len(store.all_logical_devices("Guide"))
+    again = web.post("/robots/Guide/sensors", data={**sensor, "x": "0.2"})
+    assert again.status_code == 409 and 'id="conflict"' in again.text  # the device table moved
+    assert len(store.all_logical_devices("Guide")) == before
+
+
 def test_a_damaged_merge_field_is_one_line(store: Store, web: TestClient) -> None:
     data = {**gps_form(web), "merge": '{"expected": "x"}'}
     r = web.post("/robots/Guide/settings", data=data)
@@ -375,3 +392,43 @@ def test_parameters_merge_name_by_name_in_my_order() -> None:
     assert [(c.label, c.base, c.theirs, c.mine) for c in m.conflicts] == [
         ("a", ("1",), ("5",), ("6",))
     ]
+
+
+_names = st.sampled_from(["a", "b", "c", "baud", "port", "rate"])
+_values = st.text(alphabet="0123456789xyz", min_size=1, max_size=4)
+
+
+@st.composite
+def _edits(draw: st.DrawFn) -> tuple[str, dict[str, str], dict[str, str]]:
+    """A settings text, and the keys each side sets (some shared, some new)."""
+    keys = draw(st.lists(_names, unique=True, min_size=1, max_size=5))
+    base = "; made\n[s]\n" + "".join(f"{k} = {draw(_values)}\n" for k in keys)
+    mine = draw(st.dictionaries(_names, _values, max_size=3))
+    theirs = draw(st.dictionaries(_names, _values, max_size=3))
+    return base, mine, theirs
+
+
+@settings(max_examples=150, deadline=None)
+@given(_edits())
+def test_a_merge_keeps_every_key_change_of_both_sides(
+    case: tuple[str, dict[str, str], dict[str, str]],
+) -> None:
+    base, mine_keys, their_keys = case
+    mine, theirs = base, base
+    for k, v in mine_keys.items():
+        mine = set_ini_value(mine, "s", k, v)
+    for k, v in their_keys.items():
+        theirs = set_ini_value(theirs, "s", k, v)
+    m = merge_settings(base, theirs, mine)
+    was = {e.key: e.value for e in ini.entries(base)}
+    clash = {
+        k
+        for k in mine_keys.keys() & their_keys.keys()
+        if mine_keys[k] != their_keys[k] and mine_keys[k] != was.get(k) != their_keys[k]
+    }
+    assert {c.label for c in m.conflicts} == {f"[s] {k}" for k in clash}
+    want = {**was, **{k: v for k, v in mine_keys.items() if k not in clash}, **{
+        k: v for k, v in their_keys.items() if v != was.get(k)
+    }}  # fmt: skip
+    assert {e.key: e.value for e in ini.entries(m.value)} == want
+    assert m.value.startswith("; made\n[s]\n")  # the comment and layout stay

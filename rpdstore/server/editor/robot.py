@@ -203,7 +203,13 @@ def add_routes(app: FastAPI, ed: Editor) -> None:
             kept = still_open(request, form, view, state, typed)
             if kept is not None:
                 return kept
-            text = resolved_text(form)
+            try:
+                text = resolved_text(form)
+            except RpdstoreError as e:  # "yours" cannot be set on the text: say so, keep the merge
+                if state is None:
+                    raise
+                typed.rev = int(form["rev"])
+                return merged_page(request, view, state, typed, form, status=400, error=str(e))
             if form.get("action") == "preview":
                 return ed.robot_page(
                     request,
