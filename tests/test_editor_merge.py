@@ -286,6 +286,25 @@ def test_appended_keys_from_two_editors_both_land(store: Store, web: TestClient)
     assert gps(store) == GPS + "\na = 1\nb = 2\n"
 
 
+def test_a_comment_both_changed_is_one_choice_on_the_whole_text(
+    store: Store, web: TestClient
+) -> None:
+    laser = store.settings_for_module("HAD_LASER", "0", "Guide")  # "// SICK LMS-200\n[laser]..."
+    data = {**form_of(web.get("/robots/Guide").text, "settings-HAD_LASER-0"), "action": "save"}
+    theirs = laser.replace("LMS-200", "LMS-291")
+    store.set_settings("HAD_LASER", "0", theirs, robots=["Guide"], actor="Bob")
+    mine = laser.replace("LMS-200", "LMS-100").replace("COM3", "COM4")
+    page = web.post("/robots/Guide/settings", data={**data, "config": mine})
+    assert page.status_code == 409
+    rows = re.findall(r'<tr id="choice-\d+" data-field="([^"]+)"', page.text)
+    assert rows == ["the rest of the text"] and "+// SICK LMS-100" in page.text
+    merged = form_of(page.text, "settings-HAD_LASER-0")
+    assert merged["config"] == theirs.replace("COM3", "COM4")  # theirs, with my key change
+    saved = web.post("/robots/Guide/settings", data={**merged, "pick0": "mine", "action": "save"})
+    assert saved.status_code == 200
+    assert store.settings_for_module("HAD_LASER", "0", "Guide") == mine
+
+
 def test_parameters_merge_by_name(store: Store, web: TestClient) -> None:
     mine = params_form(web, model="PatrolBot-2", robot_description="guide, hall B")
     store.replace_params(
