@@ -273,7 +273,9 @@ def test_a_form_sent_again_after_somebody_saved_gets_the_conflict_page(
     kept = hidden_of(web.post("/robots/Guide/params", data=data).text)
     store.set_param("model", "Theirs", robots=["Guide"])  # meanwhile
     r = web.post("/robots/Guide/params", data={**kept, "login_token": TOKEN, "login_name": "A"})
-    assert r.status_code == 409 and 'id="conflict"' in r.text and 'value="Mine"' in r.text
+    assert r.status_code == 409 and 'id="conflict"' in r.text
+    # Both changed model: the merged form asks, with the replayed value as "yours".
+    assert 'name="pick0" value="mine"' in r.text and '<span class="value">Mine</span>' in r.text
     assert store.get_param("model", "Guide") == "Theirs"
 
 
