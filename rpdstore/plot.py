@@ -1,5 +1,7 @@
 """Pictures: a robot's footprint and devices seen from above, and a fleet's device counts.
 
+A robot is laid out by :mod:`rpdstore.topview`, as the editor's top view is: its
+.svg is the same markup (``topview_svg``), its .png that scene drawn by matplotlib.
 Rendering uses matplotlib's object API (``Figure`` + ``FigureCanvasAgg``), never
 pyplot, so no figure outlives a call; matplotlib is imported inside the functions
 so ``import rpdstore`` does not pay for it.  The format follows the file suffix
@@ -9,23 +11,24 @@ so ``import rpdstore`` does not pay for it.  The format follows the file suffix
 from __future__ import annotations
 
 import io
-import math
 import threading
-import zlib
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal
 
+from rpdstore import topview, topview_svg
 from rpdstore.atomic import atomic_write
 from rpdstore.errors import OutputError
 from rpdstore.model import Shape2D
+from rpdstore.topview import type_colour
+from rpdstore.topview_scene import Circle, Group, Item, Line, Poly, Scene, Text
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
     from matplotlib.figure import Figure
 
-__all__ = ["PlacedDevice", "plot_counts", "plot_robot"]
+__all__ = ["PlacedDevice", "plot_counts", "plot_robot", "robot_scene", "type_colour"]
 
 # 800x600 pixels in a PNG; SVG gets the same 8x6 inch page.
 _FIGSIZE = (8.0, 6.0)
@@ -34,38 +37,6 @@ _DPI = 100
 # rc_context changes matplotlib's process-wide rcParams while it is open; the lock
 # keeps two plots rendered at once (threads in a server) from seeing each other's.
 _RC_LOCK = threading.Lock()
-
-# The usual device types keep one colour each (tab10); any other type hashes into
-# tab20, so a type's colour never depends on which other types are in the picture.
-_TYPE_COLOURS = {
-    "sonar": "#1f77b4",
-    "laser": "#d62728",
-    "camera": "#2ca02c",
-    "ptu": "#9467bd",
-    "gps": "#ff7f0e",
-    "imu": "#8c564b",
-    "bumper": "#e377c2",
-    "odometry": "#7f7f7f",
-    "joystick": "#bcbd22",
-    "compass": "#17becf",
-}
-_OTHER_COLOURS = (
-    "#aec7e8",
-    "#ffbb78",
-    "#98df8a",
-    "#ff9896",
-    "#c5b0d5",
-    "#c49c94",
-    "#f7b6d2",
-    "#c7c7c7",
-    "#dbdb8d",
-    "#9edae5",
-    "#393b79",
-    "#637939",
-    "#8c6d31",
-    "#843c39",
-    "#7b4173",
-)
 
 
 @dataclass(frozen=True, slots=True)
@@ -80,31 +51,48 @@ class PlacedDevice:
     inferred: bool = False  # position guessed rather than configured: drawn hollow
 
 
-def type_colour(device_type: str) -> str:
-    """The colour (``#rrggbb``) every picture uses for ``device_type``."""
-    key = device_type.strip().lower()
-    known = _TYPE_COLOURS.get(key)
-    if known is not None:
-        return known
-    return _OTHER_COLOURS[zlib.crc32(key.encode()) % len(_OTHER_COLOURS)]
-
-
 def plot_robot(
     robot: str, shape: Shape2D | None, devices: Sequence[PlacedDevice], out: Path
 ) -> None:
     """Draw ``robot`` from above (x forward to the right, y left upwards) into ``out``.
 
-    The footprint polygon, the robot origin with its +x heading, and each device as
-    a marker coloured by type with a heading arrow and its label; inferred devices
-    are hollow with a dashed arrow.  Raises :class:`OutputError` for a suffix other
-    than ``.png``/``.svg`` or a file that cannot be written.
+    The same picture as the editor's top view (:func:`rpdstore.topview.layout`): the
+    footprint on a grid, the front, each device as a mark shaped and coloured by type
+    with its heading and a label that overlaps no other (its number only where the
+    label does not fit, the full label then in the key), devices at one spot spread on
+    a ring, devices implausibly far drawn at the edge and listed, a scale bar and a key
+    of device types; inferred devices are hollow.  Raises :class:`OutputError` for a
+    suffix other than ``.png``/``.svg`` or a file that cannot be written.
     """
     fmt = _format(out)
+    scene = robot_scene(robot, shape, devices)
+    if fmt == "svg":
+        atomic_write(out, topview_svg.render(scene, standalone=True).encode("utf-8"))
+        return
 
     def draw(fig: Figure) -> None:
-        _draw_robot(fig, robot, shape, devices)
+        _draw_scene(fig, scene)
 
-    atomic_write(out, _render(draw, fmt))
+    # The scene is laid out in pixels already: no layout engine moves it.
+    atomic_write(out, _render(draw, fmt, constrained=False))
+
+
+def robot_scene(robot: str, shape: Shape2D | None, devices: Sequence[PlacedDevice]) -> Scene:
+    """What :func:`plot_robot` draws, laid out on its 800x600 page."""
+    footprint = None if shape is None else list(zip(shape.x, shape.y, strict=False))
+    placed = [
+        topview.Device(_number(d.label), d.type, d.label, d.x, d.y, d.yaw, d.inferred)
+        for d in devices
+    ]
+    width, height = _FIGSIZE[0] * _DPI, _FIGSIZE[1] * _DPI
+    return topview.layout(robot, footprint, placed, width=width, height=height, title=True)
+
+
+def _number(label: str) -> str:
+    """A label's short form, drawn where the whole label does not fit: its first word
+    (the device's id in ``"3 laser (HAD_LASER:0)"``)."""
+    words = label.split()
+    return words[0][:8] if words else ""
 
 
 def plot_counts(
@@ -138,7 +126,9 @@ def _format(out: Path) -> Literal["png", "svg"]:
     raise OutputError(f"{out}: cannot draw a picture with {what}; name the file .png or .svg")
 
 
-def _render(draw: Callable[[Figure], None], fmt: Literal["png", "svg"]) -> bytes:
+def _render(
+    draw: Callable[[Figure], None], fmt: Literal["png", "svg"], *, constrained: bool = True
+) -> bytes:
     import matplotlib
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
@@ -151,143 +141,117 @@ def _render(draw: Callable[[Figure], None], fmt: Literal["png", "svg"]) -> bytes
     with _RC_LOCK, matplotlib.rc_context({"svg.fonttype": "none", "svg.hashsalt": "rpdstore"}):
         # Constrained layout fits titles, tick labels and the outside legend into
         # the fixed page; bbox_inches="tight" would change the page size instead.
-        fig = Figure(figsize=_FIGSIZE, dpi=_DPI, layout="constrained", facecolor="white")
+        fig = Figure(
+            figsize=_FIGSIZE,
+            dpi=_DPI,
+            layout="constrained" if constrained else None,
+            facecolor="white",
+        )
         canvas = FigureCanvasAgg(fig)
         draw(fig)
         canvas.print_figure(buf, format=fmt, dpi=_DPI, facecolor="white", metadata=metadata)
     return buf.getvalue()
 
 
-def _draw_robot(
-    fig: Figure, robot: str, shape: Shape2D | None, devices: Sequence[PlacedDevice]
-) -> None:
-    from matplotlib.lines import Line2D
-    from matplotlib.patches import Polygon
+def _draw_scene(fig: Figure, scene: Scene) -> None:
+    """Rasterise ``scene`` with matplotlib: one axes over the whole page, one unit a pixel."""
+    from matplotlib.patches import Circle as MplCircle
+    from matplotlib.patches import Polygon, Rectangle
 
-    ax = fig.add_subplot()
-    # parse_math=False everywhere a name from the data is drawn: a '$' in a label
-    # must stay a dollar sign, not start (or break on) mathtext.
-    ax.set_title(robot, parse_math=False)
-    ax.set_xlabel("x (m, forward)")
-    ax.set_ylabel("y (m, left)")
-    ax.grid(True, color="#dddddd", linewidth=0.5)
-    ax.set_axisbelow(True)
+    ax = fig.add_axes((0.0, 0.0, 1.0, 1.0))
+    ax.set_xlim(0, scene.width)
+    ax.set_ylim(scene.height, 0)
+    ax.set_axis_off()
+    mx, my, mw, mh = scene.map_box
+    clip = Rectangle((mx, my), mw, mh, transform=ax.transData)
+    points = 72.0 / _DPI  # a pixel in points (line widths, font sizes)
+    order = [0]
 
-    xs: list[float] = [0.0]
-    ys: list[float] = [0.0]
-    has_shape = shape is not None and len(shape.x) > 0 and len(shape.y) > 0
-    if shape is not None and has_shape:
-        vertices = list(zip(shape.x, shape.y, strict=True))
-        ax.add_patch(
-            Polygon(
-                vertices,
-                closed=True,
-                facecolor="#cfd8e3",
-                edgecolor="#4a5a70",
-                alpha=0.6,
-                linewidth=1.2,
+    def z() -> int:
+        order[0] += 1
+        return order[0]
+
+    def colour(c: str) -> str:
+        return "none" if c == "none" else c
+
+    def dashes(d: str | None) -> Any:
+        if not d:
+            return "solid"
+        on, off = (float(v) for v in d.split())
+        return (0, (on / 1.0, off / 1.0))
+
+    def draw(item: Item, clipped: bool) -> None:
+        artist: Any
+        if isinstance(item, Group):
+            for child in item.items:
+                draw(child, clipped or item.clip)
+            return
+        if isinstance(item, Text):
+            artist = ax.text(
+                item.x,
+                item.y,
+                item.text,
+                fontsize=item.size * points,
+                family=["DejaVu Sans"],
+                color=item.fill,
+                fontweight="bold" if item.bold else "normal",
+                fontstyle="italic" if item.italic else "normal",
+                va="baseline",
+                ha="left",
+                parse_math=False,
+                zorder=z(),
             )
-        )
-        xs += list(shape.x)
-        ys += list(shape.y)
-    else:
-        ax.text(
-            0.02,
-            0.98,
-            "no shape_2D",
-            transform=ax.transAxes,
-            ha="left",
-            va="top",
-            color="#888888",
-            style="italic",
-        )
-    xs += [d.x for d in devices]
-    ys += [d.y for d in devices]
-
-    xs = [v for v in xs if math.isfinite(v)]
-    ys = [v for v in ys if math.isfinite(v)]
-    span = max(max(xs) - min(xs), max(ys) - min(ys), 0.5)
-    # One arrow length for the whole picture, scaled to the robot.
-    arrow = 0.1 * span
-
-    ax.plot([0.0], [0.0], marker="+", markersize=12, color="black", linestyle="none")
-    ax.annotate(
-        "",
-        xy=(2 * arrow, 0.0),
-        xytext=(0.0, 0.0),
-        arrowprops={"arrowstyle": "-|>", "color": "black", "linewidth": 1.5},
-    )
-
-    types: dict[str, str] = {}
-    for d in devices:
-        colour = types.setdefault(d.type, type_colour(d.type))
-        ax.plot(
-            [d.x],
-            [d.y],
-            marker="o",
-            markersize=7,
-            linestyle="none",
-            markeredgecolor=colour,
-            markerfacecolor="none" if d.inferred else colour,
-            markeredgewidth=1.5,
-            zorder=3,
-        )
-        heading = math.radians(d.yaw)
-        ax.annotate(
-            "",
-            xy=(d.x + arrow * math.cos(heading), d.y + arrow * math.sin(heading)),
-            xytext=(d.x, d.y),
-            arrowprops={
-                "arrowstyle": "->",
-                "color": colour,
-                "linewidth": 1.2,
-                "linestyle": "--" if d.inferred else "-",
-                "shrinkA": 0,
-                "shrinkB": 0,
-            },
-        )
-        ax.annotate(
-            d.label,
-            xy=(d.x, d.y),
-            xytext=(6, 4),
-            textcoords="offset points",
-            fontsize=7,
-            style="italic" if d.inferred else "normal",
-            parse_math=False,
-            annotation_clip=False,
-        )
-
-    # Room for the arrows all round, and more on the right where labels run.
-    pad = 0.15 * span + arrow
-    # Widen the data limits, not fix the view: with an equal aspect matplotlib then
-    # grows one axis to fill the box (fixed xlim and ylim would be ignored, with a warning).
-    ax.update_datalim([(min(xs) - pad, min(ys) - pad), (max(xs) + pad + 0.3 * span, max(ys) + pad)])
-    ax.margins(0)
-    ax.set_aspect("equal", adjustable="datalim")
-    ax.autoscale_view()
-
-    handles = [
-        Line2D([], [], marker="+", markersize=10, color="black", linestyle="none", label="origin")
-    ]
-    handles += [
-        Line2D([], [], marker="o", color=c, linestyle="none", label=t)
-        for t, c in sorted(types.items())
-    ]
-    if any(d.inferred for d in devices):
-        handles.append(
-            Line2D(
-                [],
-                [],
-                marker="o",
-                linestyle="none",
-                markeredgecolor="#555555",
-                markerfacecolor="none",
-                label="hollow: inferred",
+        elif isinstance(item, Line):
+            (artist,) = ax.plot(
+                [item.x1, item.x2],
+                [item.y1, item.y2],
+                color=item.stroke,
+                linewidth=item.width * points,
+                linestyle=dashes(item.dash),
+                solid_capstyle="butt",
+                zorder=z(),
             )
-        )
-    legend = fig.legend(handles=handles, loc="outside right upper", fontsize=8, frameon=False)
-    for text in legend.get_texts():
-        text.set_parse_math(False)
+        elif isinstance(item, Poly):
+            artist = ax.add_patch(
+                Polygon(
+                    list(item.points),
+                    closed=True,
+                    facecolor=colour(item.fill),
+                    edgecolor=colour(item.stroke),
+                    linewidth=item.width * points,
+                    linestyle=dashes(item.dash),
+                    zorder=z(),
+                )
+            )
+        elif isinstance(item, Circle):
+            artist = ax.add_patch(
+                MplCircle(
+                    (item.cx, item.cy),
+                    item.r,
+                    facecolor=colour(item.fill),
+                    edgecolor=colour(item.stroke),
+                    linewidth=item.width * points,
+                    linestyle=dashes(item.dash),
+                    zorder=z(),
+                )
+            )
+        else:
+            artist = ax.add_patch(
+                Rectangle(
+                    (item.x, item.y),
+                    item.w,
+                    item.h,
+                    facecolor=colour(item.fill),
+                    edgecolor=colour(item.stroke),
+                    linewidth=item.width * points if item.stroke != "none" else 0,
+                    zorder=z(),
+                )
+            )
+        if clipped:
+            artist.set_clip_path(clip)
+
+    for item in scene.items:
+        draw(item, False)
 
 
 def _draw_counts(

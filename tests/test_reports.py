@@ -115,6 +115,24 @@ def svg_texts(path: Path) -> dict[str, tuple[float, float]]:
     }
 
 
+def svg_marks(path: Path) -> dict[str, tuple[float, float]]:
+    """Each device's mark in the SVG: its id -> the middle of its mark on the page."""
+    root = etree.fromstring(path.read_bytes(), etree.XMLParser(resolve_entities=False))
+    out = {}
+    for g in root.iter("{http://www.w3.org/2000/svg}g"):
+        if "device" in g.get("class", "").split():
+            m = next(e for e in g if e.get("class") == "mark")
+            if m.get("points") is not None:
+                pts = [tuple(map(float, p.split(","))) for p in m.get("points", "").split()]
+                out[g.get("data-id", "")] = (
+                    sum(p[0] for p in pts) / len(pts),
+                    sum(p[1] for p in pts) / len(pts),
+                )
+            else:
+                out[g.get("data-id", "")] = (float(m.get("cx", "nan")), float(m.get("cy", "nan")))
+    return out
+
+
 # -- what the sample holds, read from devices_sample.TABLES ----------------------------
 
 
@@ -610,10 +628,11 @@ def test_plot_joint_moves_the_camera(sample: str, tmp_path: Path) -> None:
     still, turned = tmp_path / "still.svg", tmp_path / "turned.svg"
     ok(invoke("--db", sample, "plot", "Guide", "-o", still))
     ok(invoke("--db", sample, "plot", "Guide", "-o", turned, "--joint", "3=90"))
-    base, camera = "1 mobile_base (HAD_BASE:0)", "5 camera (HAD_CAMERA:0)"
+    base, camera = "1", "5"
     # Pan 3 at (0.10, 0) carries the camera 0.05 ahead: (0.15, 0) still, (0.10, 0.05)
     # turned by 90 degrees, i.e. level with the base, then above it (SVG y grows down).
-    at_rest, moved = svg_texts(still), svg_texts(turned)
+    # (The marks, not the labels: labels go where there is room.)
+    at_rest, moved = svg_marks(still), svg_marks(turned)
     assert at_rest[camera][1] == pytest.approx(at_rest[base][1])
     assert moved[camera][1] < moved[base][1] - 1
     assert moved[camera][0] - moved[base][0] < at_rest[camera][0] - at_rest[base][0]

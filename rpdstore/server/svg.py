@@ -1,29 +1,29 @@
 """The editor's top view of a robot: its footprint and devices, as inline SVG.
 
-x (forward) points right and y (left) points up, as in ``rpdstore plot``.
-Every device group carries its robot-frame pose in ``data-*`` attributes, so
-the editor's script can place a device being added live, on its base, while
-its form is filled in; the server draws the same preview when asked without
-JavaScript.  Drawn with presentation attributes only (no ``style``), so the
-page's Content-Security-Policy needs no ``unsafe-inline``.
+The picture is laid out by :mod:`rpdstore.topview` (the same layout ``rpdstore
+plot`` draws) and written by :mod:`rpdstore.topview_svg`.  Every device group
+carries its robot-frame pose in ``data-*`` attributes, and the ``<svg>`` the
+metres-to-pixels transform (``data-x0``, ``data-y1``, ``data-scale``), so the
+editor's script can place a device being added live, on its base, while its
+form is filled in; the server draws the same preview when asked without
+JavaScript.  Zoom and pan are plain links (``?zoom=2&cx=0.1&cy=0``): the server
+draws the other window, no script needed.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from html import escape
+from urllib.parse import urlencode
 
-from rpdstore import pose
-from rpdstore.plot import type_colour
+from rpdstore import pose, topview, topview_svg
+from rpdstore.topview_scene import WHOLE, Scene, Window
 from rpdstore.view import RobotView
 
-#: The picture's longer side, in pixels.
-SIZE = 480.0
-#: Heading ticks, in pixels.
-TICK = 22.0
-PAD = 0.35  # metres around everything
+#: The map's size in pixels (the key goes below it).
+WIDTH = 640.0
+MAP_HEIGHT = 440.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -49,92 +49,91 @@ def markers(view: RobotView) -> list[Marker]:
     for d in view.devices:
         p = view.placed[d.id]
         out.append(
-            Marker(
-                d.id,
-                d.type,
-                f"{d.id} {d.type}",
-                p.x,
-                p.y,
-                _heading_deg(p),
-                d.inferred,
-                d.base,
-            )
+            Marker(d.id, d.type, f"{d.id} {d.type}", p.x, p.y, _heading_deg(p), d.inferred, d.base)
         )
     return out
 
 
-def _f(v: float) -> str:
-    return f"{v:.1f}"
+def window_of(query: Mapping[str, str]) -> Window:
+    """The zoom window a robot page's query asks for (``zoom``, ``cx``, ``cy``); anything
+    unreadable is ignored (the whole robot)."""
+
+    def number(name: str) -> float | None:
+        text = query.get(name, "")
+        if not text or len(text) > 24:
+            return None
+        try:
+            v = float(text)
+        except ValueError:
+            return None
+        return v if math.isfinite(v) else None
+
+    zoom = number("zoom")
+    return Window(1.0 if zoom is None else zoom, number("cx"), number("cy"))
 
 
-def top_view(view: RobotView, preview: Marker | None = None) -> str:
-    """The SVG markup (a string safe to embed: every text is escaped)."""
-    marks = markers(view)
-    xs = [0.0] + [m.x for m in marks]
-    ys = [0.0] + [m.y for m in marks]
-    if view.shape is not None:
-        xs += list(view.shape.x)
-        ys += list(view.shape.y)
+def _query(w: Window) -> str:
+    if w.zoom <= 1 and w.cx is None:
+        return ""
+    q = {"zoom": f"{w.zoom:g}"}
+    if w.cx is not None and w.cy is not None:
+        q |= {"cx": f"{w.cx:.4g}", "cy": f"{w.cy:.4g}"}
+    return "?" + urlencode(q)
+
+
+def zoom_links(scene: Scene, url: str) -> list[tuple[str, str, str]]:
+    """The links under the picture: (text, title, href) to zoom in or out, pan, reset."""
+    w = scene.window
+    cx = w.cx if w.cx is not None else scene.x0 + scene.span[0] / 2
+    cy = w.cy if w.cy is not None else scene.y1 - scene.map_box[1] / scene.scale - scene.span[1] / 2
+    dx, dy = scene.span[0] / 3, scene.span[1] / 3
+
+    def href(zoom: float, x: float, y: float) -> str:
+        return url + _query(Window(zoom, x, y) if zoom > 1 else Window()) + "#shape"
+
+    links = [("+", "zoom in", href(min(topview.MAX_ZOOM, w.zoom * 2), cx, cy))]
+    if w.zoom > 1:
+        links += [
+            ("−", "zoom out", href(w.zoom / 2, cx, cy)),
+            ("←", "pan left (towards the back)", href(w.zoom, cx - dx, cy)),
+            ("→", "pan right (towards the front)", href(w.zoom, cx + dx, cy)),
+            ("↑", "pan up (to the left side)", href(w.zoom, cx, cy + dy)),
+            ("↓", "pan down (to the right side)", href(w.zoom, cx, cy - dy)),
+            ("whole robot", "show the whole robot", url + "#shape"),
+        ]
+    return links
+
+
+def scene_of(view: RobotView, preview: Marker | None = None, window: Window = WHOLE) -> Scene:
+    devices = [_device(m, False) for m in markers(view)]
     if preview is not None:
-        xs.append(preview.x)
-        ys.append(preview.y)
-    # Room for an edited device to move about without leaving the picture.
-    x0, x1 = min(xs) - PAD, max(xs) + PAD
-    y0, y1 = min(ys) - PAD, max(ys) + PAD
-    scale = SIZE / max(x1 - x0, y1 - y0, 0.5)
-    width, height = (x1 - x0) * scale, (y1 - y0) * scale
-
-    def px(x: float, y: float) -> tuple[str, str]:
-        return _f((x - x0) * scale), _f((y1 - y) * scale)
-
-    ox, oy = px(0.0, 0.0)
-    parts = [
-        f'<svg xmlns="http://www.w3.org/2000/svg" id="topview" class="topview" '
-        f'viewBox="0 0 {_f(width)} {_f(height)}" width="{_f(width)}" height="{_f(height)}" '
-        f'data-x0="{x0!r}" data-y1="{y1!r}" data-scale="{scale!r}" role="img" '
-        f'aria-label="top view of {escape(view.name)}">',
-        f"<title>{escape(view.name)}: footprint and devices, seen from above</title>",
-        f'<rect x="0" y="0" width="{_f(width)}" height="{_f(height)}" fill="#fafafa"/>',
-    ]
-    if view.shape is not None:
-        points = " ".join(
-            ",".join(px(x, y)) for x, y in zip(view.shape.x, view.shape.y, strict=True)
-        )
-        parts.append(
-            f'<polygon class="footprint" points="{points}" fill="#e8eef7" stroke="#4a6fa5" '
-            'stroke-width="2"/>'
-        )
-    parts += [
-        f'<line x1="{ox}" y1="{oy}" x2="{_f(float(ox) + 30)}" y2="{oy}" stroke="#c00" '
-        'stroke-width="1.5"/>',
-        f'<line x1="{ox}" y1="{oy}" x2="{ox}" y2="{_f(float(oy) - 30)}" stroke="#080" '
-        'stroke-width="1.5"/>',
-    ]
-    for m in marks:
-        parts.append(_marker(m, px, "device"))
-    if preview is not None:
-        parts.append(_marker(preview, px, "device preview"))
-    parts.append("</svg>")
-    return "\n".join(parts)
+        devices.append(_device(preview, True))
+    footprint = None if view.shape is None else list(zip(view.shape.x, view.shape.y, strict=True))
+    return topview.layout(
+        view.name, footprint, devices, width=WIDTH, map_height=MAP_HEIGHT, window=window
+    )
 
 
-def _marker(m: Marker, px: Callable[[float, float], tuple[str, str]], cls: str) -> str:
-    cx, cy = px(m.x, m.y)
-    a = math.radians(m.yaw)
-    tx, ty = _f(float(cx) + TICK * math.cos(a)), _f(float(cy) - TICK * math.sin(a))
-    colour = type_colour(m.type.lower())
-    fill = "none" if m.inferred else colour
-    dash = ' stroke-dasharray="4 3"' if "preview" in cls else ""
-    base = "" if m.base is None else f' data-base="{m.base}"'
-    return (
-        f'<g class="{cls}" data-id="{escape(str(m.id))}" data-type="{escape(m.type)}" '
-        f'data-x="{m.x!r}" data-y="{m.y!r}" data-yaw="{m.yaw!r}"{base}>'
-        f"<title>{escape(m.label)} at x={m.x:.3g} y={m.y:.3g} m, heading {m.yaw:.3g}°</title>"
-        f'<circle cx="{cx}" cy="{cy}" r="7" fill="{fill}" stroke="{colour}" '
-        f'stroke-width="2"{dash}/>'
-        f'<line x1="{cx}" y1="{cy}" x2="{tx}" y2="{ty}" stroke="{colour}" stroke-width="2"/>'
-        f'<text x="{_f(float(cx) + 9)}" y="{_f(float(cy) - 9)}" font-size="11" '
-        f'font-family="sans-serif" fill="#222">{escape(m.label)}</text></g>'
+def top_view(
+    view: RobotView,
+    preview: Marker | None = None,
+    window: Window = WHOLE,
+    url: str | None = None,
+) -> str:
+    """The SVG markup (a string safe to embed: every text is escaped); ``url``: the robot
+    page, which the picture's zoom links (a spot of several devices) lead to."""
+    scene = scene_of(view, preview, window)
+    return render(scene, url)
+
+
+def render(scene: Scene, url: str | None) -> str:
+    link = None if url is None else (lambda w: url + _query(w) + "#shape")
+    return topview_svg.render(scene, link=link)
+
+
+def _device(m: Marker, preview: bool) -> topview.Device:
+    return topview.Device(
+        str(m.id), m.type, m.label, m.x, m.y, m.yaw, m.inferred, m.base, preview=preview
     )
 
 

@@ -137,7 +137,7 @@ class Editor:
             if pending.params is not None
             else [],
             modules=modules,
-            svg=svg.top_view(view, preview),
+            **self.top_view(request, view, preview),
             history=self.store.history(view.name)[:50],
             bases=[d for d in view.devices if d.chaining],
             joints=devices.JOINTS,
@@ -147,6 +147,13 @@ class Editor:
             conflict=conflict,
             error=error,
         )
+
+    @staticmethod
+    def top_view(request: Request, view: RobotView, preview: svg.Marker | None) -> dict[str, Any]:
+        """The top view (``?zoom=&cx=&cy=`` picks its window) and its zoom links."""
+        url = robot_url(view.name)
+        scene = svg.scene_of(view, preview, svg.window_of(request.query_params))
+        return {"svg": svg.render(scene, url), "zoom_links": svg.zoom_links(scene, url)}
 
     # -- who and why ---------------------------------------------------------------------
 
