@@ -346,7 +346,7 @@ class _Builder:
             )
             where.append((mcx + t * dx, mcy + t * dy))
             edge.append((dx, dy))
-        where = self._spread(where, inset)
+        where = self._spread(where, inset, edge)
         ox, oy = self.px(0.0), self.py(0.0)
         crowd = [
             sum(1 for q in where if abs(q[0] - p[0]) < 60 and abs(q[1] - p[1]) < 60) for p in where
@@ -373,7 +373,12 @@ class _Builder:
             self.wants.append((ll.Want(x, y, MARK_R + 1, texts, LABEL_SIZE, toward, i), str(i)))
         self._place(where, edge)
 
-    def _spread(self, where: list[tuple[float, float]], inset: ll.Box) -> list[tuple[float, float]]:
+    def _spread(
+        self,
+        where: list[tuple[float, float]],
+        inset: ll.Box,
+        edge: list[tuple[float, float] | None],
+    ) -> list[tuple[float, float]]:
         """Marks closer than they are wide go on a ring round their spot, in their order."""
         r = MARK_R
         parent = list(range(len(where)))
@@ -416,7 +421,7 @@ class _Builder:
                 self.segments.append(((cx, cy, *out[i]), i))
             spokes.append(Circle(cx, cy, 2.0, "#475467", "#475467", 1.0, cls="spot"))
             self.obstacles.append((ll.Box(cx - 3, cy - 3, cx + 3, cy + 3), -5))
-            near = [self.devices[i] for i in members if not self.far[i]]
+            near = [self.devices[i] for i in members if edge[i] is None]
             link = None
             apart = len({(d.x, d.y) for d in near}) > 1  # closer, they would come apart
             if len(near) == n and apart and self.window.zoom < MAX_ZOOM:

@@ -1,0 +1,127 @@
+"""The top view in a real browser (Playwright on Debian's Chromium, as test_browser.py):
+the labels' boxes as Chromium draws them overlap nowhere, and are no wider than the
+layout reckoned; zooming works by links, with scripts off.  Screenshots go under
+``$RPDSTORE_TEST_ARTIFACTS``."""
+
+from __future__ import annotations
+
+import itertools
+import math
+import os
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+import uvicorn
+from test_browser import ARGS, CHROMIUM, SAMPLE, TOKEN, free_port
+
+from rpdstore import label_layout
+from rpdstore.edit import NewDevice
+from rpdstore.server import asgi
+from rpdstore.store import open_store
+
+sync_api = pytest.importorskip("playwright.sync_api")
+
+#: Each label of the top view: its text, font size and box on the page (CSS pixels).
+LABELS = """() => [...document.querySelectorAll('#topview text.label')].map(t => {
+  const r = t.getBoundingClientRect(), b = t.getBBox();
+  return {text: t.textContent, size: parseFloat(t.getAttribute('font-size')),
+          x: r.left, y: r.top, w: r.width, h: r.height, bw: b.width};
+})"""
+FRAME = "() => { const r = document.getElementById('topview').getBoundingClientRect();" + (
+    " return {x: r.left, y: r.top, w: r.width, h: r.height}; }"
+)
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
+    path = tmp_path_factory.mktemp("topview") / "fleet.sqlite"
+    with open_store(path) as s:
+        s.import_file(SAMPLE)
+        for k in range(12):  # a ring of sonars round Scout's edge
+            a = math.radians(30 * k)
+            s.add_device(
+                "Scout", NewDevice("sonar", 0.2 * math.cos(a), 0.15 * math.sin(a), 0, 30 * k)
+            )
+        for kind, x in (("camera", 0.05), ("gps", 0.05), ("imu", 0.052)):
+            s.add_device("Scout", NewDevice(kind, x, 0.0, 0.3))
+        s.add_device("Scout", NewDevice("laser", 300.0, 20.0, 0.3))
+    store = open_store(path)
+    port = free_port()
+    config = uvicorn.Config(
+        asgi(store, "127.0.0.1", port, TOKEN), host="127.0.0.1", port=port, log_level="warning"
+    )
+    srv = uvicorn.Server(config)
+    thread = threading.Thread(target=srv.run, daemon=True)
+    thread.start()
+    for _ in range(200):
+        if srv.started:
+            break
+        time.sleep(0.02)
+    yield f"http://127.0.0.1:{port}"
+    srv.should_exit = True
+    thread.join(10)
+    store.close()
+
+
+@pytest.fixture(scope="module")
+def browser() -> Iterator[Any]:
+    with sync_api.sync_playwright() as p:
+        b = p.chromium.launch(executable_path=str(CHROMIUM), args=ARGS)
+        yield b
+        b.close()
+
+
+def shot(name: str) -> str:
+    root = Path(os.environ.get("RPDSTORE_TEST_ARTIFACTS", "test-artifacts"))
+    root.mkdir(parents=True, exist_ok=True)
+    return str(root / f"{name}.png")
+
+
+def assert_drawn_apart(page: Any) -> list[dict[str, Any]]:
+    labels: list[dict[str, Any]] = page.evaluate(LABELS)
+    frame: dict[str, float] = page.evaluate(FRAME)
+    assert labels
+    for a, b in itertools.combinations(labels, 2):
+        apart = (
+            a["x"] + a["w"] <= b["x"] + 0.5
+            or b["x"] + b["w"] <= a["x"] + 0.5
+            or a["y"] + a["h"] <= b["y"] + 0.5
+            or b["y"] + b["h"] <= a["y"] + 0.5
+        )
+        assert apart, f"{a['text']!r} and {b['text']!r} overlap on the page"
+    for t in labels:
+        assert frame["x"] - 0.5 <= t["x"] and t["x"] + t["w"] <= frame["x"] + frame["w"] + 0.5
+        assert frame["y"] - 0.5 <= t["y"] and t["y"] + t["h"] <= frame["y"] + frame["h"] + 0.5
+        # the font Chromium drew is no wider than the layout reckoned
+        assert t["bw"] <= label_layout.text_width(t["text"], t["size"]) + 0.5, t["text"]
+    return labels
+
+
+def test_labels_do_not_overlap_in_chromium(browser: Any, server: str) -> None:
+    page = browser.new_page(viewport={"width": 1280, "height": 1000})
+    page.goto(server + "/robots/Scout#shape")
+    labels = assert_drawn_apart(page)
+    assert len(labels) >= 12
+    assert page.locator("#topview g.device.offmap").count() == 1
+    assert "off the drawing:" in page.locator("#topview g.key").text_content()
+    page.locator("#shape").screenshot(path=shot("test_labels_do_not_overlap_in_chromium"))
+    page.close()
+
+
+def test_zoom_by_links_with_scripts_off(browser: Any, server: str) -> None:
+    ctx = browser.new_context(java_script_enabled=False, viewport={"width": 1280, "height": 1000})
+    page = ctx.new_page()
+    page.goto(server + "/robots/Scout")
+    before = float(page.locator("#topview").get_attribute("data-scale"))
+    page.click("nav.topview-zoom a[title='zoom in']")
+    assert "zoom=2" in page.url
+    assert float(page.locator("#topview").get_attribute("data-scale")) == pytest.approx(2 * before)
+    page.click("#topview a.zoom-to")  # the ring of devices at one spot: closer still
+    assert "zoom=8" in page.url
+    assert_drawn_apart(page)
+    page.locator("#shape").screenshot(path=shot("test_zoom_by_links_with_scripts_off"))
+    ctx.close()
