@@ -195,6 +195,24 @@ def layout(
     return scene
 
 
+def _rings(n: int) -> list[tuple[float, float]]:
+    """Where ``n`` marks at one spot go, round it (px): one ring, or rings outwards when
+    one would grow wider than two more rings of the same marks."""
+    r, pitch = MARK_R, 2 * MARK_R + 4
+    out: list[tuple[float, float]] = []
+    radius = r + 7
+    single = max(radius, pitch / (2 * math.sin(math.pi / n)))
+    if single <= radius + 2 * pitch:
+        radius = single
+    while len(out) < n:
+        per = min(n - len(out), max(1, int(2 * math.pi * radius / pitch)))
+        for k in range(per):
+            a = math.pi / 2 - 2 * math.pi * k / per
+            out.append((radius * math.cos(a), -radius * math.sin(a)))
+        radius += pitch
+    return out
+
+
 class _Builder:
     def __init__(
         self,
@@ -403,7 +421,8 @@ class _Builder:
             if len(members) < 2:
                 continue
             n = len(members)
-            ring = max(r + 7, (2 * r + 4) / (2 * math.sin(math.pi / n)))
+            offsets = _rings(n)
+            ring = max(math.hypot(*o) for o in offsets)
             sx = sum(where[i][0] for i in members) / n
             sy = sum(where[i][1] for i in members) / n
             lo_x, hi_x = inset.x0 + ring, inset.x1 - ring
@@ -413,12 +432,14 @@ class _Builder:
             spokes: list[Item] = [
                 Circle(cx, cy, ring + r + 3, "none", "#98a2b3", 1.0, "3 2", "ring")
             ]
-            for k, i in enumerate(members):
-                a = math.pi / 2 - 2 * math.pi * k / n
-                out[i] = (cx + ring * math.cos(a), cy - ring * math.sin(a))
+            for (ox, oy), i in zip(offsets, members, strict=True):
+                # More devices than the map holds at one spot: the last ones pile up at its edge.
+                px = min(inset.x1, max(inset.x0, cx + ox))
+                py = min(inset.y1, max(inset.y0, cy + oy))
+                out[i] = (px, py)
                 self.spot_of[i] = (cx, cy)
-                spokes.append(Line(cx, cy, out[i][0], out[i][1], "#98a2b3", 1.0))
-                self.segments.append(((cx, cy, *out[i]), i))
+                spokes.append(Line(cx, cy, px, py, "#98a2b3", 1.0))
+                self.segments.append(((cx, cy, px, py), i))
             spokes.append(Circle(cx, cy, 2.0, "#475467", "#475467", 1.0, cls="spot"))
             self.obstacles.append((ll.Box(cx - 3, cy - 3, cx + 3, cy + 3), -5))
             near = [self.devices[i] for i in members if edge[i] is None]

@@ -368,3 +368,13 @@ def test_the_same_robot_gives_the_same_markup() -> None:
     ]
     first = topview_svg.render(topview.layout("R", FOOTPRINT, devices))
     assert first == topview_svg.render(topview.layout("R", FOOTPRINT, devices))
+
+
+@pytest.mark.parametrize("n", [2, 12, 40, 400])
+def test_many_devices_at_one_spot_stay_apart_and_inside(n: int) -> None:
+    devices = [topview.Device(str(i), "gps", f"{i} gps", 0.1, 0.0, 0.0) for i in range(n)]
+    d = read_svg(topview_svg.render(topview.layout("R", FOOTPRINT, devices)))
+    assert_legible(d)
+    if n <= 40:
+        assert_apart(d)
+    assert f"×{n}" in d.texts
