@@ -529,7 +529,7 @@ class _Builder:
             key.text("no shape_2D", MUTED, italic=True)
         for line in self.off:
             key.newline()
-            key.text("off the drawing: " + line, "#b42318")
+            key.text("off the drawing: " + line, "#b42318", cls="key warn")
         if self.in_key:
             key.newline()
             key.text("labels by number:", MUTED)

@@ -85,7 +85,7 @@ class Key:
         width = 16 + ll.text_width(label, KEY_SIZE)
         if self._room(width):
             x, y = self.x, self.y + 9
-            wedge = Poly(((x, y - 5), (x + 10, y), (x, y + 5)), INK, INK, 1.0)
+            wedge = Poly(((x, y - 5), (x + 10, y), (x, y + 5)), INK, INK, 1.0, cls="front")
             self.items.append(Text(x + 16, self.y + 13, label, KEY_SIZE, INK, cls="key"))
             self.items.append(wedge)
         self._advance(width)
