@@ -21,8 +21,8 @@ from rpdstore import topview, topview_svg
 from rpdstore.atomic import atomic_write
 from rpdstore.errors import OutputError
 from rpdstore.model import Shape2D
-from rpdstore.topview import type_colour
 from rpdstore.topview_scene import Circle, Group, Item, Line, Poly, Scene, Text
+from rpdstore.topview_style import type_colour
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
