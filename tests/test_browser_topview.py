@@ -8,6 +8,7 @@ from __future__ import annotations
 import itertools
 import math
 import os
+import re
 import threading
 import time
 from collections.abc import Iterator
@@ -125,3 +126,19 @@ def test_zoom_by_links_with_scripts_off(browser: Any, server: str) -> None:
     assert_drawn_apart(page)
     page.locator("#shape").screenshot(path=shot("test_zoom_by_links_with_scripts_off"))
     ctx.close()
+
+
+def test_ctrl_wheel_zooms_round_the_pointer(browser: Any, server: str) -> None:
+    page = browser.new_page(viewport={"width": 1280, "height": 1000})
+    page.goto(server + "/robots/Scout")
+    box = page.locator("#topview").bounding_box()
+    # the pointer a quarter of the way in: the new window centres there, left of the middle
+    page.mouse.move(box["x"] + box["width"] / 4, box["y"] + 200)
+    page.keyboard.down("Control")
+    page.mouse.wheel(0, -100)
+    page.keyboard.up("Control")
+    page.wait_for_url("**zoom=2**")
+    cx = float(re.search(r"cx=(-?[0-9.e-]+)", page.url).group(1))  # type: ignore[union-attr]
+    assert cx < 0  # Scout's middle is at x = 0
+    assert page.locator("#topview").get_attribute("data-zoom") == "2"
+    page.close()

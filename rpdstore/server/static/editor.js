@@ -1,6 +1,7 @@
-// rpdstore editor: the one script. It only moves the "new device" marker on the
+// rpdstore editor: the one script. It moves the "new device" marker on the
 // top view while the add-sensor form is filled in (the Preview button draws the
-// same on the server when scripts are off). No other behaviour depends on it.
+// same on the server when scripts are off), and zooms the top view on Ctrl+wheel
+// (the zoom links do the same without it). No other behaviour depends on it.
 "use strict";
 (function () {
   const NS = "http://www.w3.org/2000/svg";
@@ -69,5 +70,37 @@
     if (!svg || !form) return;
     form.addEventListener("input", function () { update(svg, form); });
     form.addEventListener("change", function () { update(svg, form); });
+  });
+})();
+// Top view: Ctrl+wheel (or a pinch) over the picture zooms in or out round the pointer
+// by following the page's own zoom links (?zoom=&cx=&cy=); without this script those
+// links under the picture do the same.
+(function () {
+  document.addEventListener("DOMContentLoaded", function () {
+    const svg = document.getElementById("topview"), link = document.querySelector("nav.topview-zoom a");
+    if (!svg || !link) return;
+    let timer = null, steps = 0, at = null;
+    function go() {
+      const zoom = Math.min(64, Math.max(1, parseFloat(svg.dataset.zoom || "1") * Math.pow(2, steps)));
+      const url = new URL(link.href);
+      url.search = "";
+      if (zoom > 1) {
+        url.searchParams.set("zoom", String(zoom));
+        url.searchParams.set("cx", at[0].toPrecision(4));
+        url.searchParams.set("cy", at[1].toPrecision(4));
+      }
+      window.location.assign(url.toString());
+    }
+    svg.addEventListener("wheel", function (e) {
+      if (!e.ctrlKey && !e.metaKey) return;  // a plain wheel scrolls the page
+      e.preventDefault();
+      steps += e.deltaY < 0 ? 1 : -1;
+      const r = svg.getBoundingClientRect(), vb = svg.viewBox.baseVal;
+      const px = (e.clientX - r.left) * vb.width / r.width, py = (e.clientY - r.top) * vb.height / r.height;
+      const s = parseFloat(svg.dataset.scale);
+      at = [parseFloat(svg.dataset.x0) + px / s, parseFloat(svg.dataset.y1) - py / s];
+      clearTimeout(timer);
+      timer = setTimeout(go, 200);
+    }, { passive: false });
   });
 })();
