@@ -229,7 +229,7 @@ class Editor:
             if pending.params is not None
             else [],
             modules=modules,
-            svg=svg.top_view(view, preview),
+            **self.top_view(request, view, preview),
             history=self.store.history(view.name)[:50],
             bases=[d for d in view.devices if d.chaining],
             joints=devices.JOINTS,
@@ -240,6 +240,13 @@ class Editor:
             error=None if error is None else str(error),
             invalid=invalid,
         )
+
+    @staticmethod
+    def top_view(request: Request, view: RobotView, preview: svg.Marker | None) -> dict[str, Any]:
+        """The top view (``?zoom=&cx=&cy=`` picks its window) and its zoom links."""
+        url = robot_url(view.name)
+        scene = svg.scene_of(view, preview, svg.window_of(request.query_params))
+        return {"svg": svg.render(scene, url), "zoom_links": svg.zoom_links(scene, url)}
 
     # -- who and why ---------------------------------------------------------------------
 
