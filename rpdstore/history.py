@@ -17,6 +17,7 @@ from rpdstore.db import timeline
 from rpdstore.diff import FleetDiff, diff_fleets
 from rpdstore.errors import ConflictError
 from rpdstore.merge import Conflict, Prefer, merge_robot, merge_selection, merge_table
+from rpdstore.model import Fleet
 
 
 @dataclass(frozen=True, slots=True)
@@ -65,6 +66,99 @@ class Reverted:
     robots: tuple[str, ...]
 
 
+#: The later changesets a revert plan describes (it counts them all).
+LATER_NAMED = 20
+
+
+@dataclass(frozen=True, slots=True)
+class RevertPlan:
+    """What reverting a changeset would write, computed without writing (its preview).
+
+    ``now`` and ``target`` hold the things the revert changes, as they are and as
+    they would be; ``conflicts`` are the items later changesets changed as well
+    (the revert is refused over them unless forced), ``later`` those changesets.
+    """
+
+    info: timeline.ChangesetInfo
+    force: bool
+    revision: int  # the store's revision the plan was computed at
+    now: dict[h.Key, h.State]
+    target: dict[h.Key, h.State]
+    conflicts: tuple[Conflict, ...]
+    later: tuple[int, ...]
+    later_info: tuple[timeline.ChangesetInfo, ...]  # the first LATER_NAMED of them
+
+    def fleets(self) -> tuple[Fleet, Fleet]:
+        """The things the revert changes: as they are now, and as it would leave them."""
+        now = timeline.states_to_fleet(*_fleets(self.now))
+        return now, timeline.states_to_fleet(*_fleets(self.target))
+
+    def diff(self) -> FleetDiff:
+        now, after = self.fleets()
+        return diff_fleets(now, after, "now", f"after reverting {self.info.id}")
+
+
+def plan_revert(conn: Connection, cs: int, *, force: bool) -> RevertPlan:
+    """How undoing changeset ``cs`` would merge (base the state after ``cs``, ours the
+    current state, theirs the state before it), with the conflicts a plain revert has."""
+    info = timeline.changeset(conn, cs)
+    before = timeline.touched(conn, cs)
+    after = timeline.states_after(conn, cs, before)
+    revision = timeline.latest(conn)
+    now = timeline.states_after(conn, revision, before)
+    target: dict[h.Key, h.State] = {}
+    conflicts: list[Conflict] = []
+    clashing: list[h.Key] = []
+    for key in before:
+        merged, clash = _merge(key, after[key], now[key], before[key], None)
+        if clash:
+            conflicts += clash
+            clashing.append(key)
+            if not force:
+                continue
+            merged, _settled = _merge(key, after[key], now[key], before[key], "theirs")
+            if key[0] == "robot" and now[key] is None and after[key] is not None:
+                continue  # removed since: forcing the changes of a robot gone must not revive it
+        if merged != now[key]:
+            target[key] = merged
+    later = timeline.changed_after(conn, cs, clashing)
+    return RevertPlan(
+        info,
+        force,
+        revision,
+        {k: now[k] for k in target},
+        target,
+        tuple(conflicts),
+        later,
+        tuple(reversed(timeline.changesets(conn, ids=later[:LATER_NAMED]))) if later else (),
+    )
+
+
+def _merge(
+    key: h.Key, base: h.State, ours: h.State, theirs: h.State, prefer: Prefer
+) -> tuple[h.State, list[Conflict]]:
+    scope, name = key
+    if scope == "robot":
+        return merge_robot(
+            name,
+            cast(h.RobotState | None, base),
+            cast(h.RobotState | None, ours),
+            cast(h.RobotState | None, theirs),
+            prefer,
+        )
+    if scope == "table":
+        return merge_table(
+            name,
+            cast(h.TableState | None, base),
+            cast(h.TableState | None, ours),
+            cast(h.TableState | None, theirs),
+            prefer,
+        )
+    return merge_selection(
+        cast(str | None, base), cast(str | None, ours), cast(str | None, theirs), prefer
+    )
+
+
 def revert(
     conn: Connection, cs: int, *, force: bool, actor: str | None, message: str | None
 ) -> Reverted:
@@ -73,59 +167,22 @@ def revert(
     Items a later changeset changed as well are conflicts: refused with a
     ConflictError naming them, unless ``force`` (then ``cs``'s before wins).
     """
-    info = timeline.changeset(conn, cs)
-    before = timeline.touched(conn, cs)
-    after = timeline.states_after(conn, cs, before)
-    now = timeline.states_after(conn, timeline.latest(conn), before)
-    prefer: Prefer = "theirs" if force else None
-    target: dict[h.Key, h.State] = {}
-    conflicts: list[Conflict] = []
-    for key in before:
-        scope, name = key
-        merged: h.State
-        if scope == "robot":
-            merged, clash = merge_robot(
-                name,
-                cast(h.RobotState | None, after[key]),
-                cast(h.RobotState | None, now[key]),
-                cast(h.RobotState | None, before[key]),
-                prefer,
-            )
-        elif scope == "table":
-            merged, clash = merge_table(
-                name,
-                cast(h.TableState | None, after[key]),
-                cast(h.TableState | None, now[key]),
-                cast(h.TableState | None, before[key]),
-                prefer,
-            )
-        else:
-            merged, clash = merge_selection(
-                cast(str | None, after[key]),
-                cast(str | None, now[key]),
-                cast(str | None, before[key]),
-                prefer,
-            )
-        if force and scope == "robot" and now[key] is None and after[key] is not None:
-            continue  # removed since: forcing the changes of a robot gone must not revive it
-        conflicts += clash
-        if merged != now[key]:
-            target[key] = merged
-    if conflicts:
-        lines = describe(conflicts, ("after it", "now", "before it"))
+    plan = plan_revert(conn, cs, force=force)
+    if plan.conflicts and not force:
+        lines = describe(list(plan.conflicts), ("after it", "now", "before it"))
         more = f" (and {len(lines) - 1} more)" if len(lines) > 1 else ""
         raise ConflictError(
             f"changeset {cs} cannot be reverted: later changes touched the same rows: "
             f"{lines[0]}{more}; pass --force to revert it anyway"
         )
     rec = h.Recorder()
-    h.put_state(conn, target, rec)
+    h.put_state(conn, plan.target, rec)
     new = rec.commit(
         conn,
         command="revert",
         actor=actor,
-        message=message or f"revert {cs}: {info.message}",
+        message=message or f"revert {cs}: {plan.info.message}",
         reverts=cs,
     )
-    robots = tuple(k for scope, k in target if scope == "robot")
+    robots = tuple(k for scope, k in plan.target if scope == "robot")
     return Reverted(new, cs, robots)

@@ -224,6 +224,15 @@ class Store(EditMethods, FileMethods):
                 expect.check(conn)
             return changes.revert(conn, changeset, force=force, actor=actor, message=message)
 
+    def preview_revert(self, changeset: int, *, force: bool = False) -> changes.RevertPlan:
+        """What :meth:`revert` would write, and the later changesets it would clash with,
+        without writing (``plan.revision``: the store's revision it was computed at)."""
+        from rpdstore import history as changes
+        from rpdstore.db import engine as db_engine
+
+        with db_engine.read_connection(self.engine()) as conn:
+            return changes.plan_revert(conn, changeset, force=force)
+
     def fleet_at(self, changeset: int) -> Fleet:
         """The whole store as it was right after ``changeset``."""
         from rpdstore.db import engine as db_engine

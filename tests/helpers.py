@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import html as html_text
+import re
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -127,3 +129,11 @@ def settings_sequence(store: str) -> str:
             )
     finally:
         engine.dispose()
+
+
+def confirm_fields(html: str) -> dict[str, str]:
+    """The hidden fields of an editor confirm page's form (``id="confirm"``)."""
+    form = re.search(r'<form[^>]*id="confirm"[^>]*>(.*?)</form>', html, re.S)
+    assert form, "no confirm form on the page"
+    found = re.findall(r'<input type="hidden" name="(\w+)" value="([^"]*)">', form.group(1))
+    return {name: html_text.unescape(value) for name, value in found}

@@ -12,6 +12,7 @@ import pytest
 from fastapi.testclient import TestClient
 from sqlalchemy import event
 
+from helpers import confirm_fields
 from rpdstore.errors import NotFoundError
 from rpdstore.server import asgi
 from rpdstore.store import Store
@@ -184,12 +185,13 @@ def test_copy_rename_remove_and_revert(store: Store, web: TestClient) -> None:
     r = web.post("/robots/G2/manage", data={**form(web, "G2"), "action": "rename", "name": "G3"})
     assert r.url.path == "/robots/G3"
     r = web.post("/robots/G3/manage", data={**form(web, "G3"), "action": "remove"})
-    assert r.status_code == 400 and "tick" in r.text
-    r = web.post("/robots/G3/manage", data={**form(web, "G3"), "action": "remove", "confirm": "1"})
+    assert r.url.path == "/robots/G3/remove" and "G3" in store.robots()  # its confirm page
+    r = web.post("/robots/G3/remove", data=confirm_fields(r.text))
     assert r.url.path == "/" and "G3" not in store.robots()
     removed = store.history()[0].id
     csrf = csrf_of(web.get("/").text)
-    r = web.post(f"/changesets/{removed}/revert", data={"csrf": csrf, "back": "/robots/G3"})
+    page = web.get(f"/changesets/{removed}/revert", params={"back": "/robots/G3"})
+    r = web.post(f"/changesets/{removed}/revert", data=confirm_fields(page.text))
     assert r.status_code == 200 and "G3" in store.robots()
     r = web.post("/robots", data={"csrf": csrf, "name": "Fresh"})
     assert r.url.path == "/robots/Fresh" and store.robot_view("Fresh").params == ()
@@ -272,8 +274,11 @@ def test_a_refused_new_table_or_robot_keeps_what_was_typed(web: TestClient) -> N
 
 def test_the_robot_named_by_a_glob_is_edited_alone(store: Store, web: TestClient) -> None:
     store.copy_robot("Scout", "S*")
-    data = {**form(web, "S%2A"), "module": "HAD_GPS", "alias": "0", "action": "remove"}
-    assert web.post("/robots/S%2A/settings", data=data).status_code == 200
+    page = web.get("/robots/S%2A/settings/remove", params={"module": "HAD_GPS", "alias": "0"})
+    r = web.post(
+        "/robots/S%2A/settings/remove?module=HAD_GPS&alias=0", data=confirm_fields(page.text)
+    )
+    assert r.status_code == 200
     assert "HAD_GPS" not in [s.module for s in store.robot_view("S*").settings]
     assert "HAD_GPS" in [s.module for s in store.robot_view("Scout").settings]
 
@@ -304,22 +309,26 @@ def test_the_changeset_page_and_revert_from_it(store: Store, web: TestClient) ->
     assert page.status_code == 200 and "slower" in page.text
     assert "max_speed" in page.text and 'class="add"' in page.text
     assert web.get("/changesets/999").status_code == 404
-    csrf = csrf_of(page.text)
-    r = web.post(f"/changesets/{done.changeset}/revert", data={"csrf": csrf, "back": "//evil"},
+    confirm = confirm_fields(web.get(f"/changesets/{done.changeset}/revert").text)
+    r = web.post(f"/changesets/{done.changeset}/revert", data={**confirm, "back": "//evil"},
                  follow_redirects=False)  # fmt: skip
-    assert r.status_code == 303 and r.headers["location"].startswith("/?")  # not off-site
+    assert r.status_code == 303 and r.headers["location"].startswith(
+        f"/changesets/{done.changeset}?"
+    )  # not off-site
     with pytest.raises(NotFoundError):
         store.get_param("max_speed", "Guide")
     store.set_param("model", "A", robots=["Guide"])
     first = store.history("Guide")[0].id
     store.set_param("model", "B", robots=["Guide"])
-    r = web.post(f"/changesets/{first}/revert", data={"csrf": csrf})
+    confirm = confirm_fields(web.get(f"/changesets/{first}/revert").text)
+    r = web.post(f"/changesets/{first}/revert", data={**confirm, "force": ""})
     assert r.status_code == 409 and "cannot be reverted" in r.text
 
 
 def test_remove_a_device_and_select_the_robot_from_its_page(store: Store, web: TestClient) -> None:
-    r = web.post("/robots/Guide/devices/7/remove", data=form(web, "Guide"))
-    assert r.status_code == 200 and "device 7 removed" in r.text
+    page = web.get("/robots/Guide/devices/7/remove")
+    r = web.post("/robots/Guide/devices/7/remove", data=confirm_fields(page.text))
+    assert r.status_code == 200 and "device 7 (sonar) removed" in r.text
     assert 7 not in [d.id for d in store.all_logical_devices("Guide")]
     r = web.post("/robots/Porter/manage", data={**form(web, "Porter"), "action": "select"})
     assert r.status_code == 200 and store.robot_name() == "Porter"

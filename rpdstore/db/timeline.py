@@ -179,6 +179,21 @@ def _first_after(conn: Connection, cs: int, keys: Sequence[Key] | None) -> dict[
     return {k: load_state(k[0], k[1], cast(str | None, b)) for k, b in out.items()}
 
 
+def changed_after(conn: Connection, cs: int, keys: Iterable[Key]) -> tuple[int, ...]:
+    """The changesets after ``cs`` that touched any of ``keys``, oldest first."""
+    by_scope: dict[str, list[str]] = {}
+    for scope, key in keys:
+        by_scope.setdefault(scope, []).append(key)
+    found: set[int] = set()
+    for scope, names in by_scope.items():
+        for chunk in _chunks(names):
+            q = select(change_t.c.changeset_id).where(
+                change_t.c.changeset_id > cs, change_t.c.scope == scope, change_t.c.key.in_(chunk)
+            )
+            found.update(int(i) for i in conn.execute(q.distinct()).scalars())
+    return tuple(sorted(found))
+
+
 def robot_revisions(conn: Connection, names: Sequence[str]) -> dict[str, int]:
     """Each named robot's revision: the newest changeset that touched it (0: none yet).
 

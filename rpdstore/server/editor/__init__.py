@@ -21,7 +21,7 @@ from __future__ import annotations
 from fastapi import FastAPI
 
 from rpdstore.server.auth import Auth
-from rpdstore.server.editor import changesets, fleet, robot, session
+from rpdstore.server.editor import changesets, confirm, fleet, robot, session
 from rpdstore.server.editor.pages import Editor
 from rpdstore.store import Store
 
@@ -31,5 +31,7 @@ __all__ = ["add_editor_routes"]
 def add_editor_routes(app: FastAPI, store: Store, auth: Auth | None) -> None:
     """The editor's pages and forms on ``app``."""
     ed = Editor(store, auth)
-    for routes in (session, fleet, robot, changesets):
+    # confirm before robot: its GET /robots/{robot}/remove pages would otherwise be
+    # taken by the robot page's /robots/{robot:rpath}
+    for routes in (session, fleet, confirm, robot, changesets):
         routes.add_routes(app, ed)

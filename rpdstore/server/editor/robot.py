@@ -11,6 +11,7 @@ from fastapi.responses import Response
 from rpdstore.db.timeline import Expect
 from rpdstore.errors import NotFoundError, RpdstoreError, StaleError
 from rpdstore.server import svg
+from rpdstore.server.editor.confirm import removal_url
 from rpdstore.server.editor.forms import (
     FormError,
     Pending,
@@ -104,15 +105,8 @@ def add_routes(app: FastAPI, ed: Editor) -> None:
     async def save_settings(request: Request, robot: str) -> Response:
         def act(form: dict[str, str], view: RobotView, ex: Expect) -> Any:
             module, alias = form.get("module", ""), form.get("alias", "")
-            if form.get("action") == "remove":
-                return lambda: ed.store.remove_settings(
-                    module,
-                    alias,
-                    robots=[exactly(robot)],
-                    actor=ed.actor(request),
-                    message=ed.reason(form),
-                    expect=ex,
-                )
+            if form.get("action") == "remove":  # a button of an old page: confirm first
+                return removal_url(robot, form)
             text = settings_text(form)
             if form.get("action") == "preview":
                 return ed.robot_page(
@@ -176,23 +170,9 @@ def add_routes(app: FastAPI, ed: Editor) -> None:
             message=lambda f: f"sensor {f.get('type', '')} added",
         )
 
-    @app.post("/robots/{robot:rpath}/devices/{device_id}/remove", include_in_schema=False)
-    async def remove_device(request: Request, robot: str, device_id: int) -> Response:
-        return await robot_post(
-            request,
-            robot,
-            lambda form, view, ex: (
-                lambda: ed.store.remove_device(
-                    robot, device_id, actor=ed.actor(request), message=ed.reason(form), expect=ex
-                )
-            ),
-            lambda form: Pending(),
-            message=lambda f: f"device {device_id} removed",
-        )
-
     @app.post("/robots/{robot:rpath}/manage", include_in_schema=False)
     async def manage(request: Request, robot: str) -> Response:
-        """Select, copy, rename or remove the robot (``action``)."""
+        """Select, copy or rename the robot (``action``; removing it: ``confirm.py``)."""
 
         def act(form: dict[str, str], view: RobotView, ex: Expect) -> Any:
             action, name = form.get("action"), form.get("name", "").strip()
@@ -208,18 +188,12 @@ def add_routes(app: FastAPI, ed: Editor) -> None:
                 return lambda: ed.store.rename_robot(
                     robot, name, actor=ed.actor(request), message=ed.reason(form), expect=ex
                 )
-            if action == "remove":
-                if form.get("confirm") != "1":
-                    raise FormError("tick 'yes, remove it' to remove the robot")
-                return lambda: ed.store.remove_robots(
-                    [exactly(robot)], actor=ed.actor(request), message=ed.reason(form), expect=ex
-                )
+            if action == "remove":  # a button of an old page: confirm first
+                return removal_url(robot, {})
             raise FormError(f"unknown action {action!r}")
 
         def after(form: dict[str, str]) -> str:
             action = form.get("action")
-            if action == "remove":
-                return "/"
             if action in ("copy", "rename"):
                 return robot_url(form.get("name", "").strip())
             return robot_url(robot)
