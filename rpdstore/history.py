@@ -7,7 +7,7 @@ ours the current state, theirs the state before it).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import cast
 
 from sqlalchemy import Connection
@@ -64,6 +64,7 @@ class Reverted:
     changeset: int | None  # the new changeset, None if there was nothing left to undo
     reverted: int
     robots: tuple[str, ...]
+    plan: RevertPlan | None = field(default=None, compare=False)  # what it wrote
 
 
 #: The later changesets a revert plan describes (it counts them all).
@@ -103,9 +104,9 @@ def plan_revert(conn: Connection, cs: int, *, force: bool) -> RevertPlan:
     current state, theirs the state before it), with the conflicts a plain revert has."""
     info = timeline.changeset(conn, cs)
     before = timeline.touched(conn, cs)
-    after = timeline.states_after(conn, cs, before)
     revision = timeline.latest(conn)
     now = timeline.states_after(conn, revision, before)
+    after = timeline.states_after(conn, cs, before, now)  # the current rows read once
     target: dict[h.Key, h.State] = {}
     conflicts: list[Conflict] = []
     clashing: list[h.Key] = []
@@ -185,4 +186,4 @@ def revert(
         reverts=cs,
     )
     robots = tuple(k for scope, k in plan.target if scope == "robot")
-    return Reverted(new, cs, robots)
+    return Reverted(new, cs, robots, plan)

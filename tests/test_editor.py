@@ -10,9 +10,9 @@ from pathlib import Path
 
 import pytest
 from fastapi.testclient import TestClient
+from helpers import confirm_fields
 from sqlalchemy import event
 
-from helpers import confirm_fields
 from rpdstore.errors import NotFoundError
 from rpdstore.server import asgi
 from rpdstore.store import Store

@@ -134,10 +134,17 @@ def touched(conn: Connection, cs: int) -> dict[Key, State]:
     return {(scope, key): load_state(scope, key, b) for scope, key, b in conn.execute(q)}
 
 
-def states_after(conn: Connection, cs: int, keys: Iterable[Key]) -> dict[Key, State]:
-    """The state of each of ``keys`` right after changeset ``cs`` (and so at ``cs``)."""
+def states_after(
+    conn: Connection, cs: int, keys: Iterable[Key], now: Mapping[Key, State] | None = None
+) -> dict[Key, State]:
+    """The state of each of ``keys`` right after changeset ``cs`` (and so at ``cs``).
+
+    ``now``: their current states, if the caller has them (not read again).
+    """
     keys = list(keys)
     later = _first_after(conn, cs, keys)
+    if now is not None:
+        return {k: later[k] if k in later else now[k] for k in keys}
     out: dict[Key, State] = {}
     missing = [k for k in keys if k not in later]
     robots = robot_states(conn, [k for s, k in missing if s == "robot"])

@@ -22,8 +22,8 @@ from fastapi.responses import RedirectResponse, Response
 from rpdstore.changes_summary import summarize
 from rpdstore.db.timeline import Expect
 from rpdstore.diff import Change, FleetDiff
-from rpdstore.errors import NotFoundError, RpdstoreError, StaleError
-from rpdstore.history import RevertPlan, describe
+from rpdstore.errors import ConflictError, NotFoundError, RpdstoreError, StaleError
+from rpdstore.history import Reverted, describe
 from rpdstore.server.editor.forms import diff_classes
 from rpdstore.server.editor.pages import Editor, robot_url
 from rpdstore.server.writes import exactly, reverted
@@ -135,35 +135,40 @@ def add_routes(app: FastAPI, ed: Editor) -> None:
         if rev is None or form.get("step") != STEP:
             return revert_page(request, cs, back, status=409, notice="Confirm on this page.")
         force = form.get("force") == "1"
-        try:
-            plan: RevertPlan = ed.store.preview_revert(cs, force=force)
-        except RpdstoreError as e:
-            return ed.error_page(request, 404, str(e))
-        stale = (
-            f"The store changed since you looked (revision {rev}, now {plan.revision}): "
-            "this is what the revert does now."
-        )
-        if plan.revision != rev:
-            return revert_page(request, cs, back, status=409, notice=stale)
-        words = summarize(*plan.fleets()).words(past=True, revert=True)
-        try:
-            r = await ed.write(
-                lambda: reverted(
-                    ed.store.revert(
-                        cs,
-                        force=force,
-                        actor=ed.actor(request),
-                        message=ed.reason(form),
-                        expect=Expect(store=rev),
-                    )
+        done: list[Reverted] = []
+
+        def run() -> Edited:
+            done.append(
+                ed.store.revert(
+                    cs,
+                    force=force,
+                    actor=ed.actor(request),
+                    message=ed.reason(form),
+                    expect=Expect(store=rev),  # the store as the page showed it, or nothing
                 )
             )
-        except StaleError:
-            return revert_page(request, cs, back, status=409, notice=stale)
+            return reverted(done[0])
+
+        try:
+            r = await ed.write(run)
+        except StaleError as e:
+            notice = (
+                f"The store changed since you looked (revision {rev}, now {e.current}): "
+                "nothing was reverted; this is what the revert does now."
+            )
+            return revert_page(request, cs, back, status=409, notice=notice)
+        except ConflictError:  # the store's message names the CLI's --force: say it here
+            notice = (
+                f"Changeset {cs} cannot be reverted as it is: later changesets touched the "
+                "same things (below)."
+            )
+            return revert_page(request, cs, back, status=409, notice=notice)
         except RpdstoreError as e:
             return revert_page(request, cs, back, status=409, notice=str(e))
-        if r.changeset is None:
+        plan = done[0].plan
+        if r.changeset is None or plan is None:
             return ed.done(back, f"changeset {cs}: nothing left to revert")
+        words = summarize(*plan.fleets()).words(past=True, revert=True)
         return ed.done(back, f"changeset {cs} reverted: {words}", r.changeset)
 
     # -- removals ----------------------------------------------------------------------
@@ -268,13 +273,15 @@ def add_routes(app: FastAPI, ed: Editor) -> None:
             request,
             robot,
             lambda view, **kw: page(request, view, **kw),
-            lambda form, ex: lambda: ed.store.remove_settings(
-                module,
-                alias,
-                robots=[exactly(robot)],
-                actor=ed.actor(request),
-                message=ed.reason(form),
-                expect=ex,
+            lambda form, ex: (
+                lambda: ed.store.remove_settings(
+                    module,
+                    alias,
+                    robots=[exactly(robot)],
+                    actor=ed.actor(request),
+                    message=ed.reason(form),
+                    expect=ex,
+                )
             ),
             robot_url(robot),
             f"{module}:{alias} removed",
@@ -284,9 +291,7 @@ def add_routes(app: FastAPI, ed: Editor) -> None:
         def page(request: Request, view: RobotView, **kw: Any) -> Response:
             found = next((d for d in view.devices if d.id == device_id), None)
             if found is None:
-                return ed.error_page(
-                    request, 404, f"robot {view.name!r} has no device {device_id}"
-                )
+                return ed.error_page(request, 404, f"robot {view.name!r} has no device {device_id}")
             mounted = [d for d in view.devices if d.base == device_id]
             return remove_page(
                 request,
@@ -319,8 +324,10 @@ def add_routes(app: FastAPI, ed: Editor) -> None:
             request,
             robot,
             lambda view, **kw: page(request, view, **kw),
-            lambda form, ex: lambda: ed.store.remove_device(
-                robot, device_id, actor=ed.actor(request), message=ed.reason(form), expect=ex
+            lambda form, ex: (
+                lambda: ed.store.remove_device(
+                    robot, device_id, actor=ed.actor(request), message=ed.reason(form), expect=ex
+                )
             ),
             robot_url(robot),
             f"device {device_id} ({kind}) removed",
@@ -349,8 +356,10 @@ def add_routes(app: FastAPI, ed: Editor) -> None:
             request,
             robot,
             lambda view, **kw: robot_remove_page(request, view, **kw),
-            lambda form, ex: lambda: ed.store.remove_robots(
-                [exactly(robot)], actor=ed.actor(request), message=ed.reason(form), expect=ex
+            lambda form, ex: (
+                lambda: ed.store.remove_robots(
+                    [exactly(robot)], actor=ed.actor(request), message=ed.reason(form), expect=ex
+                )
             ),
             "/",
             f"removed robot {robot}",
