@@ -57,13 +57,13 @@ SLOW_MODULES = frozenset(
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     """Marks from where a test runs: ``pg`` (the PostgreSQL case of a store test),
-    ``browser`` (tests/test_browser.py) and ``slow`` (SLOW_MODULES)."""
+    ``browser`` (tests/test_browser*.py) and ``slow`` (SLOW_MODULES)."""
     for item in items:
         callspec = getattr(item, "callspec", None)
         if callspec is not None and callspec.params.get("backend") == "postgresql":
             item.add_marker(pytest.mark.pg)
         module = item.path.stem
-        if module == "test_browser":
+        if module == "test_browser" or module.startswith("test_browser_"):
             item.add_marker(pytest.mark.browser)
         if module in SLOW_MODULES:
             item.add_marker(pytest.mark.slow)

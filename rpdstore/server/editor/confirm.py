@@ -14,7 +14,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from typing import Any
-from urllib.parse import urlencode
+from urllib.parse import unquote, urlencode
 
 from fastapi import FastAPI, Request
 from fastapi.responses import RedirectResponse, Response
@@ -31,7 +31,7 @@ from rpdstore.store import Edited
 from rpdstore.view import RobotView
 
 #: Lines of a diff a confirm page shows (the rest are counted).
-MAX_LINES = 300
+MAX_LINES = 200
 #: Conflicts and later changesets a revert's page names (the rest are counted).
 MAX_NAMED = 20
 #: What a confirm form says it is (a POST without it did not come from one).
@@ -169,7 +169,15 @@ def add_routes(app: FastAPI, ed: Editor) -> None:
         if r.changeset is None or plan is None:
             return ed.done(back, f"changeset {cs}: nothing left to revert")
         words = summarize(*plan.fleets()).words(past=True, revert=True)
-        return ed.done(back, f"changeset {cs} reverted: {words}", r.changeset)
+        return ed.done(gone_to_fleet(back), f"changeset {cs} reverted: {words}", r.changeset)
+
+    def gone_to_fleet(back: str) -> str:
+        """``back``, or the fleet when it is the page of a robot the revert removed."""
+        if back.startswith("/robots/"):
+            name = unquote(back[len("/robots/") :], errors="surrogateescape")
+            if not ed.store.has_robot(name):
+                return "/"
+        return back
 
     # -- removals ----------------------------------------------------------------------
 
