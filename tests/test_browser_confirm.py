@@ -15,6 +15,7 @@ import time
 from collections.abc import Iterator
 from importlib.resources import files
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import pytest
 import uvicorn
@@ -22,6 +23,9 @@ from helpers import rpd_file
 
 from rpdstore.server import asgi
 from rpdstore.store import Store, open_store
+
+if TYPE_CHECKING:
+    from playwright.sync_api import Page
 
 CHROMIUM = Path("/usr/bin/chromium")
 SAMPLE = Path(str(files("rpdstore.data").joinpath("devices.db")))
@@ -84,7 +88,7 @@ def check(db: Path) -> Iterator[Store]:
 
 
 @pytest.fixture(scope="module")
-def page(server: str) -> Iterator[object]:
+def page(server: str) -> Iterator[Page]:
     """One logged-in page for the module."""
     with sync_api.sync_playwright() as p:
         browser = p.chromium.launch(executable_path=str(CHROMIUM), args=ARGS)
@@ -104,9 +108,9 @@ def shot(name: str) -> str:
 
 
 def test_a_fleet_wide_revert_is_confirmed_then_undone(
-    page: object, server: str, check: Store
+    page: Page, server: str, check: Store
 ) -> None:
-    p: sync_api.Page = page  # type: ignore[assignment]
+    p = page
     imported = check.history("R0000")[0].id
     p.goto(f"{server}/robots/R0000")
     p.click(f'#history a[href^="/changesets/{imported}/revert"]')
@@ -139,9 +143,9 @@ def test_a_fleet_wide_revert_is_confirmed_then_undone(
 
 
 def test_remove_a_robot_from_its_page_through_the_confirm_page(
-    page: object, server: str, check: Store
+    page: Page, server: str, check: Store
 ) -> None:
-    p: sync_api.Page = page  # type: ignore[assignment]
+    p = page
     view = check.robot_view("R0001")
     p.goto(f"{server}/robots/R0001")
     p.click("#remove-robot")
