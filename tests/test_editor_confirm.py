@@ -259,8 +259,9 @@ def test_a_confirm_page_names_no_outside_place_to_go_and_needs_a_login(store: St
         assert anon.get("/changesets/999/revert").status_code == 404
         assert anon.get("/robots/Nobody/remove").status_code == 404
         assert anon.post("/login", data={"token": TOKEN}).status_code == 200
-        for back in ("//evil.example/x", "https://evil.example", "/\\evil.example"):
-            fields = confirm_fields(anon.get(f"/changesets/{done}/revert?back={back}").text)
+        for back in ("//evil.example/x", "https://evil.example", "/\\evil.example", "/?msg=hi"):
+            page = anon.get(f"/changesets/{done}/revert", params={"back": back})
+            fields = confirm_fields(page.text)
             assert fields["back"] == f"/changesets/{done}"
 
 

@@ -39,8 +39,9 @@ STEP = "confirm"
 
 
 def local(url: str, default: str) -> str:
-    """``url`` if it is a path on this server, else ``default`` (never off-site)."""
-    if url.startswith("/") and not url.startswith("//") and "\\" not in url:
+    """``url`` if it is a path on this server, else ``default``: never off-site, and with
+    no query (the banner's text is the server's, not one a link carried in)."""
+    if url.startswith("/") and not url.startswith("//") and not any(c in url for c in "\\?#"):
         return url
     return default
 
