@@ -6,7 +6,8 @@ devices, add a sensor, copy/rename/remove, its history with revert), a
 changeset, and the login.  Every change goes through a preview of its diff
 first, then saves as one changeset guarded by the robot's revision: an
 editor whose robot was saved meanwhile by somebody else gets a conflict
-banner with their change and keeps everything typed.  A small script
+banner with their change and keeps everything typed.  Reverting and removing
+(``confirm.py``) go through a page showing exactly what will go, then confirm.  A small script
 (``static/editor.js``) only moves the device preview while a sensor form is
 filled in; without it the Preview button draws the same.
 

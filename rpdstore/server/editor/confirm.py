@@ -375,7 +375,7 @@ def add_routes(app: FastAPI, ed: Editor) -> None:
         )
 
 
-def removal_url(robot: str, form: dict[str, str]) -> RedirectResponse:
+def to_removal_page(robot: str, form: dict[str, str]) -> RedirectResponse:
     """Where an old page's remove button (``action=remove``) is sent: the confirm page."""
     if "module" in form:
         query = urlencode({"module": form.get("module", ""), "alias": form.get("alias", "")})

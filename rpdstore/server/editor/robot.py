@@ -11,7 +11,7 @@ from fastapi.responses import Response
 from rpdstore.db.timeline import Expect
 from rpdstore.errors import NotFoundError, RpdstoreError, StaleError
 from rpdstore.server import svg
-from rpdstore.server.editor.confirm import removal_url
+from rpdstore.server.editor.confirm import to_removal_page
 from rpdstore.server.editor.forms import (
     FormError,
     Pending,
@@ -106,7 +106,7 @@ def add_routes(app: FastAPI, ed: Editor) -> None:
         def act(form: dict[str, str], view: RobotView, ex: Expect) -> Any:
             module, alias = form.get("module", ""), form.get("alias", "")
             if form.get("action") == "remove":  # a button of an old page: confirm first
-                return removal_url(robot, form)
+                return to_removal_page(robot, form)
             text = settings_text(form)
             if form.get("action") == "preview":
                 return ed.robot_page(
@@ -189,7 +189,7 @@ def add_routes(app: FastAPI, ed: Editor) -> None:
                     robot, name, actor=ed.actor(request), message=ed.reason(form), expect=ex
                 )
             if action == "remove":  # a button of an old page: confirm first
-                return removal_url(robot, {})
+                return to_removal_page(robot, {})
             raise FormError(f"unknown action {action!r}")
 
         def after(form: dict[str, str]) -> str:
