@@ -76,8 +76,9 @@ class RevertPlan:
     """What reverting a changeset would write, computed without writing (its preview).
 
     ``now`` and ``target`` hold the things the revert changes, as they are and as
-    they would be; ``conflicts`` are the items later changesets changed as well
-    (the revert is refused over them unless forced), ``later`` those changesets.
+    they would be; ``conflicts`` are the items later changesets changed as well,
+    forced or not (a plain revert is refused over them; forced, what was there before
+    the changeset wins), ``later`` those changesets.
     """
 
     info: timeline.ChangesetInfo

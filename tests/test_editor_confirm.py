@@ -282,3 +282,24 @@ def test_a_summary_counts_by_kind_and_names_a_single_item() -> None:
         "removed HAD_GPS:0 on Scout2"
     )
     assert summarize(one, one).empty and summarize(one, one).words() == "changes nothing"
+
+
+def test_a_revert_plan_is_exactly_what_the_revert_then_writes(store: Store) -> None:
+    """The confirm page's diff is the plan's: it must be the revert's own, to the item."""
+    imported = store.history()[0].id
+    changed = store.set_param("model", "B", robots=["Guide"]).changeset
+    store.remove_settings("HAD_GPS", "0", robots=["Scout2"])
+    removed = store.history()[0].id
+    plain = store.preview_revert(imported)
+    assert plain.later == (changed, removed)  # the later changesets a plain revert clashes with
+    assert {c.robot for c in plain.conflicts} == {"Guide", "Scout2"}
+    assert [i.id for i in plain.later_info] == [changed, removed]
+    for cs, force in ((removed, False), (imported, True)):
+        before = store.revision()
+        plan = store.preview_revert(cs, force=force)
+        assert store.revision() == before  # a preview writes nothing
+        done = store.revert(cs, force=force)
+        assert done.changeset is not None
+        wrote = store.show(done.changeset).diff.to_json()
+        planned = plan.diff().to_json()
+        assert planned["robots"] == wrote["robots"] and planned["tables"] == wrote["tables"]

@@ -98,20 +98,20 @@ def add_routes(app: FastAPI, ed: Editor) -> None:
         request: Request, cs: int, back: str, *, status: int = 200, notice: str | None = None
     ) -> Response:
         try:
-            plan = ed.store.preview_revert(cs)
+            # Forced, the plan is the plain one where nothing clashes, and what "revert
+            # anyway" does where something does; its conflicts are the plain revert's.
+            plan = ed.store.preview_revert(cs, force=True)
         except RpdstoreError as e:
             return ed.error_page(request, 404, str(e))
-        forced = ed.store.preview_revert(cs, force=True) if plan.conflicts else None
-        shown = forced or plan
-        lines, more = effect_lines(shown.diff())
+        lines, more = effect_lines(plan.diff())
         clashes = describe(list(plan.conflicts), ("after it", "now", "before it"))
         return ed.page(
             request,
             "confirm_revert.html",
             status=status,
             info=plan.info,
-            plan=shown,
-            summary=summarize(*shown.fleets()).words(revert=True),
+            plan=plan,
+            summary=summarize(*plan.fleets()).words(revert=True),
             lines=lines,
             more=more,
             conflicts=clashes[:MAX_NAMED],
