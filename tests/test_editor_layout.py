@@ -136,7 +136,6 @@ def test_a_settings_field_that_cannot_be_set_is_marked(store: Store, web: TestCl
     [
         ("settings", {"module": "HAD_NEW", "alias": "front", "shown": "", "config": "a = 1\n"},
          "add-table-alias", "not a non-negative integer"),
-        ("manage", {"action": "remove"}, "manage-confirm", "tick"),
         ("manage", {"action": "rename", "name": "bad:name"}, "manage-name", "contains &#39;:&#39;"),
         ("params", {"name0": "shape_2D", "value0": "garbage", "action": "save"},
          "params-value0", "is not a matrix"),
@@ -156,7 +155,8 @@ def test_each_form_marks_the_field_its_error_is_about(
 
 def test_an_error_about_no_one_field_is_only_the_banner(store: Store, web: TestClient) -> None:
     store.set_settings("HAD_GPS", "0", "[gps]\nrate = 1\n", robots=["Scout"])
-    data = {**hidden(web, "Scout"), "module": "HAD_GPS", "alias": "0", "action": "remove"}
+    data = {**hidden(web, "Scout"), "module": "HAD_GPS", "alias": "0", "action": "save",
+            "shown": "[gps]\nrate = 1\n", "config": "[gps]\nrate = 2\n"}  # fmt: skip
     store.remove_settings("HAD_GPS", "0", robots=["Scout"])  # gone before the form is sent
     r = web.post("/robots/Scout/settings", data=data)
     assert r.status_code in (400, 409)

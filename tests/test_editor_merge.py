@@ -330,9 +330,10 @@ def test_parameters_merge_by_name(store: Store, web: TestClient) -> None:
 def test_removing_a_table_someone_changed_shows_their_text(store: Store, web: TestClient) -> None:
     mine = gps_form(web)
     store.set_key("HAD_GPS", "0", "baud_rate", "9600", robots=["Guide"], actor="Bob")
+    # An old page's Remove goes to the confirm page, drawn from the table as it is now.
     page = web.post("/robots/Guide/settings", data={**mine, "action": "remove"})
-    assert page.status_code == 409 and "9600" in gps(store)
-    assert form_of(page.text, "settings-HAD_GPS-0")["config"] == gps(store)
+    assert page.status_code == 200 and "9600" in gps(store)  # nothing removed yet
+    assert "baud_rate" in page.text and "9600" in page.text
 
 
 def test_adding_a_sensor_is_guarded_by_the_device_table(store: Store, web: TestClient) -> None:

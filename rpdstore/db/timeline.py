@@ -134,10 +134,17 @@ def touched(conn: Connection, cs: int) -> dict[Key, State]:
     return {(scope, key): load_state(scope, key, b) for scope, key, b in conn.execute(q)}
 
 
-def states_after(conn: Connection, cs: int, keys: Iterable[Key]) -> dict[Key, State]:
-    """The state of each of ``keys`` right after changeset ``cs`` (and so at ``cs``)."""
+def states_after(
+    conn: Connection, cs: int, keys: Iterable[Key], now: Mapping[Key, State] | None = None
+) -> dict[Key, State]:
+    """The state of each of ``keys`` right after changeset ``cs`` (and so at ``cs``).
+
+    ``now``: their current states, if the caller has them (not read again).
+    """
     keys = list(keys)
     later = _first_after(conn, cs, keys)
+    if now is not None:
+        return {k: later[k] if k in later else now[k] for k in keys}
     out: dict[Key, State] = {}
     missing = [k for k in keys if k not in later]
     robots = robot_states(conn, [k for s, k in missing if s == "robot"])
@@ -177,6 +184,21 @@ def _first_after(conn: Connection, cs: int, keys: Sequence[Key] | None) -> dict[
     for scope, key, before in rows:
         out[(scope, key)] = before
     return {k: load_state(k[0], k[1], cast(str | None, b)) for k, b in out.items()}
+
+
+def changed_after(conn: Connection, cs: int, keys: Iterable[Key]) -> tuple[int, ...]:
+    """The changesets after ``cs`` that touched any of ``keys``, oldest first."""
+    by_scope: dict[str, list[str]] = {}
+    for scope, key in keys:
+        by_scope.setdefault(scope, []).append(key)
+    found: set[int] = set()
+    for scope, names in by_scope.items():
+        for chunk in _chunks(names):
+            q = select(change_t.c.changeset_id).where(
+                change_t.c.changeset_id > cs, change_t.c.scope == scope, change_t.c.key.in_(chunk)
+            )
+            found.update(int(i) for i in conn.execute(q.distinct()).scalars())
+    return tuple(sorted(found))
 
 
 def robot_revisions(conn: Connection, names: Sequence[str]) -> dict[str, int]:

@@ -13,6 +13,7 @@ from rpdstore.db.timeline import Expect, Part
 from rpdstore.errors import NotFoundError, RpdstoreError, StaleError
 from rpdstore.merge_fields import merge_params, merge_settings
 from rpdstore.server import svg
+from rpdstore.server.editor.confirm import to_removal_page
 from rpdstore.server.editor.forms import (
     FormError,
     MergeState,
@@ -189,15 +190,8 @@ def add_routes(app: FastAPI, ed: Editor) -> None:
     async def save_settings(request: Request, robot: str) -> Response:
         def act(form: dict[str, str], view: RobotView, ex: Expect) -> Any:
             module, alias = form.get("module", ""), form.get("alias", "")
-            if form.get("action") == "remove":
-                return lambda: ed.store.remove_settings(
-                    module,
-                    alias,
-                    robots=[exactly(robot)],
-                    actor=ed.actor(request),
-                    message=ed.reason(form),
-                    expect=ex,
-                )
+            if form.get("action") == "remove":  # a button of an old page: confirm first
+                return to_removal_page(robot, form)
             state = merge_state(form, settings_table(form))
             typed = Pending(settings={(module, alias): settings_text(form, strict=False)})
             kept = still_open(request, form, view, state, typed)
@@ -299,23 +293,9 @@ def add_routes(app: FastAPI, ed: Editor) -> None:
             parts=parts,
         )
 
-    @app.post("/robots/{robot:rpath}/devices/{device_id}/remove", include_in_schema=False)
-    async def remove_device(request: Request, robot: str, device_id: int) -> Response:
-        return await robot_post(
-            request,
-            robot,
-            lambda form, view, ex: (
-                lambda: ed.store.remove_device(
-                    robot, device_id, actor=ed.actor(request), message=ed.reason(form), expect=ex
-                )
-            ),
-            lambda form: Pending(),
-            message=lambda f: f"device {device_id} removed",
-        )
-
     @app.post("/robots/{robot:rpath}/manage", include_in_schema=False)
     async def manage(request: Request, robot: str) -> Response:
-        """Select, copy, rename or remove the robot (``action``)."""
+        """Select, copy or rename the robot (``action``; removing it: ``confirm.py``)."""
 
         def act(form: dict[str, str], view: RobotView, ex: Expect) -> Any:
             action, name = form.get("action"), form.get("name", "").strip()
@@ -331,18 +311,12 @@ def add_routes(app: FastAPI, ed: Editor) -> None:
                 return lambda: ed.store.rename_robot(
                     robot, name, actor=ed.actor(request), message=ed.reason(form), expect=ex
                 )
-            if action == "remove":
-                if form.get("confirm") != "1":
-                    raise FormError("tick 'yes, remove it' to remove the robot", field="confirm")
-                return lambda: ed.store.remove_robots(
-                    [exactly(robot)], actor=ed.actor(request), message=ed.reason(form), expect=ex
-                )
+            if action == "remove":  # a button of an old page: confirm first
+                return to_removal_page(robot, {})
             raise FormError(f"unknown action {action!r}")
 
         def after(form: dict[str, str]) -> str:
             action = form.get("action")
-            if action == "remove":
-                return "/"
             if action in ("copy", "rename"):
                 return robot_url(form.get("name", "").strip())
             return robot_url(robot)
