@@ -10,7 +10,7 @@ of SQLAlchemy, Alembic or the codec: each method imports what it needs.
 from __future__ import annotations
 
 import os
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -29,6 +29,8 @@ if TYPE_CHECKING:
     from rpdstore.db.readonly import Limits, ResultTable
     from rpdstore.db.timeline import Expect
     from rpdstore.devices import LogicalDevice
+    from rpdstore.fleet_edit import BulkChange, BulkPreview
+    from rpdstore.fleet_table import FleetFilter, FleetQuery, FleetTable, Selection
     from rpdstore.model import Fleet
     from rpdstore.query import DevicePose
     from rpdstore.view import FleetView, RobotView
@@ -259,6 +261,30 @@ class Store(EditMethods, FileMethods):
 
         with db_engine.read_connection(self.engine()) as conn:
             return fleet_view(conn, text, limit)
+
+    def fleet_table(self, query: FleetQuery | None = None) -> FleetTable:
+        """One page of the fleet, filtered and sorted, with counts (``rpdstore.fleet_table``)."""
+        from rpdstore import fleet_table as ft
+        from rpdstore.db import engine as db_engine
+
+        with db_engine.read_connection(self.engine()) as conn:
+            return ft.fleet_table(conn, query or ft.FleetQuery())
+
+    def fleet_selection(self, filter: FleetFilter) -> Selection:
+        """Every robot ``filter`` matches, with its revision: what a bulk edit over it edits."""
+        from rpdstore import fleet_table as ft
+        from rpdstore.db import engine as db_engine
+
+        with db_engine.read_connection(self.engine()) as conn:
+            return ft.selection(conn, filter)
+
+    def preview_bulk_edit(self, robots: Sequence[str], change: BulkChange) -> BulkPreview:
+        """What ``change`` would do to ``robots``, computed in memory: nothing is written."""
+        from rpdstore import fleet_edit
+        from rpdstore.db import engine as db_engine
+
+        with db_engine.read_connection(self.engine()) as conn:
+            return fleet_edit.preview(conn, robots, change)
 
     def robot_view(self, robot: str) -> RobotView:
         """Everything about ``robot`` in one snapshot (see ``rpdstore.view``)."""

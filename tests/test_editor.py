@@ -53,13 +53,15 @@ def test_the_fleet_page_counts_by_model_and_device_type(store: Store, anon: Test
     for name in store.robots():
         assert f'href="/robots/{name}"' in html
     model = re.search(r'id="by-model">(.*?)</table>', html, re.S)
-    assert model and re.search(r"PatrolBot</td><td class=\"num\">3<", model.group(1))
+    assert model and re.search(r"PatrolBot(</a>)?</td><td class=\"num\">3<", model.group(1))
     kinds = re.search(r'id="by-type">(.*?)</table>', html, re.S)
     # laser: 4 robots carry one, 4 lasers in all; sonar: 2 robots, 4 sonars
     assert kinds and re.search(
-        r"laser</td><td class=\"num\">4</td><td class=\"num\">4<", kinds.group(1)
+        r"laser(</a>)?</td><td class=\"num\">4</td><td class=\"num\">4<", kinds.group(1)
     )
-    assert re.search(r"sonar</td><td class=\"num\">2</td><td class=\"num\">4<", kinds.group(1))
+    assert re.search(
+        r"sonar(</a>)?</td><td class=\"num\">2</td><td class=\"num\">4<", kinds.group(1)
+    )
     filtered = anon.get("/", params={"q": "rhino"}).text
     assert 'href="/robots/Porter"' in filtered and 'href="/robots/Guide"' not in filtered
     assert "1 of 4 robots" in filtered

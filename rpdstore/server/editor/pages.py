@@ -201,7 +201,8 @@ class Editor:
         """303 to ``url`` with a banner; ``changeset``: what the action wrote (the banner
         links it, and offers its undo: a revert)."""
         query = {"msg": msg} if changeset is None else {"msg": msg, "cs": str(changeset)}
-        return RedirectResponse(f"{url}?{urlencode(query)}", status_code=303)
+        sep = "&" if "?" in url else "?"  # a url with a query (the fleet's filter) keeps it
+        return RedirectResponse(f"{url}{sep}{urlencode(query)}", status_code=303)
 
     def conflict_of(self, robot: str, e: StaleError) -> dict[str, Any]:
         """What the conflict banner shows: who saved ``robot`` meanwhile, and what."""

@@ -1,0 +1,369 @@
+"""The fleet as a table: filtered, sorted and paginated in SQL, with counts over the filter.
+
+:func:`fleet_table` backs the editor's fleet page at any fleet size: the
+database filters (name or model text, a name glob, a model, a device type),
+counts (by model, by device type), sorts and cuts one page; Python only ever
+holds the page's rows.  The queries are SQLAlchemy Core over the tables both
+backends share, so the same statements run on SQLite and PostgreSQL.
+
+:func:`selection` gives every robot a filter matches, with their revisions:
+what a bulk edit over the filter changes, and what it is guarded by.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import threading
+from collections import OrderedDict
+from dataclasses import dataclass
+from datetime import datetime
+from typing import Any, Final, Literal, cast, get_args
+
+from sqlalchemy import (
+    ColumnElement,
+    Connection,
+    Select,
+    Table,
+    and_,
+    exists,
+    func,
+    or_,
+    select,
+    true,
+)
+
+from rpdstore.db import schema, timeline
+from rpdstore.db.history import change_t, changeset_t
+from rpdstore.db.load import param_t, robot_t, selected_name, settings_t
+from rpdstore.errors import UsageError
+
+device_t = cast(Table, schema.LogicalDevice.__table__)
+
+Sort = Literal["", "name", "model", "settings", "devices", "changed", "actor"]
+SORTS: Final[tuple[str, ...]] = get_args(Sort)
+#: Robots per page unless asked otherwise, and the most a page shows.
+PAGE_SIZE: Final = 100
+MAX_PAGE_SIZE: Final = 500
+MODEL_PARAM: Final = "model"
+#: Characters that make the name filter a glob (as ``rpdstore.edit.choose``'s robot globs).
+GLOB_CHARS: Final = "*?"
+
+
+@dataclass(frozen=True, slots=True)
+class FleetFilter:
+    """Which robots: ``text`` a substring of the name or model (case-insensitive), or a
+    glob of the name when it holds ``*`` or ``?``; ``model`` exactly that model ("" the
+    robots without one); ``type`` robots with a device of that type (any case)."""
+
+    text: str = ""
+    model: str | None = None
+    type: str | None = None
+
+    @property
+    def active(self) -> bool:
+        return bool(self.text.strip()) or self.model is not None or self.type is not None
+
+
+@dataclass(frozen=True, slots=True)
+class FleetQuery:
+    """One page of the table: the filter, the sort ("" store order) and the page (from 1)."""
+
+    filter: FleetFilter = FleetFilter()
+    sort: Sort = ""
+    desc: bool = False
+    page: int = 1
+    size: int = PAGE_SIZE
+
+
+@dataclass(frozen=True, slots=True)
+class FleetRow:
+    name: str
+    model: str  # "" without a model parameter
+    settings: int
+    devices: int
+    selected: bool
+    changeset: int | None  # the newest changeset that touched the robot
+    changed_at: datetime | None
+    actor: str | None
+
+
+@dataclass(frozen=True, slots=True)
+class FleetTable:
+    """One page of the filtered, sorted fleet, and counts over every robot the filter matches."""
+
+    query: FleetQuery
+    rows: tuple[FleetRow, ...]
+    matched: int
+    total: int
+    page: int  # the page shown: the one asked for, within 1..pages
+    pages: int
+    by_model: tuple[tuple[str, int], ...]  # (model, robots), most robots first
+    #: (type, devices of it, robots with one), most robots first
+    by_type: tuple[tuple[str, int, int], ...]
+
+
+def parse_query(
+    text: str = "",
+    model: str | None = None,
+    type: str | None = None,
+    sort: str = "",
+    desc: bool = False,
+    page: int = 1,
+    size: int = PAGE_SIZE,
+) -> FleetQuery:
+    """A :class:`FleetQuery` from what a user asked (UsageError: an unknown sort)."""
+    if sort not in SORTS:
+        raise UsageError(f"unknown sort {sort!r}: sort by one of {', '.join(SORTS[1:])}")
+    kind = None if type is None or not type.strip() else type.strip().lower()
+    return FleetQuery(
+        FleetFilter(text.strip(), model, kind),
+        cast(Sort, sort),
+        desc,
+        max(1, page),
+        min(max(1, size), MAX_PAGE_SIZE),
+    )
+
+
+# -- the expressions -------------------------------------------------------------------
+
+r = robot_t.c
+
+
+def _model() -> ColumnElement[Any]:
+    """The robot's model: its first ``model`` parameter (any case), as getParam finds it."""
+    p = param_t.c
+    first = (
+        select(p.value)
+        .where(p.robot_id == r.id, func.lower(p.name) == MODEL_PARAM)
+        .order_by(p.position)
+        .limit(1)
+        .correlate(robot_t)
+        .scalar_subquery()
+    )
+    return func.coalesce(first, "")
+
+
+def _count(table: Table) -> ColumnElement[Any]:
+    return (
+        select(func.count())
+        .select_from(table)
+        .where(table.c.robot_id == r.id)
+        .correlate(robot_t)
+        .scalar_subquery()
+    )
+
+
+def _last_change() -> ColumnElement[Any]:
+    """The newest changeset that touched the robot (its revision; NULL: none yet)."""
+    c = change_t.c
+    return (
+        select(func.max(c.changeset_id))
+        .where(c.scope == "robot", c.key == r.name)
+        .correlate(robot_t)  # also from inside another subquery (the actor's)
+        .scalar_subquery()
+    )
+
+
+def _like(text: str) -> str:
+    """``text`` as a LIKE pattern matching itself (escape character ``\\``)."""
+    return text.replace("\\", "\\\\").replace("%", "\\%").replace("_", "\\_")
+
+
+def _glob_like(pattern: str) -> str:
+    """A name glob (``*`` any text, ``?`` one character) as a LIKE pattern."""
+    return _like(pattern).replace("*", "%").replace("?", "_")
+
+
+def _where(f: FleetFilter) -> list[ColumnElement[bool]]:
+    out: list[ColumnElement[bool]] = []
+    text = f.text.strip()
+    if text and any(ch in text for ch in GLOB_CHARS):
+        out.append(func.lower(r.name).like(_glob_like(text.lower()), escape="\\"))
+    elif text:
+        want = f"%{_like(text.lower())}%"
+        out.append(
+            or_(
+                func.lower(r.name).like(want, escape="\\"),
+                func.lower(_model()).like(want, escape="\\"),
+            )
+        )
+    if f.model is not None:
+        out.append(_model() == f.model)
+    if f.type is not None:
+        # An alias: the device counts join logical_device too, and must not correlate it.
+        d = device_t.alias("has_type").c
+        has = exists().where(d.robot_id == r.id, func.lower(d.type) == f.type)
+        out.append(has.correlate(robot_t))
+    return out
+
+
+def _order(query: FleetQuery) -> list[ColumnElement[Any]]:
+    key: ColumnElement[Any] | None = {
+        "": None,
+        "name": r.name,
+        "model": _model(),
+        "settings": _count(settings_t),
+        "devices": _count(device_t),
+        "changed": func.coalesce(_last_change(), 0),
+        "actor": func.coalesce(_actor_of(_last_change()), ""),
+    }[query.sort]
+    out = [] if key is None else [key.desc() if query.desc else key.asc()]
+    # Store order breaks ties (and is the order without a sort).
+    return [*out, r.position.desc() if query.desc and key is None else r.position.asc()]
+
+
+def _actor_of(changeset: ColumnElement[Any]) -> ColumnElement[Any]:
+    cs = changeset_t.c
+    return select(cs.actor).where(cs.id == changeset).scalar_subquery()
+
+
+# -- the table -------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, slots=True)
+class Counts:
+    """What the page counts over every robot a filter matches."""
+
+    matched: int
+    total: int
+    by_model: tuple[tuple[str, int], ...]
+    by_type: tuple[tuple[str, int, int], ...]
+
+
+#: Counts by (store, revision, filter): they depend on nothing else, and over a
+#: 20,000-robot fleet the device counts alone are a sort of ~230,000 rows (~100 ms
+#: on SQLite), which the pages of one filter need not pay again until a write.
+_COUNTS: OrderedDict[tuple[str, int, FleetFilter], Counts] = OrderedDict()
+_COUNTS_KEPT: Final = 64
+_lock = threading.Lock()
+
+
+def fleet_table(conn: Connection, query: FleetQuery = FleetQuery()) -> FleetTable:
+    """One page of the fleet as ``query`` asks: a fixed number of queries, whatever the
+    fleet's size (the counts are kept per store revision)."""
+    where = _where(query.filter)
+    filtered = and_(true(), *where)
+    key = (conn.engine.url.render_as_string(), timeline.latest(conn), query.filter)
+    with _lock:
+        counts = _COUNTS.get(key)
+        if counts is not None:
+            _COUNTS.move_to_end(key)
+    if counts is None:
+        counts = _counts(conn, query.filter, filtered)
+        with _lock:
+            _COUNTS[key] = counts
+            while len(_COUNTS) > _COUNTS_KEPT:
+                _COUNTS.popitem(last=False)
+    pages = max(1, math.ceil(counts.matched / query.size))
+    page = min(query.page, pages)
+    rows = _page(conn, query, filtered, page)
+    return FleetTable(
+        query, rows, counts.matched, counts.total, page, pages, counts.by_model, counts.by_type
+    )
+
+
+def _counts(conn: Connection, f: FleetFilter, filtered: ColumnElement[bool]) -> Counts:
+    model = _model().label("model")
+    by_model = [
+        (str(m), int(n))
+        for m, n in conn.execute(
+            select(model, func.count()).select_from(robot_t).where(filtered).group_by(model)
+        )
+    ]
+    by_model.sort(key=lambda mn: (-mn[1], mn[0]))
+    matched = sum(n for _m, n in by_model)
+    total = (
+        int(conn.execute(select(func.count()).select_from(robot_t)).scalar_one())
+        if f.active
+        else matched
+    )
+    d = device_t.c
+    kind = func.lower(d.type).label("kind")
+    q = select(kind, func.count(), func.count(func.distinct(d.robot_id))).group_by(kind)
+    if f.active:  # the robots first, then their devices (not a filter per device row)
+        q = q.where(d.robot_id.in_(select(r.id).where(filtered)))
+    found = [(str(k), int(n), int(robots)) for k, n, robots in conn.execute(q)]
+    by_type = tuple(sorted(found, key=lambda t: (-t[2], t[0])))
+    return Counts(matched, total, tuple(by_model), by_type)
+
+
+def _page(
+    conn: Connection, query: FleetQuery, filtered: ColumnElement[bool], page: int
+) -> tuple[FleetRow, ...]:
+    # The page's robots first (only the sort key computed over the filter), then
+    # their columns: the per-robot subqueries run for one page, not the fleet.
+    ids: Select[Any] = (
+        select(r.id)
+        .select_from(robot_t)
+        .where(filtered)
+        .order_by(*_order(query))
+        .limit(query.size)
+        .offset((page - 1) * query.size)
+    )
+    chosen = [int(i) for (i,) in conn.execute(ids)]
+    if not chosen:
+        return ()
+    last = _last_change().label("changeset")
+    inner = (
+        select(
+            r.id,
+            r.name,
+            _model().label("model"),
+            _count(settings_t).label("settings"),
+            _count(device_t).label("devices"),
+            last,
+        )
+        .where(r.id.in_(chosen))
+        .subquery()
+    )
+    cs = changeset_t.c
+    q = select(inner, cs.created_at, cs.actor).outerjoin(changeset_t, cs.id == inner.c.changeset)
+    by_id = {row.id: row for row in conn.execute(q)}
+    sel = selected_name(conn)
+    return tuple(
+        FleetRow(
+            name=row.name,
+            model=row.model,
+            settings=int(row.settings),
+            devices=int(row.devices),
+            selected=row.name == sel,
+            changeset=None if row.changeset is None else int(row.changeset),
+            changed_at=row.created_at,
+            actor=row.actor,
+        )
+        for row in (by_id[i] for i in chosen)
+    )
+
+
+# -- every robot of a filter -----------------------------------------------------------
+
+
+@dataclass(frozen=True, slots=True)
+class Selection:
+    """The robots a filter matches, in store order, with their revisions.
+
+    ``digest`` names exactly these robots at these revisions: a bulk edit
+    previewed over a filter saves only while the filter still gives the same
+    digest, i.e. the same robots, none of them changed since.
+    """
+
+    names: tuple[str, ...]
+    revisions: dict[str, int]
+    digest: str
+
+
+def selection(conn: Connection, f: FleetFilter) -> Selection:
+    """Every robot ``f`` matches and its revision: one query."""
+    where = _where(f)
+    q = (
+        select(r.name, func.coalesce(_last_change(), 0))
+        .select_from(robot_t)
+        .where(and_(true(), *where))
+        .order_by(r.position)
+    )
+    found = [(str(name), int(rev)) for name, rev in conn.execute(q)]
+    h = hashlib.sha256()
+    for name, rev in found:
+        h.update(f"{name}\x00{rev}\x00".encode("utf-8", "surrogatepass"))
+    return Selection(tuple(n for n, _ in found), dict(found), h.hexdigest())
