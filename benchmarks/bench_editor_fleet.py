@@ -1,0 +1,176 @@
+"""The editor's fleet page at 20,000 robots: server time and size of its pages (issue 14).
+
+usage: bench_editor_fleet.py [N] [--repeat K] [--db URL]
+
+Builds an N-robot store (default 20,000) itself: the fleet ``fleet.py``
+generates (~10 settings tables a robot, ~230,000 logical devices inferred
+from them) written straight through the import's bulk write
+(``pipeline.write_import`` of the in-memory fleet, no XML), then a few
+edits by three people so the last-change columns differ.  ``--db`` names an
+empty store to build in instead (a PostgreSQL URL, say); default a SQLite
+file in a temporary folder.
+
+Then renders, in-process through the ASGI app (Starlette's TestClient), the
+fleet page's
+
+* first page ``/``;
+* sort by last change, newest first ``/?sort=changed&desc=1``;
+* filter by device type ``/?type=sonar``;
+* deep page ``/?page=150`` (robots 14,901-15,000) and a deep page sorted by
+  a count ``/?sort=devices&page=150``;
+
+each cold (the counts by model and device type not yet kept for the store's
+revision: the first view after any write) and warm (median of K, default 9:
+every later view until the next write).  For each: server ms, KB, and the
+ratio to the raw baseline, the bare SQL the page ran (caught from the
+connection as it rendered) replayed in the same process on the driver's own
+connection, with no SQLAlchemy, template or HTTP.  Targets: <= 150 ms and
+<= 100 KB.  Last, the bulk edit's preview over every robot (POST
+/fleet/edit, ``set_param`` on all N), which reads every robot's state.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import tempfile
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+from fastapi.testclient import TestClient
+from fleet import fleet_document, robot_names
+from sqlalchemy import Engine, event
+
+from rpdstore import fleet_table
+from rpdstore.db.load import Source
+from rpdstore.importers.csimpledb.mapping import document_to_fleet
+from rpdstore.pipeline import ReadFile, write_import
+from rpdstore.server import asgi
+from rpdstore.store import Store, open_store
+
+TOKEN = "z" * 43
+MS_TARGET = 150.0
+KB_TARGET = 100.0
+PAGES = (
+    ("first page", "/"),
+    ("sort by last change", "/?sort=changed&desc=1"),
+    ("filter by type", "/?type=sonar"),
+    ("deep page", "/?page=150"),
+    ("deep page by devices", "/?sort=devices&page=150"),
+)
+
+
+def build(store: Store, n: int) -> float:
+    """The fleet written in one bulk import, then three people's edits; seconds."""
+    t = time.perf_counter()
+    fleet = document_to_fleet(fleet_document(n))
+    source = Source("bench-editor-fleet", "0" * 64, "xml")
+    write_import(store.engine(write=True), ReadFile("-", "-", source, 0, fleet), durable=False)
+    names = robot_names(n)
+    store.set_param("max_speed", "0.7", robots=names[::50], actor="alice")
+    store.set_param("max_speed", "0.8", robots=names[7::500], actor="bob")
+    store.set_param("max_speed", "0.9", robots=[names[n // 2]], actor="carol")
+    return time.perf_counter() - t
+
+
+@contextmanager
+def statements(engine: Engine) -> Iterator[list[tuple[str, Any]]]:
+    """The SQL (statement, parameters) the engine runs while the block does."""
+    caught: list[tuple[str, Any]] = []
+
+    def seen(conn: Any, cursor: Any, sql: str, params: Any, context: Any, many: bool) -> None:
+        caught.append((sql, params))
+
+    event.listen(engine, "before_cursor_execute", seen)
+    try:
+        yield caught
+    finally:
+        event.remove(engine, "before_cursor_execute", seen)
+
+
+def raw_ms(engine: Engine, sql: list[tuple[str, Any]], repeat: int) -> float:
+    """The median ms of running ``sql`` on the driver's own connection, fetching all."""
+    times = []
+    raw = engine.raw_connection()
+    try:
+        for _ in range(repeat):
+            cur = raw.cursor()
+            t = time.perf_counter()
+            for text, params in sql:
+                cur.execute(text, params)
+                if cur.description is not None:
+                    cur.fetchall()
+            times.append((time.perf_counter() - t) * 1000)
+            cur.close()
+            raw.rollback()
+    finally:
+        raw.close()
+    return statistics.median(times)
+
+
+def measure(client: TestClient, engine: Engine, url: str, repeat: int) -> list[str]:
+    out = []
+    for cold in (True, False):
+        times, size = [], 0
+        sql: list[tuple[str, Any]] = []
+        for _ in range(1 if cold else repeat):
+            if cold:
+                fleet_table._COUNTS.clear()
+            with statements(engine) as caught:
+                t = time.perf_counter()
+                r = client.get(url)
+                times.append((time.perf_counter() - t) * 1000)
+            assert r.status_code == 200, (url, r.status_code)
+            size = len(r.content)
+            sql = list(caught)  # the last run's: a warm one's without the counts
+        ms = statistics.median(times)
+        if cold:
+            fleet_table._COUNTS.clear()  # the replay runs the same cold statements
+        base = raw_ms(engine, sql, 1 if cold else repeat)
+        kb = size / 1024
+        flag = "" if ms <= MS_TARGET and kb <= KB_TARGET else "  << over target"
+        out.append(
+            f"  {'cold' if cold else 'warm'}: {ms:7.1f} ms {kb:6.1f} KB   raw SQL "
+            f"({len(sql)} statements) {base:6.1f} ms   ratio {ms / base:4.1f}x{flag}"
+        )
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("n", type=int, nargs="?", default=20_000)
+    ap.add_argument("--repeat", type=int, default=9)
+    ap.add_argument("--db", help="an empty store to build in (default: a temporary SQLite file)")
+    args = ap.parse_args()
+    with tempfile.TemporaryDirectory() as tmp:
+        where = args.db or str(Path(tmp) / "fleet.sqlite")
+        with open_store(where) as store:
+            secs = build(store, args.n)
+            print(f"built {args.n:,} robots in {secs:.1f} s ({store.engine().dialect.name})")
+            engine = store.engine()
+            app = asgi(store, "127.0.0.1", 8642, TOKEN)
+            with TestClient(app, base_url="http://127.0.0.1:8642") as client:
+                client.get("/")  # templates compiled, statements cached
+                for label, url in PAGES:
+                    print(f"{label} {url}")
+                    for line in measure(client, engine, url, args.repeat):
+                        print(line)
+                client.post("/login", data={"token": TOKEN})
+                page = client.get("/").text
+                csrf = page.split('name="csrf" value="', 1)[1].split('"', 1)[0]
+                form = {"csrf": csrf, "op": "set_param", "name": "max_speed", "value": "0.5"}
+                t = time.perf_counter()
+                r = client.post("/fleet/edit", data={**form, "action": "preview"})
+                ms = (time.perf_counter() - t) * 1000
+                assert r.status_code == 200 and "changes" in r.text, r.status_code
+                print(
+                    f"bulk edit preview over all {args.n:,} robots: {ms:.0f} ms, "
+                    f"{len(r.content) / 1024:.1f} KB"
+                )
+
+
+if __name__ == "__main__":
+    main()
