@@ -14,6 +14,7 @@ from fastapi.testclient import TestClient
 from fleet_sample import grow
 from fleet_sample import robot as sample_robot
 
+from rpdstore.edit import NewDevice
 from rpdstore.server import asgi
 from rpdstore.store import Store
 
@@ -316,3 +317,15 @@ def test_a_bulk_edit_that_cannot_be_made_says_why_in_one_line(
     r = web.post("/fleet/edit", data={"csrf": token, "op": "unset_param", "name": "model"},
                  follow_redirects=False)  # fmt: skip
     assert r.status_code == 303 and r.headers["location"].startswith("/login")
+
+
+def test_two_spellings_of_a_device_type_count_as_one(fleet: Store, anon: TestClient) -> None:
+    sonar = with_sonar(fleet)
+    devices = sum(len(fleet.find_logical_devices_by_type("sonar", n)) for n in sonar)
+    fleet.add_device("Scout2", NewDevice(type="SONAR"))  # Scout2 had none
+    fleet.add_device("Scout", NewDevice(type="Sonar"))  # Scout had two
+    kinds = counts(anon.get("/").text, "by-type")
+    assert "SONAR" not in kinds and "Sonar" not in kinds
+    assert kinds["sonar"][1:] == (str(len(sonar) + 1), str(devices + 2))
+    page = anon.get("/", params={"type": "Sonar"}).text
+    assert "Scout2" in names(page) and f"{len(sonar) + 1} of" in page
