@@ -178,11 +178,12 @@ def _glob_like(pattern: str) -> str:
 
 def _where(f: FleetFilter) -> list[ColumnElement[bool]]:
     out: list[ColumnElement[bool]] = []
-    text = f.text.strip()
+    # The typed text folded as SQLite's lower() folds the names: ASCII letters only.
+    text = ini.fold(f.text.strip())
     if text and any(ch in text for ch in GLOB_CHARS):
-        out.append(func.lower(r.name).like(_glob_like(text.lower()), escape="\\"))
+        out.append(func.lower(r.name).like(_glob_like(text), escape="\\"))
     elif text:
-        want = f"%{_like(text.lower())}%"
+        want = f"%{_like(text)}%"
         out.append(
             or_(
                 func.lower(r.name).like(want, escape="\\"),
@@ -200,6 +201,8 @@ def _where(f: FleetFilter) -> list[ColumnElement[bool]]:
 
 
 def _order(query: FleetQuery) -> list[ColumnElement[Any]]:
+    # Texts sort in the database's collation: code points on SQLite, the database's
+    # collation on PostgreSQL (C.UTF-8 in CI: code points too).
     key: ColumnElement[Any] | None = {
         "": None,
         "name": r.name,
