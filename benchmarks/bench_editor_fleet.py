@@ -7,8 +7,9 @@ generates (~10 settings tables a robot, ~230,000 logical devices inferred
 from them) written straight through the import's bulk write
 (``pipeline.write_import`` of the in-memory fleet, no XML), then a few
 edits by three people so the last-change columns differ.  ``--db`` names an
-empty store to build in instead (a PostgreSQL URL, say); default a SQLite
-file in a temporary folder.
+empty store to build in instead (a PostgreSQL URL, say; it is ANALYZEd after
+the build, as autovacuum would soon); default a SQLite file in a temporary
+folder.
 
 Then renders, in-process through the ASGI app (Starlette's TestClient), the
 fleet page's
@@ -73,6 +74,13 @@ def build(store: Store, n: int) -> float:
     store.set_param("max_speed", "0.7", robots=names[::50], actor="alice")
     store.set_param("max_speed", "0.8", robots=names[7::500], actor="bob")
     store.set_param("max_speed", "0.9", robots=[names[n // 2]], actor="carol")
+    engine = store.engine(write=True)
+    if engine.dialect.name == "postgresql":
+        # What autovacuum does within a minute of a bulk load: without the table
+        # statistics the planner guesses costs high enough to JIT-compile the page's
+        # queries (~1 s each) and scans robot for 100 ids.
+        with engine.begin() as conn:
+            conn.exec_driver_sql("ANALYZE")
     return time.perf_counter() - t
 
 

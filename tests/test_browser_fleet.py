@@ -94,7 +94,7 @@ def robots(page: object) -> list[str]:
 def test_pages_and_sort_at_20000_robots(page: object, server: str) -> None:
     p = page
     p.goto(server + "/")  # type: ignore[attr-defined]
-    assert f"{ROBOTS} of {ROBOTS} robots" in p.locator("#matched").inner_text()  # type: ignore[attr-defined]
+    assert f"{ROBOTS:,} of {ROBOTS:,} robots" in p.locator("#matched").inner_text()  # type: ignore[attr-defined]
     assert robots(p) == [f"B{i:05d}" for i in range(100)]
     p.click("a[rel=next]")  # type: ignore[attr-defined]
     p.wait_for_url(server + "/?page=2")  # type: ignore[attr-defined]
@@ -116,6 +116,6 @@ def test_pages_and_sort_at_20000_robots(page: object, server: str) -> None:
     p.click("#by-model a:text('SENA')")  # type: ignore[attr-defined]
     p.wait_for_url(server + "/?model=SENA&sort=changed&desc=1")  # type: ignore[attr-defined]
     sena = ROBOTS // len(MODELS)
-    assert f"{sena} of {ROBOTS} robots" in p.locator("#matched").inner_text()  # type: ignore[attr-defined]
+    assert f"{sena:,} of {ROBOTS:,} robots" in p.locator("#matched").inner_text()  # type: ignore[attr-defined]
     assert all(int(n[1:]) % len(MODELS) == MODELS.index("SENA") for n in robots(p))
     shot(p, "test_fleet_filtered_by_model_at_20000")
