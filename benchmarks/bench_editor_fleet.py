@@ -25,8 +25,10 @@ revision: the first view after any write) and warm (median of K, default 9:
 every later view until the next write).  For each: server ms, KB, and the
 ratio to the raw baseline, the bare SQL the page ran (caught from the
 connection as it rendered) replayed in the same process on the driver's own
-connection, with no SQLAlchemy, template or HTTP.  Targets: <= 150 ms and
-<= 100 KB.  Last, the bulk edit's preview over every robot (POST
+connection, with no SQLAlchemy, template or HTTP.  Wall and CPU time are
+both shown: on SQLite the database works in this process, so its CPU time is
+the server time whatever the machine's load (the target is checked on it); on
+PostgreSQL the wall time.  Targets: <= 150 ms and <= 100 KB.  Last, the bulk edit's preview over every robot (POST
 /fleet/edit, ``set_param`` on all N), which reads every robot's state.
 """
 
@@ -150,7 +152,8 @@ def measure(client: TestClient, engine: Engine, url: str, repeat: int) -> list[s
         kb = size / 1024
         # On SQLite the database works in this process, so CPU time is all of it; on
         # PostgreSQL the server's share is only in the wall time.
-        flag = "" if min(wall, cpu) <= MS_TARGET and kb <= KB_TARGET else "  << over target"
+        server = cpu if engine.dialect.name == "sqlite" else wall
+        flag = "" if server <= MS_TARGET and kb <= KB_TARGET else "  << over target"
         out.append(
             f"  {'cold' if cold else 'warm'}: {wall:6.1f} ms wall {cpu:6.1f} ms CPU {kb:5.1f} KB"
             f" | raw SQL ({len(sql)} statements) {raw_wall:6.1f} ms wall {raw_cpu:6.1f} ms CPU"
