@@ -28,8 +28,9 @@ connection as it rendered) replayed in the same process on the driver's own
 connection, with no SQLAlchemy, template or HTTP.  Wall and CPU time are
 both shown: on SQLite the database works in this process, so its CPU time is
 the server time whatever the machine's load (the target is checked on it); on
-PostgreSQL the wall time.  Targets: <= 150 ms and <= 100 KB.  Last, the bulk edit's preview over every robot (POST
-/fleet/edit, ``set_param`` on all N), which reads every robot's state.
+PostgreSQL the wall time.  Targets: <= 150 ms and <= 100 KB.  Last, the bulk
+edit's preview over every robot (POST /fleet/edit, ``set_param`` on all N),
+which reads every robot's state.
 """
 
 from __future__ import annotations
