@@ -83,8 +83,11 @@ def shot(name: str) -> str:
 
 
 def assert_drawn_apart(page: Any) -> list[dict[str, Any]]:
-    labels: list[dict[str, Any]] = page.evaluate(LABELS)
-    frame: dict[str, float] = page.evaluate(FRAME)
+    # Both measured in one script: a page opened at #shape may still be scrolling
+    # there (smooth scrolling), and two calls would see two scroll positions.
+    both: dict[str, Any] = page.evaluate(f"() => ({{labels: ({LABELS})(), frame: ({FRAME})()}})")
+    labels: list[dict[str, Any]] = both["labels"]
+    frame: dict[str, float] = both["frame"]
     assert labels
     for a, b in itertools.combinations(labels, 2):
         apart = (
