@@ -213,8 +213,10 @@ def _order(query: FleetQuery) -> list[ColumnElement[Any]]:
         "actor": func.coalesce(_actor_of(_last_change()), ""),
     }[query.sort]
     out = [] if key is None else [key.desc() if query.desc else key.asc()]
-    # Store order breaks ties (and is the order without a sort).
-    return [*out, r.position.desc() if query.desc and key is None else r.position.asc()]
+    # Store order breaks ties (and is the order without a sort); the id last, as the
+    # schema does not make positions unique: pages must neither repeat nor skip a robot.
+    last = [r.position.desc(), r.id.desc()] if query.desc and key is None else [r.position, r.id]
+    return [*out, *last]
 
 
 def _actor_of(changeset: ColumnElement[Any]) -> ColumnElement[Any]:

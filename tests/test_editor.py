@@ -98,7 +98,8 @@ def test_a_post_needs_session_form_token_and_same_origin(store: Store, web: Test
     r = web.post("/robots/Guide/params", data=data, headers={"Sec-Fetch-Site": "same-site"})
     assert r.status_code == 403
     web.cookies.clear()
-    r = web.post("/robots/Guide/params", data=data, follow_redirects=False)
+    same = {"Sec-Fetch-Site": "same-origin"}  # as a browser sends it from the page
+    r = web.post("/robots/Guide/params", data=data, headers=same, follow_redirects=False)
     assert r.status_code == 401 and 'name="login_token"' in r.text  # log in, the form kept
     assert store.revision() == before
 
@@ -294,7 +295,8 @@ def test_login_by_link_and_logout(anon: TestClient) -> None:
     r = anon.post("/logout", data={"csrf": csrf}, follow_redirects=False)
     assert r.status_code == 303
     anon.cookies.clear()  # the browser drops the cookie the answer deleted
-    r = anon.post("/robots", data={"csrf": csrf, "name": "X"}, follow_redirects=False)
+    r = anon.post("/robots", data={"csrf": csrf, "name": "X"}, follow_redirects=False,
+                  headers={"Sec-Fetch-Site": "same-origin"})  # fmt: skip
     assert r.status_code == 401 and 'name="login_token"' in r.text
 
 
@@ -340,6 +342,10 @@ def test_a_form_without_a_revision_is_refused(web: TestClient) -> None:
     fields = form(web, "Guide")
     r = web.post("/robots/Guide/params", data={"csrf": fields["csrf"], "name0": "a"})
     assert r.status_code == 400 and "no robot revision" in r.text
+    for huge in ("9999999999999999999", "9" * 40):  # past SQLite's integers: not a 500
+        data = {"csrf": fields["csrf"], "rev": huge, "name0": "a", "action": "save"}
+        r = web.post("/robots/Guide/params", data=data)
+        assert r.status_code == 400 and "no robot revision" in r.text
 
 
 def test_a_robot_named_like_a_form_address_gets_its_own_forms(

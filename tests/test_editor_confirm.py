@@ -259,10 +259,13 @@ def test_a_confirm_page_names_no_outside_place_to_go_and_needs_a_login(store: St
         assert anon.get("/changesets/999/revert").status_code == 404
         assert anon.get("/robots/Nobody/remove").status_code == 404
         assert anon.post("/login", data={"token": TOKEN}).status_code == 200
-        for back in ("//evil.example/x", "https://evil.example", "/\\evil.example", "/?msg=hi"):
+        # browsers drop tabs and line ends from a link: "/<TAB>/evil.example" is off-site
+        for back in ("//evil.example/x", "https://evil.example", "/\\evil.example", "/?msg=hi",
+                     "/\t/evil.example", "/\n/evil.example", "/\r/evil.example", ""):  # fmt: skip
             page = anon.get(f"/changesets/{done}/revert", params={"back": back})
             fields = confirm_fields(page.text)
             assert fields["back"] == f"/changesets/{done}"
+            assert "evil.example" not in page.text
 
 
 def test_a_summary_counts_by_kind_and_names_a_single_item() -> None:

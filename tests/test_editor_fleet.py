@@ -315,7 +315,7 @@ def test_a_bulk_edit_that_cannot_be_made_says_why_in_one_line(
     assert "Traceback" not in r.text
     web.cookies.clear()
     r = web.post("/fleet/edit", data={"csrf": token, "op": "unset_param", "name": "model"},
-                 follow_redirects=False)  # fmt: skip
+                 headers={"Sec-Fetch-Site": "same-origin"}, follow_redirects=False)  # fmt: skip
     # No session: the login page, the bulk form kept to be sent again after it.
     assert r.status_code == 401 and 'name="login_token"' in r.text
     assert 'name="op" value="unset_param"' in r.text

@@ -9,6 +9,7 @@ would submit them (``FormReader``), so a test saves exactly what the page offers
 
 from __future__ import annotations
 
+import json
 import re
 import threading
 from collections.abc import Iterator
@@ -353,6 +354,14 @@ def test_a_damaged_merge_field_is_one_line(store: Store, web: TestClient) -> Non
     data = {**gps_form(web), "merge": '{"expected": "x"}'}
     r = web.post("/robots/Guide/settings", data=data)
     assert r.status_code == 400 and "merge data is damaged: reload the page" in r.text
+    # Well-formed JSON, but a conflict of a shape no merge gives (it was an IndexError).
+    html = web.get("/robots/Guide").text
+    hidden = {k: v for k, v in form_of(html, "params-form").items() if k in ("csrf", "rev")}
+    odd = json.dumps({"expected": 1, "current": 2, "theirs": [], "mine": [],
+                      "conflicts": [[["a"], "l", ["x"], ["y"], ["z"]]]})  # fmt: skip
+    data = {**hidden, "merge": odd, "pick0": "mine", "name0": "model", "value0": "X"}
+    r = web.post("/robots/Guide/params", data={**data, "action": "save"})
+    assert r.status_code == 400 and "merge data is damaged" in r.text
 
 
 def test_the_http_client_refuses_a_per_table_guard_rather_than_drop_it(store: Store) -> None:

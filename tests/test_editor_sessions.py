@@ -23,8 +23,12 @@ COOKIE = "rpdstore_session"
 
 
 def client(store: Store, token: str = TOKEN, revoked: Path | None = None) -> TestClient:
-    """A client of a freshly built app: a new server process, as far as sessions go."""
-    return TestClient(create_app(store, token, revoked=revoked), base_url=BASE)
+    """A client of a freshly built app: a new server process, as far as sessions go.
+
+    It sends ``Sec-Fetch-Site: same-origin`` with every request, as browsers do for a
+    form of the page's own site (a form kept for replay after a login needs it)."""
+    app = create_app(store, token, revoked=revoked)
+    return TestClient(app, base_url=BASE, headers={"Sec-Fetch-Site": "same-origin"})
 
 
 def app_of(c: TestClient) -> FastAPI:
@@ -325,3 +329,18 @@ def test_the_revoked_file_forgets_sessions_that_ended_anyway(store: Store, tmp_p
         move_clock(web, LIFETIME + 1)  # those two would have ended by now
         log_in_and_out(web)
         assert len(revoked.read_text().splitlines()) == 1
+
+
+def test_a_form_is_kept_for_replay_only_when_the_browser_vouches_for_its_origin(
+    store: Store,
+) -> None:
+    """A page elsewhere that posts without Origin and Sec-Fetch-Site (an old browser)
+    gets the plain login page: its fields are not kept to be saved after a login."""
+    web = TestClient(create_app(store, TOKEN), base_url=BASE)  # sends neither header
+    data = {"rev": str(store.robot_view("Guide").revision), "name0": "model", "value0": "Evil",
+            "action": "save"}  # fmt: skip
+    page = web.post("/robots/Guide/params", data=data)
+    assert page.status_code == 401 and hidden_of(page.text) == {}
+    assert "Evil" not in page.text
+    page = web.post("/robots/Guide/params", data=data, headers={"Origin": BASE})
+    assert hidden_of(page.text) == data  # the same form from this site's own page

@@ -26,6 +26,7 @@ from rpdstore.errors import ConflictError, NotFoundError, RpdstoreError, StaleEr
 from rpdstore.history import Reverted, describe
 from rpdstore.server.editor.forms import diff_classes
 from rpdstore.server.editor.pages import Editor, robot_url
+from rpdstore.server.editor.people import local_path
 from rpdstore.server.writes import exactly, reverted
 from rpdstore.store import Edited
 from rpdstore.view import RobotView
@@ -39,11 +40,13 @@ STEP = "confirm"
 
 
 def local(url: str, default: str) -> str:
-    """``url`` if it is a path on this server, else ``default``: never off-site, and with
-    no query (the banner's text is the server's, not one a link carried in)."""
-    if url.startswith("/") and not url.startswith("//") and not any(c in url for c in "\\?#"):
-        return url
-    return default
+    """``url`` if it is a path on this server, else ``default``: never off-site (no blank
+    or control character either: browsers drop tabs and line ends from a link, so
+    ``/<TAB>/evil.example`` would be ``//evil.example``), and with no query (the
+    banner's text is the server's, not one a link carried in)."""
+    if not url or "?" in url or "#" in url or local_path(url, "") != url:
+        return default
+    return url
 
 
 def revision_of(form: dict[str, str]) -> int | None:

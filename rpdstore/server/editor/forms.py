@@ -273,6 +273,15 @@ def _strs(x: object) -> list[str]:
     return x
 
 
+def _well_formed(c: FieldConflict, table: Table) -> bool:
+    """Whether a conflict read back from a form has the shape merge_fields gives one."""
+    if table == ("params",):
+        return len(c.item) == 2 and c.item[0] == "param"
+    if c.item == ("text",):
+        return len(c.base) == len(c.theirs) == len(c.mine) == 1
+    return len(c.item) == 3 and c.item[0] == "key" and len(c.mine) <= 1
+
+
 def merge_state(form: Mapping[str, str], table: Table) -> MergeState | None:
     """The merge a form carries (hidden ``merge``; None: none)."""
     text = form.get("merge", "")
@@ -287,15 +296,16 @@ def merge_state(form: Mapping[str, str], table: Table) -> MergeState | None:
         for item, label, base, theirs, mine in data["conflicts"]:
             if not isinstance(label, str):
                 raise ValueError(label)
-            conflicts.append(
-                FieldConflict(
-                    tuple(_strs(item)),
-                    label,
-                    tuple(_strs(base)),
-                    tuple(_strs(theirs)),
-                    tuple(_strs(mine)),
-                )
+            c = FieldConflict(
+                tuple(_strs(item)),
+                label,
+                tuple(_strs(base)),
+                tuple(_strs(theirs)),
+                tuple(_strs(mine)),
             )
+            if not _well_formed(c, table):
+                raise ValueError(c)
+            conflicts.append(c)
         theirs_labels, mine_labels = _strs(data["theirs"]), _strs(data["mine"])
     except (ValueError, KeyError, TypeError):
         raise FormError("the form's merge data is damaged: reload the page") from None

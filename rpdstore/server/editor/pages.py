@@ -274,6 +274,20 @@ class Editor:
             return f"cross-origin request refused (Origin: {origin})"
         return None
 
+    def same_origin(self, request: Request) -> bool:
+        """Whether the browser vouches that a POST comes from this server's pages.
+
+        :meth:`foreign` lets a request with neither header through (old browsers,
+        clients that are not browsers); that is enough where a session's form token
+        is also checked, not to keep a form for replay after a login."""
+        if request.headers.get("sec-fetch-site") == "same-origin":
+            return True
+        origin = request.headers.get("origin")
+        return (
+            origin is not None
+            and origin == f"{request.url.scheme}://{request.headers.get('host', '')}"
+        )
+
     async def guard(self, request: Request) -> tuple[dict[str, str], Response | None]:
         """The form, or a refusal: foreign origin 403, bad form token 403, and for no live
         session the login page holding the form, which it sends again (:meth:`relogin`)."""
@@ -323,7 +337,14 @@ class Editor:
                 error = "wrong token"
         elif ended is not None:
             error = "your session has ended: log in again to save"
-        kept = [(k, v) for k, v in items if k not in ("csrf", LOGIN_TOKEN, LOGIN_NAME)]
+        # Kept for replay only when the browser says the form is this site's own: a
+        # page elsewhere must not be able to fill the login page with its edit (an
+        # old browser that sends neither header gets the plain login page).
+        kept = (
+            [(k, v) for k, v in items if k not in ("csrf", LOGIN_TOKEN, LOGIN_NAME)]
+            if self.same_origin(request)
+            else []
+        )
         page = self.page(
             request,
             "login.html",

@@ -52,7 +52,9 @@ def local_path(text: str | None, default: str = "/") -> str:
     parts = urlsplit(text)
     if parts.scheme or parts.netloc:
         return default
-    return text
+    # A fragment is the browser's, never sent: dropped, so that the query the login
+    # adds (its banner) is not taken into it.
+    return text.partition("#")[0] or default
 
 
 def target_of(request: Request) -> str:

@@ -70,7 +70,7 @@ def add_routes(app: FastAPI, ed: Editor) -> None:
         except NotFoundError as e:
             return ed.error_page(request, 404, str(e))
         rev = form.get("rev", "")
-        if not (rev.isascii() and rev.isdigit()) or len(rev) > 19:
+        if not (rev.isascii() and rev.isdigit()) or len(rev) >= 19:  # past SQLite's integers
             return ed.error_page(request, 400, "the form has no robot revision")
         started = int(rev)
         based_on = parts(form, view) if parts is not None else None
