@@ -17,6 +17,7 @@ from typing import Any, Literal
 from rpdstore.errors import InputError, RpdstoreError
 from rpdstore.importers.csimpledb.files import read_fleet
 from rpdstore.model import Fleet, OpaqueTable, Robot
+from rpdstore.table_diff import TableDiff, table_diff
 
 Kind = Literal["added", "removed", "changed"]
 
@@ -30,6 +31,18 @@ class Change:
     before: Any = None
     after: Any = None
     patch: str = ""  # a unified diff, for changed text
+
+    @property
+    def what(self) -> str:
+        """``param``, ``settings`` or ``table``: the item's kind."""
+        return self.item.split(" ", 1)[0]
+
+    @property
+    def table(self) -> TableDiff | None:
+        """A table's changes record by record (None: this is no table)."""
+        if self.what != "table":
+            return None
+        return table_diff(self.before, self.after)
 
     def to_json(self) -> dict[str, Any]:
         out: dict[str, Any] = {"kind": self.kind, "item": self.item}
@@ -98,6 +111,9 @@ class FleetDiff:
 
 def _change_lines(c: Change, mark: dict[str, str], indent: str) -> list[str]:
     head = f"{indent}{mark[c.kind]} {c.item}"
+    table = c.table if c.kind == "changed" else None
+    if table is not None:
+        return [head, *table.lines(indent + "    ")]
     if c.kind == "changed" and not c.patch:
         head += f": {c.before!r} -> {c.after!r}"
     elif c.kind == "added" and isinstance(c.after, str) and "\n" not in c.after:

@@ -7,6 +7,7 @@ ours the current state, theirs the state before it).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import cast
 
@@ -40,9 +41,11 @@ def _fleets(
     return robots, tables, selected
 
 
-def show(conn: Connection, cs: int) -> Shown:
+def show(conn: Connection, cs: int, robots: Sequence[str] | None = None) -> Shown:
+    """What ``cs`` changed; with ``robots``, only of those robots (and every table
+    bound to no robot and the selection): a page of a changeset that touched thousands."""
     info = timeline.changeset(conn, cs)
-    before = timeline.touched(conn, cs)
+    before = timeline.touched(conn, cs, robots)
     after = timeline.states_after(conn, cs, before)
     b, a = timeline.states_to_fleet(*_fleets(before)), timeline.states_to_fleet(*_fleets(after))
     return Shown(info, diff_fleets(b, a, f"before {cs}", f"after {cs}"))

@@ -25,7 +25,7 @@ from rpdstore.store_files import FileMethods
 if TYPE_CHECKING:
     from rpdstore import history as changes
     from rpdstore import ini, reports
-    from rpdstore.db import timeline
+    from rpdstore.db import changelog, timeline
     from rpdstore.db.readonly import Limits, ResultTable
     from rpdstore.db.timeline import Expect
     from rpdstore.devices import LogicalDevice
@@ -204,6 +204,63 @@ class Store(EditMethods, FileMethods):
 
         with db_engine.read_connection(self.engine()) as conn:
             return changes.show(conn, changeset)
+
+    def history_page(
+        self,
+        where: changelog.HistoryFilter | None = None,
+        *,
+        before: int | None = None,
+        after: int | None = None,
+        limit: int = 50,
+    ) -> changelog.HistoryPage:
+        """One page of the changesets matching ``where``, newest first: those below
+        ``before``, or the ``limit`` just above ``after`` (see ``rpdstore.db.changelog``)."""
+        from rpdstore.db import changelog
+        from rpdstore.db import engine as db_engine
+
+        where = self._stored_filter(where)
+        with db_engine.read_connection(self.engine()) as conn:
+            return changelog.history_page(conn, where, before=before, after=after, limit=limit)
+
+    def actors(self) -> list[str]:
+        """Who made changesets, most recent first (at most 200 names)."""
+        from rpdstore.db import changelog
+        from rpdstore.db import engine as db_engine
+
+        with db_engine.read_connection(self.engine()) as conn:
+            return changelog.actors(conn)
+
+    def changeset_view(
+        self,
+        changeset: int,
+        where: changelog.HistoryFilter | None = None,
+        *,
+        offset: int = 0,
+        limit: int = 100,
+        only: str | None = None,
+    ) -> changelog.ChangesetView:
+        """A changeset for its page, in one snapshot: its changes to a slice of its robots
+        (or to robot ``only``) and its neighbours among the changesets matching ``where``."""
+        from rpdstore.db import changelog
+        from rpdstore.db import engine as db_engine
+
+        where = self._stored_filter(where)
+        if only is not None:
+            only = self.queries.stored_robot(only)
+        with db_engine.read_connection(self.engine()) as conn:
+            return changelog.changeset_view(
+                conn, changeset, where, offset=offset, limit=limit, only=only
+            )
+
+    def _stored_filter(self, where: changelog.HistoryFilter | None) -> changelog.HistoryFilter:
+        from dataclasses import replace
+
+        from rpdstore.db import changelog
+
+        where = where or changelog.HistoryFilter()
+        if where.robot is None:
+            return where
+        return replace(where, robot=self.queries.stored_robot(where.robot))
 
     def revert(
         self,

@@ -312,10 +312,10 @@ def test_show_gives_exact_before_and_after(store_url: str, tmp_path: Path) -> No
         "         [gps]",
         "        -baud = 9600",
         "        +baud = 4800",
-        "    ~ table A:notes: {'fields': ['text'], 'records': [['v1']]} -> "
-        "{'fields': ['text'], 'records': [['v2']]}",
-        "  ~ table log: {'fields': ['k', 'v'], 'records': [['1', 'v1']]} -> "
-        "{'fields': ['k', 'v'], 'records': [['1', 'v2']]}",
+        "    ~ table A:notes",
+        "        ~ row 1: text 'v1' -> 'v2'",
+        "  ~ table log",
+        "      ~ row 1: v 'v1' -> 'v2'",
     ]
 
 

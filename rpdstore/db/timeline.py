@@ -126,12 +126,18 @@ def changeset(conn: Connection, cs: int) -> ChangesetInfo:
     return found[0]
 
 
-def touched(conn: Connection, cs: int) -> dict[Key, State]:
-    """What changeset ``cs`` touched, each with its state before ``cs``."""
-    q = select(change_t.c.scope, change_t.c.key, change_t.c.before).where(
-        change_t.c.changeset_id == cs
-    )
-    return {(scope, key): load_state(scope, key, b) for scope, key, b in conn.execute(q)}
+def touched(conn: Connection, cs: int, robots: Sequence[str] | None = None) -> dict[Key, State]:
+    """What changeset ``cs`` touched, each with its state before ``cs`` (of the robots,
+    only ``robots`` if given)."""
+    c = change_t.c
+    q = select(c.scope, c.key, c.before).where(c.changeset_id == cs)
+    if robots is None:
+        rows = list(conn.execute(q))
+    else:
+        rows = list(conn.execute(q.where(c.scope != "robot")))
+        for chunk in _chunks(list(robots)):
+            rows += conn.execute(q.where(c.scope == "robot", c.key.in_(chunk))).all()
+    return {(scope, key): load_state(scope, key, b) for scope, key, b in rows}
 
 
 def states_after(conn: Connection, cs: int, keys: Iterable[Key]) -> dict[Key, State]:

@@ -21,7 +21,7 @@ from __future__ import annotations
 from fastapi import FastAPI
 
 from rpdstore.server.auth import Auth
-from rpdstore.server.editor import changesets, fleet, robot, session
+from rpdstore.server.editor import changesets, fleet, fleet_history, robot, session
 from rpdstore.server.editor.pages import Editor
 from rpdstore.store import Store
 
@@ -31,5 +31,5 @@ __all__ = ["add_editor_routes"]
 def add_editor_routes(app: FastAPI, store: Store, auth: Auth | None) -> None:
     """The editor's pages and forms on ``app``."""
     ed = Editor(store, auth)
-    for routes in (session, fleet, robot, changesets):
+    for routes in (session, fleet, robot, changesets, fleet_history):
         routes.add_routes(app, ed)
