@@ -6,7 +6,9 @@ which records were added, removed or changed, and in a changed record which
 cells.  Records are matched by their ``id`` field (any case) when both versions
 have one whose values are unique, as a device table's are; otherwise by
 content (``difflib``), a run of replaced records paired record for record.
-Fields are matched by name, or by position when a version repeats a name.
+Fields are matched by name, or by position when a version repeats a name.  A
+record is changed when a field both versions have differs; a field added or
+removed shows in every record (its cells are the new or the lost values).
 """
 
 from __future__ import annotations
@@ -16,27 +18,26 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, Literal
 
-RowKind = Literal["added", "removed", "changed"]
+#: "same": a record whose common fields are equal, listed when fields came or went.
+RowKind = Literal["added", "removed", "changed", "same"]
 Cell = str | None  # None: the record has no such field
+Record = tuple[Cell, ...]
+_MARK = {"added": "+", "removed": "-", "changed": "~"}
 
 
 @dataclass(frozen=True, slots=True)
 class Row:
-    """One record added, removed or changed; cells in :attr:`TableDiff.fields` order."""
+    """One record; cells in :attr:`TableDiff.fields` order."""
 
     kind: RowKind
     label: str  # "id 6", or "row 3" (its place, 1-based) in a table without ids
-    before: tuple[Cell, ...]  # all None for an added record
-    after: tuple[Cell, ...]  # all None for a removed record
-
-    @property
-    def changed(self) -> tuple[bool, ...]:
-        """Per field, whether this record's cell differs."""
-        return tuple(a != b for a, b in zip(self.before, self.after, strict=True))
+    before: Record  # all None for an added record
+    after: Record  # all None for a removed record
+    changed: tuple[bool, ...]  # per field: a field of both versions whose value changed
 
     @property
     def cells(self) -> tuple[tuple[Cell, Cell, bool], ...]:
-        """Per field: before, after, and whether they differ."""
+        """Per field: before, after, and whether it changed."""
         return tuple(zip(self.before, self.after, self.changed, strict=True))
 
 
@@ -45,38 +46,63 @@ class TableDiff:
     fields: tuple[str, ...]  # the fields after, then those removed
     added_fields: tuple[str, ...]
     removed_fields: tuple[str, ...]
-    rows: tuple[Row, ...]
-    unchanged: int  # records the same on both sides
+    rows: tuple[Row, ...]  # what changed (every record, when fields came or went)
+    unchanged: int  # records whose common fields are equal ("same" rows included)
+
+    @property
+    def field_kinds(self) -> tuple[str, ...]:
+        """Per field: "add" (added), "del" (removed) or "" (in both versions)."""
+        return tuple(
+            "add" if f in self.added_fields else "del" if f in self.removed_fields else ""
+            for f in self.fields
+        )
+
+    def count(self, kind: RowKind) -> int:
+        return sum(r.kind == kind for r in self.rows)
 
     @property
     def equal(self) -> bool:
-        return not self.rows and not self.added_fields and not self.removed_fields
+        moved = self.added_fields or self.removed_fields
+        return not moved and all(r.kind == "same" for r in self.rows)
 
     def summary(self) -> str:
-        """``1 record added, 2 changed, 5 unchanged``."""
-        counts = {k: sum(r.kind == k for r in self.rows) for k in ("added", "removed", "changed")}
-        parts = [f"{n} {k}" for k, n in counts.items() if n]
-        parts.append(f"{self.unchanged} unchanged")
-        n = len(self.rows) + self.unchanged
-        return f"{n} record{'' if n == 1 else 's'}: " + ", ".join(parts)
+        """``8 records: 1 added, 1 removed, 2 changed, 5 unchanged`` (records after)."""
+        kinds: tuple[RowKind, ...] = ("added", "removed", "changed")
+        parts = [f"{self.count(k)} {k}" for k in kinds if self.count(k)]
+        n = self.count("added") + self.count("changed") + self.unchanged
+        return f"{n} record{'' if n == 1 else 's'}: " + ", ".join(
+            [*parts, f"{self.unchanged} unchanged"]
+        )
 
     def lines(self, indent: str = "") -> list[str]:
-        """One line per field added or removed and per record, for ``rpdstore show``."""
-        out = [f"{indent}+ field {f!r}" for f in self.added_fields]
-        out += [f"{indent}- field {f!r}" for f in self.removed_fields]
-        mark = {"added": "+", "removed": "-", "changed": "~"}
+        """``rpdstore show``'s lines: each field added or removed with its values, and
+        each record added, removed or changed."""
+        out: list[str] = []
+        for sign, names, after in (
+            ("+", self.added_fields, True),
+            ("-", self.removed_fields, False),
+        ):
+            for name in names:
+                i = self.fields.index(name)
+                kept = [r for r in self.rows if r.kind in ("same", "changed")]
+                values = [f"{r.label} {(r.after if after else r.before)[i]!r}" for r in kept]
+                tail = f": {', '.join(values)}" if values else ""
+                out.append(f"{indent}{sign} field {name!r}{tail}")
         for r in self.rows:
+            if r.kind == "same":
+                continue
             if r.kind == "changed":
                 cells = [
                     f"{f} {a!r} -> {b!r}"
-                    for f, a, b, c in zip(self.fields, r.before, r.after, r.changed, strict=True)
+                    for f, (a, b, c) in zip(self.fields, r.cells, strict=True)
                     if c
                 ]
             else:
-                values = r.after if r.kind == "added" else r.before
-                pairs = zip(self.fields, values, strict=True)
-                cells = [f"{f}={v!r}" for f, v in pairs if v is not None]
-            out.append(f"{indent}{mark[r.kind]} {r.label}: {', '.join(cells)}")
+                record = r.after if r.kind == "added" else r.before
+                cells = [
+                    f"{f}={v!r}" for f, v in zip(self.fields, record, strict=True) if v is not None
+                ]
+            out.append(f"{indent}{_MARK[r.kind]} {r.label}: {', '.join(cells)}")
         return out
 
 
@@ -93,43 +119,62 @@ def table_diff(before: Any, after: Any) -> TableDiff:
     a_fields, a_recs = _columns(after)
     if len(set(b_fields)) == len(b_fields) and len(set(a_fields)) == len(a_fields):
         fields = [*a_fields, *(f for f in b_fields if f not in a_fields)]
-        added = tuple(f for f in a_fields if f not in b_fields and before is not None)
-        removed = tuple(f for f in b_fields if f not in a_fields and after is not None)
+        b_has = [f in b_fields for f in fields]
+        a_has = [f in a_fields for f in fields]
         b_rows = [_by_name(fields, b_fields, r) for r in b_recs]
         a_rows = [_by_name(fields, a_fields, r) for r in a_recs]
     else:  # a repeated field name: columns by position
-        wide = a_fields if len(a_fields) >= len(b_fields) else b_fields
-        fields = [a_fields[i] if i < len(a_fields) else b_fields[i] for i in range(len(wide))]
-        added = tuple(a_fields[len(b_fields) :]) if before is not None else ()
-        removed = tuple(b_fields[len(a_fields) :]) if after is not None else ()
-        b_rows = [_by_place(len(fields), len(b_fields), r) for r in b_recs]
-        a_rows = [_by_place(len(fields), len(a_fields), r) for r in a_recs]
-    key = _key(fields, b_fields, a_fields, b_rows, a_rows)
-    rows, unchanged = (
-        _match_by_key(key, b_rows, a_rows) if key is not None else _match_by_content(b_rows, a_rows)
-    )
+        width = max(len(a_fields), len(b_fields))
+        fields = [a_fields[i] if i < len(a_fields) else b_fields[i] for i in range(width)]
+        b_has = [i < len(b_fields) for i in range(width)]
+        a_has = [i < len(a_fields) for i in range(width)]
+        b_rows = [_by_place(width, len(b_fields), r) for r in b_recs]
+        a_rows = [_by_place(width, len(a_fields), r) for r in a_recs]
+    both = [b and a for b, a in zip(b_has, a_has, strict=True)]
+    # A whole table added or removed has no fields "added": its records are.
+    sides = list(zip(fields, b_has, a_has, strict=True))
+    added = tuple(f for f, b, a in sides if a and not b and before is not None)
+    removed = tuple(f for f, b, a in sides if b and not a and after is not None)
+    key = _key(fields, both, b_rows, a_rows)
+    pairs = _by_key(key, b_rows, a_rows) if key is not None else _by_content(both, b_rows, a_rows)
+    show_all = bool(added or removed)
+    width = len(fields)
+    absent: Record = (None,) * width
+    rows: list[Row] = []
+    unchanged = 0
+    for label, old, new in pairs:
+        if old is None:
+            rows.append(Row("added", label, absent, new or absent, (False,) * width))
+            continue
+        if new is None:
+            rows.append(Row("removed", label, old, absent, (False,) * width))
+            continue
+        changed = tuple(c and x != y for c, x, y in zip(both, old, new, strict=True))
+        if any(changed):
+            rows.append(Row("changed", label, old, new, changed))
+        else:
+            unchanged += 1
+            if show_all:
+                rows.append(Row("same", label, old, new, changed))
     return TableDiff(tuple(fields), added, removed, tuple(rows), unchanged)
 
 
-def _by_name(fields: Sequence[str], own: Sequence[str], record: Sequence[str]) -> tuple[Cell, ...]:
+def _by_name(fields: Sequence[str], own: Sequence[str], record: Sequence[str]) -> Record:
     cells = dict(zip(own, record, strict=False))
     return tuple(cells.get(f) for f in fields)
 
 
-def _by_place(width: int, own: int, record: Sequence[str]) -> tuple[Cell, ...]:
+def _by_place(width: int, own: int, record: Sequence[str]) -> Record:
     return tuple(record[i] if i < own and i < len(record) else None for i in range(width))
 
 
 def _key(
-    fields: Sequence[str],
-    b_fields: Sequence[str],
-    a_fields: Sequence[str],
-    b_rows: Sequence[tuple[Cell, ...]],
-    a_rows: Sequence[tuple[Cell, ...]],
+    fields: Sequence[str], both: Sequence[bool], b_rows: Sequence[Record], a_rows: Sequence[Record]
 ) -> int | None:
-    """The column of the ``id`` field both sides key their records by, if any."""
+    """The column of an ``id`` field that keys the records on both sides, if any."""
     for i, f in enumerate(fields):
-        if f.lower() != "id" or (b_rows and f not in b_fields) or (a_rows and f not in a_fields):
+        whole = not b_rows or not a_rows  # a table added or removed
+        if f.lower() != "id" or not (both[i] or whole):
             continue
         for rows in (b_rows, a_rows):
             ids = [r[i] for r in rows]
@@ -139,50 +184,36 @@ def _key(
     return None
 
 
-def _match_by_key(
-    key: int, b_rows: Sequence[tuple[Cell, ...]], a_rows: Sequence[tuple[Cell, ...]]
-) -> tuple[list[Row], int]:
-    width = len(a_rows[0]) if a_rows else len(b_rows[0]) if b_rows else 0
-    absent: tuple[Cell, ...] = (None,) * width
+Pair = tuple[str, Record | None, Record | None]  # label, before, after
+
+
+def _by_key(key: int, b_rows: Sequence[Record], a_rows: Sequence[Record]) -> list[Pair]:
     old = {r[key]: r for r in b_rows}
     new = {r[key]: r for r in a_rows}
-    rows: list[Row] = []
-    unchanged = 0
-    # In the order after, each removed record where it stood before.
+    # In the order after, each removed record after the one it followed before.
     order = list(new)
     for i, k in enumerate(old):
         if k not in new:
             order.insert(min(i, len(order)), k)
-    for k in order:
-        label = f"id {k}"
-        if k not in old:
-            rows.append(Row("added", label, absent, new[k]))
-        elif k not in new:
-            rows.append(Row("removed", label, old[k], absent))
-        elif old[k] != new[k]:
-            rows.append(Row("changed", label, old[k], new[k]))
-        else:
-            unchanged += 1
-    return rows, unchanged
+    return [(f"id {k}", old.get(k), new.get(k)) for k in order]
 
 
-def _match_by_content(
-    b_rows: Sequence[tuple[Cell, ...]], a_rows: Sequence[tuple[Cell, ...]]
-) -> tuple[list[Row], int]:
-    width = len(a_rows[0]) if a_rows else len(b_rows[0]) if b_rows else 0
-    absent: tuple[Cell, ...] = (None,) * width
-    rows: list[Row] = []
-    unchanged = 0
-    matcher = difflib.SequenceMatcher(None, b_rows, a_rows, autojunk=False)
+def _by_content(
+    both: Sequence[bool], b_rows: Sequence[Record], a_rows: Sequence[Record]
+) -> list[Pair]:
+    def common(r: Record) -> Record:
+        return tuple(v for v, c in zip(r, both, strict=True) if c)
+
+    matcher = difflib.SequenceMatcher(
+        None, [common(r) for r in b_rows], [common(r) for r in a_rows], autojunk=False
+    )
+    out: list[Pair] = []
     for op, i1, i2, j1, j2 in matcher.get_opcodes():
         if op == "equal":
-            unchanged += i2 - i1
+            out += [(f"row {j1 + n + 1}", b_rows[i1 + n], a_rows[j1 + n]) for n in range(i2 - i1)]
             continue
-        pairs = min(i2 - i1, j2 - j1) if op == "replace" else 0
-        for n in range(pairs):
-            rows.append(Row("changed", f"row {j1 + n + 1}", b_rows[i1 + n], a_rows[j1 + n]))
-        for n in range(i1 + pairs, i2):
-            rows.append(Row("removed", f"row {n + 1}", b_rows[n], absent))
-        for n in range(j1 + pairs, j2):
-            rows.append(Row("added", f"row {n + 1}", absent, a_rows[n]))
-    return rows, unchanged
+        paired = min(i2 - i1, j2 - j1) if op == "replace" else 0
+        out += [(f"row {j1 + n + 1}", b_rows[i1 + n], a_rows[j1 + n]) for n in range(paired)]
+        out += [(f"row {n + 1}", b_rows[n], None) for n in range(i1 + paired, i2)]
+        out += [(f"row {n + 1}", None, a_rows[n]) for n in range(j1 + paired, j2)]
+    return out

@@ -16,7 +16,7 @@ from rpdstore.server.writes import reverted
 from rpdstore.table_diff import TableDiff
 
 #: Robots of a changeset shown per page of it (an import may touch 20,000).
-ROBOTS_PER_PART = 100
+ROBOTS_PER_PART = 25
 #: Records of one table shown at most.
 MAX_ROWS = 500
 
