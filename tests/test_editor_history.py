@@ -6,12 +6,13 @@ from __future__ import annotations
 
 import html
 import re
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from datetime import UTC, datetime
 from pathlib import Path
 
 import pytest
 from fastapi.testclient import TestClient
+from helpers import rpd_file
 from sqlalchemy import update
 
 from rpdstore.db import engine as db_engine
@@ -22,7 +23,6 @@ from rpdstore.server import asgi
 from rpdstore.server.editor.changesets import ROBOTS_PER_PART
 from rpdstore.server.editor.fleet_history import PER_PAGE
 from rpdstore.store import Store
-from tests.helpers import rpd_file
 
 BASE = "http://127.0.0.1:8642"
 TOKEN = "h" * 43
@@ -81,7 +81,7 @@ def many_changesets(store: Store, n: int, actor: str) -> None:
 
 
 def device_table(
-    robot: str, records: list[tuple[str, ...]], fields: tuple[str, ...]
+    robot: str, records: Sequence[tuple[str, ...]], fields: tuple[str, ...]
 ) -> LegacyTable:
     return LegacyTable(f"{robot}:RPD_logical_devices", fields, tuple(records))
 
