@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from datetime import UTC, date, datetime, time, timedelta
 from typing import TYPE_CHECKING, Any
 
-from sqlalchemy import ColumnElement, Connection, Select, and_, func, select
+from sqlalchemy import ColumnElement, Connection, Select, and_, func, select, union_all
 
 from rpdstore.db.history import change_t, changeset_t
 from rpdstore.db.timeline import ChangesetInfo, changesets
@@ -135,22 +135,24 @@ def _count(conn: Connection, match: Sequence[ColumnElement[bool]]) -> int:
 def robot_names(
     conn: Connection, ids: Sequence[int], *, first: str | None = None, n: int = NAMES
 ) -> dict[int, tuple[str, ...]]:
-    """Per changeset of ``ids``, the names of the first ``n`` robots it touched (by
-    name; ``first`` ahead of the others when it touched that one)."""
+    """Per changeset of ``ids``, the names of the first ``n`` robots it touched, by name
+    (``first``, a robot every one of them touched, ahead of the others)."""
+    if not ids:
+        return {}
     c = change_t.c
-    rank = func.row_number().over(partition_by=c.changeset_id, order_by=c.key).label("rank")
-    ranked = (
-        select(c.changeset_id, c.key, rank)
-        .where(c.scope == "robot", c.changeset_id.in_(list(ids)))
+    # One small index range per changeset (the primary key is changeset, scope, key):
+    # an import of 20,000 robots costs its first n names, not a scan of its rows.
+    parts = [
+        select(c.changeset_id, c.key)
+        .where(c.changeset_id == cs, c.scope == "robot")
+        .order_by(c.key)
+        .limit(n)
         .subquery()
-    )
-    q = (
-        select(ranked.c.changeset_id, ranked.c.key)
-        .where(ranked.c.rank <= n)
-        .order_by(ranked.c.changeset_id, ranked.c.rank)
-    )
+        .select()
+        for cs in ids
+    ]
     out: dict[int, list[str]] = {}
-    for cs, key in conn.execute(q):
+    for cs, key in conn.execute(union_all(*parts)):
         out.setdefault(int(cs), []).append(key)
     if first is not None:
         for names in out.values():
