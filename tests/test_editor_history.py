@@ -322,6 +322,8 @@ def test_prev_and_next_between_changesets_and_within_a_robot(
     assert "It did not touch a robot named Scout" in other
     assert anon.get("/changesets/99").status_code == 404
     assert "no changeset 99" in anon.get("/changesets/99").text
+    assert anon.get(f"/changesets/{2**70}").status_code == 404
+    assert anon.get("/changesets/-1").status_code == 404
 
 
 def test_a_changeset_of_many_robots_is_shown_in_parts(

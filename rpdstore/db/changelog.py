@@ -220,8 +220,10 @@ def changeset_view(
 ) -> ChangesetView:
     """Changeset ``cs`` for its page: its changes to robots ``offset`` .. ``offset +
     limit`` (by name), or to robot ``only`` alone if it touched that one."""
+    from rpdstore.db.timeline import changeset
     from rpdstore.history import show
 
+    changeset(conn, cs)  # NotFoundError first, for any id (even one no driver binds)
     names, total = touched_robots(conn, cs, offset=offset, limit=limit)
     if only is not None:
         hit = conn.execute(
