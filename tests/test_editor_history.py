@@ -289,6 +289,14 @@ def test_device_table_changes_are_records_with_changed_cells_marked(
     same = re.search(r'<tr class="same">.*?</tr>', page, re.S)  # record 1: only the fields moved
     assert same and '<td class="add">B-1</td>' in same.group(0) and "changed" not in same.group(0)
     assert "(2 records: 1 changed, 1 unchanged)" in page
+    assert "unchanged-robots" not in page  # Lab, the one robot it touched, changed
+    # an import that rewrites Lab as it was, and adds Lab2
+    store.import_file(rpd_file(tmp_path / "c.xml", ["Lab", "Lab2"], extra=[table]), replace=True)
+    again = store.history()[0]
+    assert again.id == cs + 1 and again.robots == 2
+    page = anon.get(f"/changesets/{again.id}").text
+    assert re.findall(r'robot <a href="/robots/(\w+)">', page) == ["Lab2"]
+    assert "1 of the robots it touched came out unchanged." in page
 
 
 def test_prev_and_next_between_changesets_and_within_a_robot(
