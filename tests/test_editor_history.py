@@ -352,3 +352,35 @@ def test_a_changeset_of_many_robots_is_shown_in_parts(
     page2 = anon.get(rest.group(1)).text
     assert re.findall(r'robot <a href="/robots/(\w+)">', page2) == names[ROBOTS_PER_PART:]
     assert 'param zone = <span class="add"><code>A</code>' in page2
+
+
+# -- table diffs (what both the page and 'rpdstore show' draw) -------------------------
+
+
+def test_tables_without_ids_match_records_by_content_and_repeated_fields_by_place() -> None:
+    from rpdstore.table_diff import table_diff
+
+    log = table_diff(
+        {"fields": ["k", "v"], "records": [["a", "1"], ["b", "2"], ["c", "3"]]},
+        {"fields": ["k", "v"], "records": [["a", "1"], ["b", "20"], ["d", "4"], ["c", "3"]]},
+    )
+    assert [(r.kind, r.label) for r in log.rows] == [("changed", "row 2"), ("added", "row 3")]
+    assert log.rows[0].changed == (False, True) and log.unchanged == 2
+    assert log.lines() == ["~ row 2: v '2' -> '20'", "+ row 3: k='d', v='4'"]
+    odd = table_diff(
+        {"fields": ["a", "a"], "records": [["1", "2"]]},
+        {"fields": ["a", "a", "b"], "records": [["1", "3", "x"]]},
+    )
+    assert odd.fields == ("a", "a", "b") and odd.added_fields == ("b",)
+    assert [(r.kind, r.changed) for r in odd.rows] == [("changed", (False, True, False))]
+    new = table_diff(None, {"fields": ["id", "type"], "records": [["2", "laser"], ["1", "base"]]})
+    assert new.added_fields == () and [r.label for r in new.rows] == ["id 2", "id 1"]
+    assert new.summary() == "2 records: 2 added, 0 unchanged"
+    repeated_ids = table_diff(
+        {"fields": ["id", "x"], "records": [["1", "a"], ["1", "b"]]},
+        {"fields": ["id", "x"], "records": [["1", "a"], ["1", "c"]]},
+    )
+    assert [r.label for r in repeated_ids.rows] == ["row 2"]  # ids that repeat key nothing
+    assert table_diff(
+        {"fields": ["x"], "records": [["1"]]}, {"fields": ["x"], "records": [["1"]]}
+    ).equal
