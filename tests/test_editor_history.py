@@ -164,6 +164,13 @@ def test_filters_by_robot_actor_and_date(store: Store, anon: TestClient) -> None
     assert ids(**{"from": "2026-03-02", "to": "2026-03-05"}) == [4, 3]
     assert ids(robot="Scout", **{"from": "2026-03-02", "to": "2026-03-31"}) == [4, 3]
     assert ids(robot="Nobody") == []
+    typo = anon.get("/history", params={"robot": "guide"}).text
+    assert (
+        "no changeset touched a robot named &#39;guide&#39;; did you mean &#39;Guide&#39;?" in typo
+    )
+    store.remove_robots(["Porter"])  # 6: a removed robot keeps its history
+    assert ids(robot="Porter") == [6, 5, 1]
+    assert "unknown-robot" not in anon.get("/history", params={"robot": "Porter"}).text
     assert ids(actor="Alice") == []  # exactly the name recorded
     page = anon.get("/history", params={"robot": "Guide", "actor": "alice"}).text
     assert 'name="robot" value="Guide"' in page and 'name="actor" value="alice"' in page

@@ -13,6 +13,7 @@ from fastapi.responses import Response
 
 from rpdstore.db.changelog import HistoryFilter
 from rpdstore.server.editor.pages import Editor
+from rpdstore.suggest import did_you_mean
 
 #: Changesets per page.
 PER_PAGE = 50
@@ -88,6 +89,12 @@ def add_routes(app: FastAPI, ed: Editor) -> None:
             after=_number(params.get("after")),
             limit=PER_PAGE,
         )
+        robot = f.where.robot
+        unknown = None
+        if not page.total and robot is not None and not ed.store.has_robot(robot):
+            # A removed robot still has its history: only a name never seen gets this.
+            unknown = f"no changeset touched a robot named {robot!r}"
+            unknown += did_you_mean(robot, ed.store.robots())
         return ed.page(
             request,
             "history_list.html",
@@ -95,4 +102,5 @@ def add_routes(app: FastAPI, ed: Editor) -> None:
             f=f,
             page=page,
             actors=ed.store.actors(),
+            unknown=unknown,
         )
