@@ -23,7 +23,7 @@ from __future__ import annotations
 from fastapi import FastAPI
 
 from rpdstore.server.auth import Auth
-from rpdstore.server.editor import changesets, confirm, fleet, robot, session
+from rpdstore.server.editor import changesets, confirm, fleet, fleet_history, robot, session
 from rpdstore.server.editor.pages import Editor
 from rpdstore.store import Store
 
@@ -35,5 +35,5 @@ def add_editor_routes(app: FastAPI, store: Store, auth: Auth | None) -> None:
     ed = Editor(store, auth)
     # confirm before robot: its GET /robots/{robot}/remove pages would otherwise be
     # taken by the robot page's /robots/{robot:rpath}
-    for routes in (session, fleet, confirm, robot, changesets):
+    for routes in (session, fleet, confirm, robot, changesets, fleet_history):
         routes.add_routes(app, ed)
