@@ -16,6 +16,7 @@ from pathlib import Path
 import pytest
 import uvicorn
 
+from fleet_sample import grow
 from rpdstore.server import asgi
 from rpdstore.store import Store, open_store
 
@@ -34,6 +35,7 @@ ARGS = [
 #: A robot whose every name and value is longer than a phone is wide, with no space to break at.
 LONG = "Warehouse-North-Forklift-" + "X" * 60
 PHONE = {"width": 390, "height": 844}
+MODEL = "Model-" + "M" * 80
 
 if not CHROMIUM.exists():
     if os.environ.get("RPDSTORE_TEST_BROWSER") == "1":
@@ -56,6 +58,8 @@ def db(tmp_path_factory: pytest.TempPathFactory) -> Path:
             "[section_" + "s" * 80 + "]\nkey_" + "k" * 80 + " = " + "v" * 300 + "\n",
             robots=[LONG],
         )
+        s.set_param("model", MODEL, robots=[LONG])
+        grow(s, 260, prefix=LONG[:-5])  # three pages, their names as long
     return path
 
 
@@ -229,3 +233,155 @@ def test_an_error_is_shown_next_to_its_field_and_focused(
     assert page_width(page) <= 390
     shot(request, page, full=False)  # the screen as it opens: on the field, its error under it
     page.context.close()  # type: ignore[attr-defined]
+
+
+def fits(page: object, what: str) -> None:
+    """No horizontal page overflow: the page is no wider than the phone."""
+    wide = page.evaluate(  # type: ignore[attr-defined]
+        """() => [...document.querySelectorAll('main *')].filter(e => {
+               const r = e.getBoundingClientRect();
+               return r.width && r.right > 391 && !e.closest('table, pre, .topview-frame');
+           }).map(e => e.tagName + '.' + e.className).slice(0, 5)"""
+    )
+    assert not wide, f"{what}: {wide} wider than the screen"
+    assert page_width(page) <= 390, what
+
+
+def test_the_fleet_confirm_and_merge_pages_fit_a_390_px_phone(
+    browser: object, server: str, check: Store, request: pytest.FixtureRequest
+) -> None:
+    page = session(browser, server, viewport=PHONE)
+    page.goto(f"{server}/?page=2")  # type: ignore[attr-defined]
+    fits(page, "fleet")
+    # long names and models wrap in their cells: the table fits, nothing to scroll
+    name = page.locator("#robots tbody td a").first  # type: ignore[attr-defined]
+    assert name.inner_text().startswith(LONG[:-5])
+    # long names wrap in their cells (the table may scroll inside itself, the page not)
+    box = name.bounding_box()
+    assert box["width"] < 250 and box["height"] > 30, "the long name does not wrap"
+    links = page.locator("#pages a").evaluate_all(
+        "as => as.map(a => a.getBoundingClientRect().right)"
+    )  # type: ignore[attr-defined]
+    assert links and max(links) <= 390
+    shot(request, page, "-fleet")
+    page.goto(f"{server}/?model={MODEL}")  # type: ignore[attr-defined]
+    chip = page.locator("#matched .chip").bounding_box()  # type: ignore[attr-defined]
+    assert chip["x"] + chip["width"] <= 390
+    fits(page, "fleet by a long model")
+    cs = check.history(LONG)[0].id
+    for url, what in (
+        (f"/robots/{LONG}/remove", "-remove"),
+        (f"/changesets/{cs}/revert", "-revert"),
+    ):
+        page.goto(server + url)  # type: ignore[attr-defined]
+        assert page.locator("#confirm button.danger").is_visible()  # type: ignore[attr-defined]
+        fits(page, url)
+        shot(request, page, what)
+    # a merged conflict: the table saved meanwhile by someone else
+    form = "#settings-HAD_GPS-0"
+    page.goto(robot_url(server, "Guide"))  # type: ignore[attr-defined]
+    page.locator(f"{form} details.raw summary").click()  # type: ignore[attr-defined]
+    text = page.locator(f"{form} textarea").input_value()  # type: ignore[attr-defined]
+    check.set_settings(
+        "HAD_GPS", "0", text.replace("baud_rate = 4800", "baud_rate = 1"), robots=["Guide"]
+    )
+    page.locator(f"{form} textarea").fill(text.replace("baud_rate = 4800", "baud_rate = 2"))  # type: ignore[attr-defined]
+    page.locator(f"{form} button[value=save]").click()  # type: ignore[attr-defined]
+    assert page.locator(f"{form} .merge-choices").count() == 1  # type: ignore[attr-defined]
+    fits(page, "merged conflict")
+    shot(request, page, "-merge")
+    page.context.close()  # type: ignore[attr-defined]
+
+
+def param(check: Store) -> str | None:
+    """Scout2's parameter by_keyboard, None without it."""
+    return next(
+        (p.value for p in check.robot_view("Scout2").params if p.name == "by_keyboard"), None
+    )
+
+
+def test_keyboard_on_the_bulk_edit_and_the_confirm_pages(
+    browser: object, server: str, check: Store, request: pytest.FixtureRequest
+) -> None:
+    page = session(browser, server)
+    page.goto(f"{server}/?q=Scout2")  # type: ignore[attr-defined]
+    form = page.locator("#bulk form")  # type: ignore[attr-defined]
+    form.locator("input[name=name]").fill("by_keyboard")
+    form.locator("input[name=value]").fill("7")
+    with page.expect_navigation():  # type: ignore[attr-defined]
+        form.locator("input[name=value]").press("Control+Enter")  # the preview: nothing saved
+    assert page.locator("h1").inner_text() == "Bulk edit: preview"  # type: ignore[attr-defined]
+    assert param(check) is None
+    # the preview's focus order: the message, the save, cancel; Ctrl+S saves
+    page.locator("#confirm input[name=message]").focus()  # type: ignore[attr-defined]
+    order = []
+    for _ in range(2):
+        page.keyboard.press("Tab")  # type: ignore[attr-defined]
+        order.append(page.evaluate("document.activeElement.textContent.trim()"))  # type: ignore[attr-defined]
+    assert order == ["Save: change 1 robot", "cancel"]
+    page.locator("#confirm input[name=message]").fill("set by keyboard")  # type: ignore[attr-defined]
+    with page.expect_navigation():  # type: ignore[attr-defined]
+        page.keyboard.press("Control+s")  # type: ignore[attr-defined]
+    assert "bulk edit: 1 robot changed" in page.locator(".banner.ok").inner_text()  # type: ignore[attr-defined]
+    assert param(check) == "7"
+    # a removal's confirm page is never confirmed from the keyboard shortcut
+    pressed = "el => { const e = new KeyboardEvent('keydown', {key: KEY, ctrlKey: true, bubbles: true, cancelable: true}); el.dispatchEvent(e); return e.defaultPrevented; }"
+    page.goto(f"{server}/robots/Scout2/remove")  # type: ignore[attr-defined]
+    why = page.locator("#confirm input[name=message]")  # type: ignore[attr-defined]
+    why.fill("not by a keystroke")
+    for key in ("s", "Enter"):
+        assert why.evaluate(pressed.replace("KEY", repr(key))) is False
+    page.keyboard.press("Control+s")  # type: ignore[attr-defined]
+    page.keyboard.press("Control+Enter")  # type: ignore[attr-defined]
+    page.wait_for_timeout(150)  # type: ignore[attr-defined]
+    assert page.url.endswith("/robots/Scout2/remove")  # type: ignore[attr-defined]
+    assert "Scout2" in check.robots()
+    assert page.locator("#confirm button").get_attribute("aria-keyshortcuts") is None  # type: ignore[attr-defined]
+    order = []
+    for _ in range(2):
+        page.keyboard.press("Tab")  # type: ignore[attr-defined]
+        order.append(page.evaluate("document.activeElement.textContent.trim()"))  # type: ignore[attr-defined]
+    assert order == ["Remove robot Scout2", "Cancel"]
+    # a bulk removal's preview is not either
+    page.goto(f"{server}/?q=Scout2")  # type: ignore[attr-defined]
+    form.locator("select[name=op]").select_option("unset_param")
+    form.locator("input[name=name]").fill("by_keyboard")
+    form.locator("button.primary").click()
+    why = page.locator("#confirm input[name=message]")  # type: ignore[attr-defined]
+    assert why.evaluate(pressed.replace("KEY", "'s'")) is False
+    assert param(check) == "7"
+    page.context.close()  # type: ignore[attr-defined]
+
+
+def test_the_fleet_and_login_errors_sit_next_to_their_field(
+    browser: object, server: str, request: pytest.FixtureRequest
+) -> None:
+    page = session(browser, server, viewport=PHONE)
+    form = page.locator("form[action='/robots']")  # type: ignore[attr-defined]
+    form.locator("input[name=name]").fill("Guide")
+    with page.expect_navigation():  # type: ignore[attr-defined]
+        form.locator("input[name=name]").press("Control+Enter")
+    assert page.evaluate("document.activeElement.id") == "add-name"  # type: ignore[attr-defined]
+    note = page.locator("#add-name-error")  # type: ignore[attr-defined]
+    assert note.inner_text() == "robot 'Guide' is already in the store" and note.is_visible()
+    gap = page.evaluate(  # type: ignore[attr-defined]
+        "[...['#add-name', '#add-name-error']].map(q => document.querySelector(q)"
+        ".getBoundingClientRect()).reduce((f, n) => n.top - f.bottom)"
+    )
+    assert 0 <= gap < 20
+    fits(page, "fleet with an error")
+    shot(request, page, "-fleet", full=False)
+    page.context.close()  # type: ignore[attr-defined]
+    ctx = browser.new_context(viewport=PHONE)  # type: ignore[attr-defined]
+    page = ctx.new_page()
+    page.goto(f"{server}/login")
+    page.locator("input[name=name]").fill("Ann")
+    page.locator("input[name=token]").fill("not the token")
+    with page.expect_navigation():
+        page.locator("input[name=token]").press("Enter")
+    assert page.evaluate("document.activeElement.id") == "login-token"
+    assert page.locator("#login-token-error").inner_text() == "wrong token"
+    assert page.locator("input[name=name]").input_value() == "Ann"
+    fits(page, "login with an error")
+    shot(request, page, "-login", full=False)
+    ctx.close()

@@ -3,6 +3,7 @@ model and device type that filter, a bulk edit over the filtered robots, add a r
 
 from __future__ import annotations
 
+import re
 from collections.abc import Callable
 from typing import Any
 from urllib.parse import urlencode
@@ -11,11 +12,11 @@ from fastapi import FastAPI, Request
 from fastapi.responses import Response
 
 from rpdstore.db.timeline import Expect
-from rpdstore.errors import RpdstoreError, StaleError
+from rpdstore.errors import NotFoundError, RpdstoreError, StaleError
 from rpdstore.fleet_edit import OPS, BulkChange, parse_change
 from rpdstore.fleet_table import SORTS, FleetFilter, FleetQuery, FleetTable, parse_query
 from rpdstore.server.bodies import BulkBody
-from rpdstore.server.editor.forms import diff_classes
+from rpdstore.server.editor.forms import FieldError, diff_classes
 from rpdstore.server.editor.pages import Editor, robot_url
 from rpdstore.server.writes import bulk_edit, exactly
 
@@ -85,6 +86,34 @@ def filter_of(form: dict[str, str]) -> FleetFilter:
     return parse_query(form.get("q", ""), form.get("model"), form.get("type")).filter
 
 
+def add_error(source: str, error: RpdstoreError) -> FieldError:
+    """Where the add-a-robot form's ``error`` goes: the robot to copy when that is the one
+    not found, else the new name (empty, taken, a character refused)."""
+    text = str(error)
+    about = "copy_of" if isinstance(error, NotFoundError) and repr(source) in text else "name"
+    return FieldError(f"add-{about}", text)
+
+
+def bulk_error(form: dict[str, str], error: RpdstoreError) -> FieldError | None:
+    """Where the bulk edit form's ``error`` goes (ids ``bulk-<field>``); None: the form as
+    a whole (no robot matches, a robot's own state refuses the edit)."""
+    text = str(error)
+    given = re.search(r": give the (\w+)$", text)
+    if given:
+        name: str | None = given.group(1)
+    elif text.startswith("unknown bulk edit"):
+        name = "op"
+    elif text.startswith(("alias", "module name")):
+        name = "alias" if text.startswith("alias") else "module"
+    else:  # the store quotes the value it refuses: ``shape_2D 'x' is not a matrix``
+        name = next(
+            (k for k in ("value", "key", "name") if form.get(k) and repr(form[k]) in text), None
+        )
+    if name is None and form.get("op") == "set_settings":
+        name = "config"  # the table text that cannot be read
+    return None if name is None else FieldError(f"bulk-{name}", text)
+
+
 def add_routes(app: FastAPI, ed: Editor) -> None:
     def fleet_page(
         request: Request,
@@ -93,6 +122,7 @@ def add_routes(app: FastAPI, ed: Editor) -> None:
         error: str | None = None,
         add: dict[str, str] | None = None,
         bulk: dict[str, str] | None = None,
+        invalid: FieldError | None = None,
     ) -> Response:
         table = ed.store.fleet_table(query)
         return ed.page(
@@ -109,6 +139,7 @@ def add_routes(app: FastAPI, ed: Editor) -> None:
             error=error,
             add=add or {},
             bulk=bulk or {},
+            invalid=invalid,
         )
 
     @app.get("/", include_in_schema=False)
@@ -148,8 +179,9 @@ def add_routes(app: FastAPI, ed: Editor) -> None:
                     )
                 )
         except RpdstoreError as e:
+            add = {"name": name, "copy_of": source}
             return fleet_page(
-                request, FleetQuery(), 400, str(e), add={"name": name, "copy_of": source}
+                request, FleetQuery(), 400, str(e), add=add, invalid=add_error(source, e)
             )
         return ed.done(robot_url(name), f"robot {name} added")
 
@@ -171,7 +203,8 @@ def add_routes(app: FastAPI, ed: Editor) -> None:
             chosen = ed.store.fleet_selection(f)
             shown = ed.store.preview_bulk_edit(chosen.names, change) if chosen.names else None
         except RpdstoreError as e:
-            return fleet_page(request, FleetQuery(f), 400, str(e), bulk=kept)
+            invalid = bulk_error(kept, e)
+            return fleet_page(request, FleetQuery(f), 400, str(e), bulk=kept, invalid=invalid)
         if shown is None:
             return fleet_page(
                 request, FleetQuery(f), 400, "no robot matches this filter", bulk=kept

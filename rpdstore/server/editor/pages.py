@@ -18,6 +18,7 @@ from rpdstore.server import svg
 from rpdstore.server.auth import COOKIE, FLASH_COOKIE, Auth, same
 from rpdstore.server.editor import people
 from rpdstore.server.editor.forms import (
+    FieldError,
     FormError,
     Pending,
     diff_classes,
@@ -308,19 +309,19 @@ class Editor:
         token = given.get(LOGIN_TOKEN)
         ended = self.auth.sessions.read(request.cookies.get(COOKIE))
         name = given.get(LOGIN_NAME, ended.name if ended is not None else "")
-        error = None
+        error = about = None  # about: the field the error is about
         if token is not None:
             try:
                 clean = people.clean_name(name)
             except FormError as e:
-                error = str(e)
+                error, about = str(e), "login-name"
             else:
                 cookie = self.auth.login(token, clean)
                 if cookie is not None:
                     again = RedirectResponse(people.target_of(request), status_code=307)
                     set_session(request, again, cookie)
                     return again
-                error = "wrong token"
+                error, about = "wrong token", "login-token"
         elif ended is not None:
             error = "your session has ended: log in again to save"
         kept = [(k, v) for k, v in items if k not in ("csrf", LOGIN_TOKEN, LOGIN_NAME)]
@@ -329,6 +330,7 @@ class Editor:
             "login.html",
             status=401,
             error=error or "log in to save",
+            invalid=None if about is None else FieldError(about, error or ""),
             action=people.target_of(request),
             replay=kept,
             name=name,

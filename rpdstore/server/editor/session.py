@@ -10,9 +10,11 @@ from fastapi.responses import FileResponse, Response
 from rpdstore.errors import TokenError
 from rpdstore.server.auth import COOKIE
 from rpdstore.server.editor import people
-from rpdstore.server.editor.forms import FormError
+from rpdstore.server.editor.forms import FieldError, FormError
 from rpdstore.server.editor.pages import Editor, set_session
 
+#: The login error about the token (any other is about the name).
+WRONG = "wrong token"
 _STATIC = files("rpdstore.server").joinpath("static")
 
 
@@ -32,13 +34,16 @@ def add_routes(app: FastAPI, ed: Editor) -> None:
     def login_form(
         request: Request, status: int = 200, error: str | None = None, **fields: str
     ) -> Response:
-        """The login page: a name and the token, then back to ``next`` (a page of this site)."""
+        """The login page: a name and the token, then back to ``next`` (a page of this site);
+        ``error`` is about the field ``login-name`` or ``login-token`` (wrong token)."""
+        about = None if error is None else "token" if error == WRONG else "name"
         ended = ed.auth.sessions.read(request.cookies.get(COOKIE)) if ed.auth else None
         return ed.page(
             request,
             "login.html",
             status=status,
             error=error,
+            invalid=None if about is None else FieldError(f"login-{about}", error or ""),
             action="/login",
             replay=[],
             back=None,
@@ -57,7 +62,7 @@ def add_routes(app: FastAPI, ed: Editor) -> None:
             return login_form(request, 400, str(e), name=name, token=token, next=next_page or "")
         cookie = ed.auth.login(token, clean)
         if cookie is None:
-            return login_form(request, 403, "wrong token", name=name, next=next_page or "")
+            return login_form(request, 403, WRONG, name=name, next=next_page or "")
         r = ed.done(people.local_path(next_page), "logged in")
         set_session(request, r, cookie)
         return r
@@ -70,7 +75,7 @@ def add_routes(app: FastAPI, ed: Editor) -> None:
             if name is not None:  # the whole login in the link
                 return log_in(request, token, name, next)
             if ed.auth.login(token, people.ANONYMOUS) is None:
-                return login_form(request, 403, "wrong token", next=next)
+                return login_form(request, 403, WRONG, next=next)
             # The link serve prints holds the token: ask the name, the token kept.
             return login_form(request, token=token, next=next)
         return login_form(request, next=next)

@@ -68,10 +68,12 @@
   }
   // The button a save shortcut presses: the primary ("save") button of the form
   // that has focus; none outside a form, or in a form with no primary button
-  // (copy, rename, remove, revert are never a keystroke away).
+  // (copy, rename, remove, revert are never a keystroke away), nor in a form marked
+  // data-no-shortcut (the confirm page of a removal or a revert, a login that sends
+  // such a form again), whatever its buttons.
   function saveButton(target) {
     const form = target && target.closest ? target.closest("form") : null;
-    if (!form) return null;
+    if (!form || form.closest("[data-no-shortcut]")) return null;
     const button = form.querySelector("button.primary[type=submit], button.primary:not([type])");
     return button && !button.disabled ? button : null;
   }
@@ -98,7 +100,7 @@
   });
   document.addEventListener("DOMContentLoaded", function () {
     // Say so on the buttons the shortcut presses (read out by screen readers, shown on hover).
-    for (const b of document.querySelectorAll("form button.primary")) {
+    for (const b of document.querySelectorAll("form:not([data-no-shortcut]) button.primary")) {
       b.setAttribute("aria-keyshortcuts", "Control+S Meta+S Control+Enter");
       if (!b.title) b.title = "Ctrl+S or Ctrl+Enter in the form";
     }
