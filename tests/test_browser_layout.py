@@ -15,8 +15,8 @@ from pathlib import Path
 
 import pytest
 import uvicorn
-
 from fleet_sample import grow
+
 from rpdstore.server import asgi
 from rpdstore.store import Store, open_store
 
@@ -325,7 +325,10 @@ def test_keyboard_on_the_bulk_edit_and_the_confirm_pages(
     assert "bulk edit: 1 robot changed" in page.locator(".banner.ok").inner_text()  # type: ignore[attr-defined]
     assert param(check) == "7"
     # a removal's confirm page is never confirmed from the keyboard shortcut
-    pressed = "el => { const e = new KeyboardEvent('keydown', {key: KEY, ctrlKey: true, bubbles: true, cancelable: true}); el.dispatchEvent(e); return e.defaultPrevented; }"
+    pressed = (
+        "el => { const e = new KeyboardEvent('keydown', {key: KEY, ctrlKey: true,"
+        " bubbles: true, cancelable: true}); el.dispatchEvent(e); return e.defaultPrevented; }"
+    )
     page.goto(f"{server}/robots/Scout2/remove")  # type: ignore[attr-defined]
     why = page.locator("#confirm input[name=message]")  # type: ignore[attr-defined]
     why.fill("not by a keystroke")

@@ -202,3 +202,111 @@ def test_no_page_has_inline_style_or_script(store: Store, web: TestClient) -> No
                 assert a.get("src", "").startswith("/static/"), "a script from elsewhere"
             assert tag != "style"
         assert not "".join(page.scripts).strip(), "an inline script"
+
+
+def fleet_csrf(web: TestClient, url: str = "/") -> str:
+    found = re.search(r'name="csrf" value="([^"]+)"', web.get(url).text)
+    assert found
+    return found.group(1)
+
+
+def marked(html: str, target: str, says: str) -> None:
+    """The one field marked invalid is ``target``, its note says ``says``, the banner links it."""
+    (field,) = Tags(html).with_attr("aria-invalid", "true")
+    assert field["id"] == target and field["aria-describedby"] == f"{target}-error"
+    assert "autofocus" in field
+    assert re.search(rf'<span class="field-error" id="{target}-error">[^<]*{says}', html)
+    banner = re.search(r'<p class="banner error" role="alert" id="error">(.*?)</p>', html, re.S)
+    assert banner and f'href="#{target}"' in banner.group(1)
+
+
+@pytest.mark.parametrize(
+    ("data", "target", "says"),
+    [
+        ({"name": "Guide"}, "add-name", "is already in the store"),
+        ({"name": "bad:name"}, "add-name", "contains &#39;:&#39;"),
+        ({"name": "New1", "copy_of": "Nobody"}, "add-copy_of", "unknown robot &#39;Nobody&#39;"),
+        ({"name": "Scout", "copy_of": "Guide"}, "add-name", "is already in the store"),
+    ],
+)
+def test_an_add_robot_error_sits_next_to_its_field(
+    store: Store, web: TestClient, data: dict[str, str], target: str, says: str
+) -> None:
+    r = web.post("/robots", data={"csrf": fleet_csrf(web), **data})
+    assert r.status_code == 400
+    marked(r.text, target, says)
+    assert f'value="{data["name"]}"' in r.text  # what was typed is kept
+    assert "New1" not in store.robots()
+
+
+@pytest.mark.parametrize(
+    ("data", "target", "says"),
+    [
+        ({"op": "set_param", "name": " ", "value": "1"}, "bulk-name", "give the name"),
+        ({"op": "set_key", "module": "HAD_GPS", "alias": "0", "key": ""}, "bulk-key",
+         "give the key"),
+        ({"op": "set_settings", "module": "HAD_X", "alias": "x", "config": "a = 1\n"},
+         "bulk-alias", "not a non-negative integer"),
+        ({"op": "set_param", "name": "shape_2D", "value": "garbage"}, "bulk-value",
+         "is not a matrix"),
+        ({"op": "drop_everything"}, "bulk-op", "unknown bulk edit"),
+    ],
+)  # fmt: skip
+def test_a_bulk_edit_error_sits_next_to_its_field(
+    web: TestClient, data: dict[str, str], target: str, says: str
+) -> None:
+    r = web.post("/fleet/edit", data={"csrf": fleet_csrf(web), "q": "Scout", **data})
+    assert r.status_code == 400
+    marked(r.text, target, says)
+    assert 'id="bulk"' in r.text and 'name="q" value="Scout"' in r.text  # the form, as typed
+
+
+def test_a_bulk_edit_matching_no_robot_is_only_the_banner(web: TestClient) -> None:
+    data = {"csrf": fleet_csrf(web), "q": "NoSuchRobot*", "op": "set_param", "name": "a",
+            "value": "1"}  # fmt: skip
+    r = web.post("/fleet/edit", data=data)
+    assert r.status_code == 400 and "no robot matches this filter" in r.text
+    assert not Tags(r.text).with_attr("aria-invalid")
+    assert "Go to the field" not in r.text
+
+
+def test_a_login_error_sits_next_to_its_field(anon: TestClient) -> None:
+    r = anon.post("/login", data={"name": "Ann", "token": "wrong"})
+    assert r.status_code == 403
+    marked(r.text, "login-token", "wrong token")
+    assert 'value="Ann"' in r.text
+    assert len(Tags(r.text).with_attr("autofocus")) == 1  # the one field to fix, no other
+    r = anon.post("/login", data={"name": "Ann\nBob", "token": TOKEN})
+    assert r.status_code == 400
+    marked(r.text, "login-name", "one line")
+    assert len(Tags(r.text).with_attr("autofocus")) == 1
+    page = Tags(anon.get("/login").text)  # no error: nothing marked, the name focused
+    assert not page.with_attr("aria-invalid")
+    assert [a["name"] for a in page.with_attr("autofocus")] == ["name"]
+
+
+def test_a_login_to_replay_a_form_marks_its_field_and_takes_no_shortcut(
+    web: TestClient, anon: TestClient
+) -> None:
+    data = {**hidden(web, "Scout"), "action": "remove"}
+    web.cookies.clear()
+    r = anon.post("/robots/Scout/manage", data={**data, "login_token": "wrong", "login_name": "A"})
+    assert r.status_code == 401
+    marked(r.text, "login-token", "wrong token")
+    (form,) = [a for t, a, _ in Tags(r.text).tags if t == "form" and a.get("class") == "card login"]
+    assert "data-no-shortcut" in form
+
+
+def test_the_confirm_pages_of_removals_take_no_shortcut(store: Store, web: TestClient) -> None:
+    cs = store.history("Guide")[0].id
+    for url in ("/robots/Scout/remove", f"/changesets/{cs}/revert"):
+        page = Tags(web.get(url).text)
+        (form,) = [a for t, a, _ in page.tags if t == "form" and a.get("id") == "confirm"]
+        assert "data-no-shortcut" in form, url
+    # a bulk edit's preview saves on Ctrl+S (its primary button), but not a bulk removal
+    for op, extra, shortcut in (("set_param", {"value": "1"}, True), ("unset_param", {}, False)):
+        data = {"csrf": fleet_csrf(web), "q": "Scout", "op": op, "name": "model", **extra}
+        html = web.post("/fleet/edit", data=data).text
+        (form,) = [a for t, a, _ in Tags(html).tags if t == "form" and a.get("id") == "confirm"]
+        assert ("data-no-shortcut" not in form) is shortcut, op
+        assert re.search(r'<button type="submit" class="primary">Save: change', html)
