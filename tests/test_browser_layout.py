@@ -259,9 +259,8 @@ def test_the_fleet_confirm_and_merge_pages_fit_a_390_px_phone(
     # long names wrap in their cells (the table may scroll inside itself, the page not)
     box = name.bounding_box()
     assert box["width"] < 250 and box["height"] > 30, "the long name does not wrap"
-    links = page.locator("#pages a").evaluate_all(
-        "as => as.map(a => a.getBoundingClientRect().right)"
-    )  # type: ignore[attr-defined]
+    ends = "as => as.map(a => a.getBoundingClientRect().right)"
+    links = page.locator("#pages a").evaluate_all(ends)  # type: ignore[attr-defined]
     assert links and max(links) <= 390
     shot(request, page, "-fleet")
     page.goto(f"{server}/?model={MODEL}")  # type: ignore[attr-defined]

@@ -293,8 +293,9 @@ def test_a_login_to_replay_a_form_marks_its_field_and_takes_no_shortcut(
     r = anon.post("/robots/Scout/manage", data={**data, "login_token": "wrong", "login_name": "A"})
     assert r.status_code == 401
     marked(r.text, "login-token", "wrong token")
-    (form,) = [a for t, a, _ in Tags(r.text).tags if t == "form" and a.get("class") == "card login"]
-    assert "data-no-shortcut" in form
+    assert re.search(
+        r'<div data-no-shortcut>\s*<form method="post" [^>]*class="card login"', r.text
+    )
 
 
 def test_the_confirm_pages_of_removals_take_no_shortcut(store: Store, web: TestClient) -> None:
@@ -307,6 +308,6 @@ def test_the_confirm_pages_of_removals_take_no_shortcut(store: Store, web: TestC
     for op, extra, shortcut in (("set_param", {"value": "1"}, True), ("unset_param", {}, False)):
         data = {"csrf": fleet_csrf(web), "q": "Scout", "op": op, "name": "model", **extra}
         html = web.post("/fleet/edit", data=data).text
-        (form,) = [a for t, a, _ in Tags(html).tags if t == "form" and a.get("id") == "confirm"]
-        assert ("data-no-shortcut" not in form) is shortcut, op
+        (box,) = [a for t, a, _ in Tags(html).tags if t == "div" and a.get("id") == "confirm"]
+        assert ("data-no-shortcut" not in box) is shortcut, op
         assert re.search(r'<button type="submit" class="primary">Save: change', html)

@@ -100,7 +100,8 @@
   });
   document.addEventListener("DOMContentLoaded", function () {
     // Say so on the buttons the shortcut presses (read out by screen readers, shown on hover).
-    for (const b of document.querySelectorAll("form:not([data-no-shortcut]) button.primary")) {
+    for (const b of document.querySelectorAll("form button.primary")) {
+      if (b.closest("[data-no-shortcut]")) continue;
       b.setAttribute("aria-keyshortcuts", "Control+S Meta+S Control+Enter");
       if (!b.title) b.title = "Ctrl+S or Ctrl+Enter in the form";
     }
