@@ -259,6 +259,13 @@ def test_the_fleet_confirm_and_merge_pages_fit_a_390_px_phone(
     # long names wrap in their cells (the table may scroll inside itself, the page not)
     box = name.bounding_box()
     assert box["width"] < 250 and box["height"] > 30, "the long name does not wrap"
+    lines = page.evaluate(  # type: ignore[attr-defined]
+        """() => [...document.querySelectorAll('#robots tbody td:nth-child(2)')]
+               .filter(td => td.textContent.trim() === 'PatrolBot').map(td => {
+                   const r = document.createRange(); r.selectNodeContents(td);
+                   return r.getClientRects().length; })"""
+    )
+    assert lines and set(lines) == {1}, "a usual model is broken in two"
     ends = "as => as.map(a => a.getBoundingClientRect().right)"
     links = page.locator("#pages a").evaluate_all(ends)  # type: ignore[attr-defined]
     assert links and max(links) <= 390
