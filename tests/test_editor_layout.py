@@ -290,7 +290,8 @@ def test_a_login_to_replay_a_form_marks_its_field_and_takes_no_shortcut(
 ) -> None:
     data = {**hidden(web, "Scout"), "action": "remove"}
     web.cookies.clear()
-    r = anon.post("/robots/Scout/manage", data={**data, "login_token": "wrong", "login_name": "A"})
+    r = anon.post("/robots/Scout/manage", data={**data, "login_token": "wrong", "login_name": "A"},
+                  headers={"Sec-Fetch-Site": "same-origin"})  # fmt: skip  # the page's own form
     assert r.status_code == 401
     marked(r.text, "login-token", "wrong token")
     assert re.search(
