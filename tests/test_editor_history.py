@@ -391,3 +391,11 @@ def test_tables_without_ids_match_records_by_content_and_repeated_fields_by_plac
     assert table_diff(
         {"fields": ["x"], "records": [["1"]]}, {"fields": ["x"], "records": [["1"]]}
     ).equal
+
+
+def test_a_robots_page_links_its_whole_history(store: Store, anon: TestClient) -> None:
+    store.set_param("model", "X", robots=["Guide"], actor="Ana")
+    html = anon.get("/robots/Guide").text
+    assert 'href="/history?robot=Guide" id="all-history"' in html
+    listed = anon.get("/history", params={"robot": "Guide"}).text
+    assert "Ana" in listed and 'href="/robots/Guide"' in listed
