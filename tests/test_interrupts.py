@@ -40,6 +40,15 @@ def robots(db: Path) -> list[str]:
         return store.robots()
 
 
+def as_from_a_terminal() -> None:
+    """A preexec_fn: Ctrl-C (SIGINT) as a terminal's command gets it.
+
+    A test run started in the background (``pytest &`` from a script) has SIGINT
+    ignored, which children inherit through exec; Python then installs no
+    KeyboardInterrupt handler, and the SIGINT these tests send would do nothing."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def start_import(db: Path, paths: list[Path]) -> subprocess.Popen[str]:
     env = {k: v for k, v in os.environ.items() if k != "RPDSTORE_DB"}
     return subprocess.Popen(
@@ -48,6 +57,7 @@ def start_import(db: Path, paths: list[Path]) -> subprocess.Popen[str]:
         stderr=subprocess.PIPE,
         text=True,
         env=env,
+        preexec_fn=as_from_a_terminal,
     )
 
 
@@ -158,6 +168,7 @@ def test_a_signal_stops_a_long_query_inside_sqlite(
         stderr=subprocess.PIPE,
         text=True,
         env=env,
+        preexec_fn=as_from_a_terminal,
     )
     try:
         time.sleep(1.5)  # well into the query, which never ends by itself
