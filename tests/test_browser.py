@@ -9,47 +9,20 @@ would.  Each test saves a full-page screenshot under ``$RPDSTORE_TEST_ARTIFACTS`
 
 from __future__ import annotations
 
-import os
 import re
-import socket
 import threading
-import time
 from collections.abc import Iterator
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
-from importlib.resources import files
 from pathlib import Path
 
 import pytest
-import uvicorn
+from browserkit import SAMPLE, launch, require_chromium, serving_editor, shot
 
-from rpdstore.server import asgi
 from rpdstore.store import Store, open_store
 
-CHROMIUM = Path("/usr/bin/chromium")
-SAMPLE = Path(str(files("rpdstore.data").joinpath("devices.db")))
 TOKEN = "b" * 43
-ARGS = [
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-    "--no-first-run",
-    "--disable-quic",
-]
 
-if not CHROMIUM.exists():
-    if os.environ.get("RPDSTORE_TEST_BROWSER") == "1":
-        raise RuntimeError(f"$RPDSTORE_TEST_BROWSER=1 but there is no {CHROMIUM}")
-    pytest.skip(f"no {CHROMIUM} (apt-get install chromium)", allow_module_level=True)
-
-sync_api = pytest.importorskip("playwright.sync_api")
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
+require_chromium()
 
 
 @pytest.fixture
@@ -62,22 +35,8 @@ def db(tmp_path: Path) -> Path:
 
 @pytest.fixture
 def server(db: Path) -> Iterator[str]:
-    port = free_port()
-    store = open_store(db)
-    config = uvicorn.Config(
-        asgi(store, "127.0.0.1", port, TOKEN), host="127.0.0.1", port=port, log_level="warning"
-    )
-    srv = uvicorn.Server(config)
-    thread = threading.Thread(target=srv.run, daemon=True)
-    thread.start()
-    for _ in range(200):
-        if srv.started:
-            break
-        time.sleep(0.02)
-    yield f"http://127.0.0.1:{port}"
-    srv.should_exit = True
-    thread.join(10)
-    store.close()
+    with open_store(db) as store, serving_editor(store, TOKEN) as url:
+        yield url
 
 
 @pytest.fixture
@@ -89,17 +48,13 @@ def check(db: Path) -> Iterator[Store]:
 
 @pytest.fixture(scope="module")
 def browser() -> Iterator[object]:
-    with sync_api.sync_playwright() as p:
-        b = p.chromium.launch(executable_path=str(CHROMIUM), args=ARGS)
+    with launch() as b:
         yield b
-        b.close()
 
 
 @pytest.fixture
 def shots(request: pytest.FixtureRequest) -> Path:
-    root = Path(os.environ.get("RPDSTORE_TEST_ARTIFACTS", "test-artifacts"))
-    root.mkdir(parents=True, exist_ok=True)
-    return root / f"{request.node.name}.png"
+    return Path(shot(request.node.name))
 
 
 def logged_in(browser: object, server: str) -> object:

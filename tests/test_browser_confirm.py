@@ -8,37 +8,23 @@ store object, as another process would.  Screenshots go to ``$RPDSTORE_TEST_ARTI
 
 from __future__ import annotations
 
-import os
-import socket
-import threading
-import time
 from collections.abc import Iterator
-from importlib.resources import files
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import pytest
-import uvicorn
+from browserkit import SAMPLE, launch, require_chromium, serving_editor, shot
 from helpers import rpd_file
 
-from rpdstore.server import asgi
 from rpdstore.store import Store, open_store
 
 if TYPE_CHECKING:
     from playwright.sync_api import Page
 
-CHROMIUM = Path("/usr/bin/chromium")
-SAMPLE = Path(str(files("rpdstore.data").joinpath("devices.db")))
 TOKEN = "d" * 43
 FLEET = 500
-ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--no-first-run"]
 
-if not CHROMIUM.exists():
-    if os.environ.get("RPDSTORE_TEST_BROWSER") == "1":
-        raise RuntimeError(f"$RPDSTORE_TEST_BROWSER=1 but there is no {CHROMIUM}")
-    pytest.skip(f"no {CHROMIUM} (apt-get install chromium)", allow_module_level=True)
-
-sync_api = pytest.importorskip("playwright.sync_api")
+require_chromium()
 
 
 @pytest.fixture(scope="module")
@@ -61,24 +47,8 @@ def db(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 @pytest.fixture(scope="module")
 def server(db: Path) -> Iterator[str]:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        port = int(sock.getsockname()[1])
-    store = open_store(db)
-    config = uvicorn.Config(
-        asgi(store, "127.0.0.1", port, TOKEN), host="127.0.0.1", port=port, log_level="warning"
-    )
-    srv = uvicorn.Server(config)
-    thread = threading.Thread(target=srv.run, daemon=True)
-    thread.start()
-    for _ in range(200):
-        if srv.started:
-            break
-        time.sleep(0.02)
-    yield f"http://127.0.0.1:{port}"
-    srv.should_exit = True
-    thread.join(10)
-    store.close()
+    with open_store(db) as store, serving_editor(store, TOKEN) as url:
+        yield url
 
 
 @pytest.fixture(scope="module")
@@ -90,21 +60,13 @@ def check(db: Path) -> Iterator[Store]:
 @pytest.fixture(scope="module")
 def page(server: str) -> Iterator[Page]:
     """One logged-in page for the module."""
-    with sync_api.sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=str(CHROMIUM), args=ARGS)
+    with launch() as browser:
         tab = browser.new_page(viewport={"width": 1280, "height": 900})
         tab.goto(f"{server}/login")
         tab.fill("input[name=token]", TOKEN)
         tab.click("button[type=submit]")
         tab.wait_for_url(f"{server}/?msg=logged+in")
         yield tab
-        browser.close()
-
-
-def shot(name: str) -> str:
-    root = Path(os.environ.get("RPDSTORE_TEST_ARTIFACTS", "test-artifacts"))
-    root.mkdir(parents=True, exist_ok=True)
-    return str(root / f"{name}.png")
 
 
 def test_a_fleet_wide_revert_is_confirmed_then_undone(

@@ -8,41 +8,20 @@ tests/test_browser.py; each test saves a full-page screenshot under
 
 from __future__ import annotations
 
-import os
-import socket
-import threading
-import time
 from collections.abc import Iterator
-from pathlib import Path
 
 import pytest
-import uvicorn
+from browserkit import artifacts, launch, require_chromium, serving_editor
 from fleet_sample import MODELS, grow
 
-from rpdstore.server import asgi
 from rpdstore.store import open_store
 
 pytestmark = pytest.mark.browser
 
-CHROMIUM = Path("/usr/bin/chromium")
 TOKEN = "c" * 43
 ROBOTS = 20_000
-ARGS = [
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-    "--no-first-run",
-    "--disable-quic",
-]
 
-if not CHROMIUM.exists():
-    if os.environ.get("RPDSTORE_TEST_BROWSER") == "1":
-        raise RuntimeError(f"$RPDSTORE_TEST_BROWSER=1 but there is no {CHROMIUM}")
-    pytest.skip(f"no {CHROMIUM} (apt-get install chromium)", allow_module_level=True)
-
-sync_api = pytest.importorskip("playwright.sync_api")
+require_chromium()
 
 
 @pytest.fixture(scope="module")
@@ -52,38 +31,19 @@ def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
     store = open_store(db)
     grow(store, ROBOTS)
     store.set_param("max_speed", "0.5", robots=["B12345", "B00042"], actor="alice")
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = int(s.getsockname()[1])
-    config = uvicorn.Config(
-        asgi(store, "127.0.0.1", port, TOKEN), host="127.0.0.1", port=port, log_level="warning"
-    )
-    srv = uvicorn.Server(config)
-    thread = threading.Thread(target=srv.run, daemon=True)
-    thread.start()
-    for _ in range(250):
-        if srv.started:
-            break
-        time.sleep(0.02)
-    yield f"http://127.0.0.1:{port}"
-    srv.should_exit = True
-    thread.join(10)
-    store.close()
+    with store, serving_editor(store, TOKEN) as url:
+        yield url
 
 
 @pytest.fixture(scope="module")
 def page(server: str) -> Iterator[object]:
-    with sync_api.sync_playwright() as p:
-        b = p.chromium.launch(executable_path=str(CHROMIUM), args=ARGS)
+    with launch() as b:
         ctx = b.new_context(viewport={"width": 1280, "height": 900})
         yield ctx.new_page()
-        b.close()
 
 
 def shot(page: object, name: str) -> None:
-    root = Path(os.environ.get("RPDSTORE_TEST_ARTIFACTS", "test-artifacts"))
-    root.mkdir(parents=True, exist_ok=True)
-    page.screenshot(path=str(root / f"{name}.png"), full_page=True)  # type: ignore[attr-defined]
+    page.screenshot(path=str(artifacts() / f"{name}.png"), full_page=True)  # type: ignore[attr-defined]
 
 
 def robots(page: object) -> list[str]:

@@ -5,31 +5,15 @@ and walk to the next changeset of the robot.  Screenshot in $RPDSTORE_TEST_ARTIF
 
 from __future__ import annotations
 
-import os
-import socket
-import threading
-import time
 from collections.abc import Iterator
-from importlib.resources import files
-from pathlib import Path
 
 import pytest
-import uvicorn
+from browserkit import SAMPLE, launch, require_chromium, serving_editor, shot
 
 from rpdstore.edit import NewDevice
-from rpdstore.server import asgi
 from rpdstore.store import open_store
 
-CHROMIUM = Path("/usr/bin/chromium")
-SAMPLE = Path(str(files("rpdstore.data").joinpath("devices.db")))
-ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--no-first-run"]
-
-if not CHROMIUM.exists():
-    if os.environ.get("RPDSTORE_TEST_BROWSER") == "1":
-        raise RuntimeError(f"$RPDSTORE_TEST_BROWSER=1 but there is no {CHROMIUM}")
-    pytest.skip(f"no {CHROMIUM} (apt-get install chromium)", allow_module_level=True)
-
-sync_api = pytest.importorskip("playwright.sync_api")
+require_chromium()
 pytestmark = pytest.mark.browser
 
 
@@ -49,30 +33,12 @@ def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
     )
     store.set_param("max_speed", "0.6", robots=["Scout"], actor="bob")
     store.remove_device("Guide", 6, actor="alice", message="front-left sonar broke")
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = int(s.getsockname()[1])
-    config = uvicorn.Config(
-        asgi(store, "127.0.0.1", port, "c" * 43), host="127.0.0.1", port=port, log_level="warning"
-    )
-    srv = uvicorn.Server(config)
-    thread = threading.Thread(target=srv.run, daemon=True)
-    thread.start()
-    for _ in range(200):
-        if srv.started:
-            break
-        time.sleep(0.02)
-    yield f"http://127.0.0.1:{port}"
-    srv.should_exit = True
-    thread.join(10)
-    store.close()
+    with store, serving_editor(store, "c" * 43) as url:
+        yield url
 
 
 def test_filter_the_history_by_robot_and_read_a_changeset(server: str) -> None:
-    shots = Path(os.environ.get("RPDSTORE_TEST_ARTIFACTS", "test-artifacts"))
-    shots.mkdir(parents=True, exist_ok=True)
-    with sync_api.sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=str(CHROMIUM), args=ARGS)
+    with launch() as browser:
         page = browser.new_page(viewport={"width": 1280, "height": 900})
         page.goto(server + "/")
         page.click("header nav >> text=History")
@@ -86,7 +52,7 @@ def test_filter_the_history_by_robot_and_read_a_changeset(server: str) -> None:
         page.click("form.history-filter button")
         links = page.locator("table.fleet-history tr td:first-child a")
         assert links.all_inner_texts() == ["4", "2", "1"]
-        page.screenshot(path=str(shots / "history_filtered_by_robot.png"), full_page=True)
+        page.screenshot(path=shot("history_filtered_by_robot"), full_page=True)
         links.nth(1).click()  # changeset 2: the GPS
         assert page.locator("h1").inner_text() == "Changeset 2"
         assert "[GPS]" in page.locator("pre.ini.added").inner_text()
@@ -94,7 +60,7 @@ def test_filter_the_history_by_robot_and_read_a_changeset(server: str) -> None:
         assert added.count() == 1 and "gps" in added.inner_text()
         green = added.locator("td").first.evaluate("e => getComputedStyle(e).backgroundColor")
         assert green == "rgb(236, 253, 243)"  # drawn as an added record
-        page.screenshot(path=str(shots / "changeset_device_rows.png"), full_page=True)
+        page.screenshot(path=shot("changeset_device_rows"), full_page=True)
         page.click("a[rel=next]")  # the next changeset of Guide: 4, not Scout's 3
         assert page.locator("h1").inner_text() == "Changeset 4"
         removed = page.locator("table.rows tr.removed")
@@ -103,4 +69,3 @@ def test_filter_the_history_by_robot_and_read_a_changeset(server: str) -> None:
         assert struck == "line-through"
         page.click("a[rel=prev]")
         assert page.url.endswith("/changesets/2?robot=Guide")
-        browser.close()

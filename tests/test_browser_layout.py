@@ -5,44 +5,22 @@ test_browser.py for the set-up and ``$RPDSTORE_TEST_BROWSER``).  Screenshots go 
 
 from __future__ import annotations
 
-import os
-import socket
-import threading
-import time
 from collections.abc import Iterator
-from importlib.resources import files
 from pathlib import Path
 
 import pytest
-import uvicorn
+from browserkit import SAMPLE, artifacts, launch, require_chromium, serving_editor
 from fleet_sample import grow
 
-from rpdstore.server import asgi
 from rpdstore.store import Store, open_store
 
-CHROMIUM = Path("/usr/bin/chromium")
-SAMPLE = Path(str(files("rpdstore.data").joinpath("devices.db")))
 TOKEN = "p" * 43
-ARGS = [
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-    "--no-first-run",
-    "--disable-quic",
-]
 #: A robot whose every name and value is longer than a phone is wide, with no space to break at.
 LONG = "Warehouse-North-Forklift-" + "X" * 60
 PHONE = {"width": 390, "height": 844}
 MODEL = "Model-" + "M" * 80
 
-if not CHROMIUM.exists():
-    if os.environ.get("RPDSTORE_TEST_BROWSER") == "1":
-        raise RuntimeError(f"$RPDSTORE_TEST_BROWSER=1 but there is no {CHROMIUM}")
-    pytest.skip(f"no {CHROMIUM} (apt-get install chromium)", allow_module_level=True)
-
-sync_api = pytest.importorskip("playwright.sync_api")
+require_chromium()
 
 
 @pytest.fixture(scope="module")
@@ -65,30 +43,14 @@ def db(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 @pytest.fixture(scope="module")
 def server(db: Path) -> Iterator[str]:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        port = int(sock.getsockname()[1])
-    store = open_store(db)
-    app = asgi(store, "127.0.0.1", port, TOKEN)
-    srv = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning"))
-    thread = threading.Thread(target=srv.run, daemon=True)
-    thread.start()
-    for _ in range(250):
-        if srv.started:
-            break
-        time.sleep(0.02)
-    yield f"http://127.0.0.1:{port}"
-    srv.should_exit = True
-    thread.join(10)
-    store.close()
+    with open_store(db) as store, serving_editor(store, TOKEN) as url:
+        yield url
 
 
 @pytest.fixture(scope="module")
 def browser() -> Iterator[object]:
-    with sync_api.sync_playwright() as p:
-        b = p.chromium.launch(executable_path=str(CHROMIUM), args=ARGS)
+    with launch() as b:
         yield b
-        b.close()
 
 
 @pytest.fixture
@@ -99,9 +61,7 @@ def check(db: Path) -> Iterator[Store]:
 
 
 def shot(request: pytest.FixtureRequest, page: object, what: str = "", full: bool = True) -> None:
-    root = Path(os.environ.get("RPDSTORE_TEST_ARTIFACTS", "test-artifacts"))
-    root.mkdir(parents=True, exist_ok=True)
-    path = root / f"{request.node.name}{what}.png"
+    path = artifacts() / f"{request.node.name}{what}.png"
     page.screenshot(path=str(path), full_page=full)  # type: ignore[attr-defined]
 
 

@@ -6,33 +6,19 @@ browser for the module; screenshots under ``$RPDSTORE_TEST_ARTIFACTS``.
 
 from __future__ import annotations
 
-import os
-import socket
-import threading
-import time
 from collections.abc import Iterator
-from importlib.resources import files
 from pathlib import Path
 
 import pytest
-import uvicorn
+from browserkit import SAMPLE, launch, require_chromium, serving_editor, shot
 
-from rpdstore.server import asgi
 from rpdstore.store import Store, open_store
 
 pytestmark = pytest.mark.browser
 
-CHROMIUM = Path("/usr/bin/chromium")
-SAMPLE = Path(str(files("rpdstore.data").joinpath("devices.db")))
 TOKEN = "g" * 43
-ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--no-first-run"]
 
-if not CHROMIUM.exists():
-    if os.environ.get("RPDSTORE_TEST_BROWSER") == "1":
-        raise RuntimeError(f"$RPDSTORE_TEST_BROWSER=1 but there is no {CHROMIUM}")
-    pytest.skip(f"no {CHROMIUM} (apt-get install chromium)", allow_module_level=True)
-
-sync_api = pytest.importorskip("playwright.sync_api")
+require_chromium()
 
 
 @pytest.fixture(scope="module")
@@ -45,22 +31,8 @@ def db(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 @pytest.fixture(scope="module")
 def server(db: Path) -> Iterator[str]:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = int(s.getsockname()[1])
-    store = open_store(db)
-    app = asgi(store, "127.0.0.1", port, TOKEN)
-    srv = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning"))
-    thread = threading.Thread(target=srv.run, daemon=True)
-    thread.start()
-    for _ in range(200):
-        if srv.started:
-            break
-        time.sleep(0.02)
-    yield f"http://127.0.0.1:{port}"
-    srv.should_exit = True
-    thread.join(10)
-    store.close()
+    with open_store(db) as store, serving_editor(store, TOKEN) as url:
+        yield url
 
 
 @pytest.fixture
@@ -73,8 +45,7 @@ def check(db: Path) -> Iterator[Store]:
 @pytest.fixture(scope="module")
 def two(server: str) -> Iterator[tuple[object, object]]:
     """Ann's and Bob's pages: two browser contexts (two sessions), both logged in."""
-    with sync_api.sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=str(CHROMIUM), args=ARGS)
+    with launch() as browser:
         pages = []
         for _who in ("ann", "bob"):
             page = browser.new_context(viewport={"width": 1280, "height": 900}).new_page()
@@ -84,14 +55,11 @@ def two(server: str) -> Iterator[tuple[object, object]]:
             page.wait_for_url(f"{server}/?msg=logged+in")
             pages.append(page)
         yield pages[0], pages[1]
-        browser.close()
 
 
 @pytest.fixture
 def shots(request: pytest.FixtureRequest) -> Path:
-    root = Path(os.environ.get("RPDSTORE_TEST_ARTIFACTS", "test-artifacts"))
-    root.mkdir(parents=True, exist_ok=True)
-    return root / f"{request.node.name}.png"
+    return Path(shot(request.node.name))
 
 
 def field(page: object, form: str, key: str) -> object:

@@ -6,43 +6,24 @@ unless ``$RPDSTORE_TEST_BROWSER=1``."""
 
 from __future__ import annotations
 
-import os
+import contextlib
 import re
-import socket
-import threading
 import time
 from collections.abc import Iterator
-from importlib.resources import files
 from pathlib import Path
 from typing import Any
 
 import pytest
-import uvicorn
+from browserkit import SAMPLE, free_port, launch, require_chromium, serving, shot
 from fastapi import FastAPI
 
 from rpdstore.server import create_app
 from rpdstore.server.sessions import IDLE
 from rpdstore.store import Store, open_store
 
-CHROMIUM = Path("/usr/bin/chromium")
-SAMPLE = Path(str(files("rpdstore.data").joinpath("devices.db")))
 TOKEN = "w" * 43
-ARGS = [
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-    "--no-first-run",
-    "--disable-quic",
-]
 
-if not CHROMIUM.exists():
-    if os.environ.get("RPDSTORE_TEST_BROWSER") == "1":
-        raise RuntimeError(f"$RPDSTORE_TEST_BROWSER=1 but there is no {CHROMIUM}")
-    pytest.skip(f"no {CHROMIUM} (apt-get install chromium)", allow_module_level=True)
-
-sync_api = pytest.importorskip("playwright.sync_api")
+require_chromium()
 
 
 class Server:
@@ -51,29 +32,18 @@ class Server:
 
     def __init__(self, db: Path) -> None:
         self.db = db
-        with socket.socket() as s:
-            s.bind(("127.0.0.1", 0))
-            self.port = int(s.getsockname()[1])
+        self.port = free_port()
         self.url = f"http://127.0.0.1:{self.port}"
         self._start()
 
     def _start(self) -> None:
-        self.store = open_store(self.db)
+        self._running = contextlib.ExitStack()
+        self.store = self._running.enter_context(open_store(self.db))
         self.app: FastAPI = create_app(self.store, TOKEN)
-        config = uvicorn.Config(self.app, host="127.0.0.1", port=self.port, log_level="warning")
-        self._server = uvicorn.Server(config)
-        self._thread = threading.Thread(target=self._server.run, daemon=True)
-        self._thread.start()
-        for _ in range(250):
-            if self._server.started:
-                return
-            time.sleep(0.02)
-        raise RuntimeError("the server did not start")
+        self._running.enter_context(serving(self.app, self.port))
 
     def stop(self) -> None:
-        self._server.should_exit = True
-        self._thread.join(10)
-        self.store.close()
+        self._running.close()
 
     def restart(self) -> None:
         self.stop()
@@ -99,17 +69,13 @@ def check(server: Server) -> Iterator[Store]:
 
 @pytest.fixture(scope="module")
 def browser() -> Iterator[Any]:
-    with sync_api.sync_playwright() as p:
-        b = p.chromium.launch(executable_path=str(CHROMIUM), args=ARGS)
+    with launch() as b:
         yield b
-        b.close()
 
 
 @pytest.fixture
 def shots(request: pytest.FixtureRequest) -> Path:
-    root = Path(os.environ.get("RPDSTORE_TEST_ARTIFACTS", "test-artifacts"))
-    root.mkdir(parents=True, exist_ok=True)
-    return root / f"{request.node.name}.png"
+    return Path(shot(request.node.name))
 
 
 def logged_in(browser: Any, server: Server, name: str) -> Any:

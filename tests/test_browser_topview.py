@@ -7,24 +7,20 @@ from __future__ import annotations
 
 import itertools
 import math
-import os
 import re
-import threading
-import time
 from collections.abc import Iterator
-from pathlib import Path
 from typing import Any
 
 import pytest
-import uvicorn
-from test_browser import ARGS, CHROMIUM, SAMPLE, TOKEN, free_port
+from browserkit import SAMPLE, launch, require_chromium, serving_editor, shot
 
 from rpdstore import label_layout
 from rpdstore.edit import NewDevice
-from rpdstore.server import asgi
 from rpdstore.store import open_store
 
-sync_api = pytest.importorskip("playwright.sync_api")
+TOKEN = "b" * 43
+
+require_chromium()
 
 #: Each label of the top view: its text, font size and box on the page (CSS pixels).
 LABELS = """() => [...document.querySelectorAll('#topview text.label')].map(t => {
@@ -50,36 +46,14 @@ def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
         for kind, x in (("camera", 0.05), ("gps", 0.05), ("imu", 0.052)):
             s.add_device("Scout", NewDevice(kind, x, 0.0, 0.3))
         s.add_device("Scout", NewDevice("laser", 300.0, 20.0, 0.3))
-    store = open_store(path)
-    port = free_port()
-    config = uvicorn.Config(
-        asgi(store, "127.0.0.1", port, TOKEN), host="127.0.0.1", port=port, log_level="warning"
-    )
-    srv = uvicorn.Server(config)
-    thread = threading.Thread(target=srv.run, daemon=True)
-    thread.start()
-    for _ in range(200):
-        if srv.started:
-            break
-        time.sleep(0.02)
-    yield f"http://127.0.0.1:{port}"
-    srv.should_exit = True
-    thread.join(10)
-    store.close()
+    with open_store(path) as store, serving_editor(store, TOKEN) as url:
+        yield url
 
 
 @pytest.fixture(scope="module")
 def browser() -> Iterator[Any]:
-    with sync_api.sync_playwright() as p:
-        b = p.chromium.launch(executable_path=str(CHROMIUM), args=ARGS)
+    with launch() as b:
         yield b
-        b.close()
-
-
-def shot(name: str) -> str:
-    root = Path(os.environ.get("RPDSTORE_TEST_ARTIFACTS", "test-artifacts"))
-    root.mkdir(parents=True, exist_ok=True)
-    return str(root / f"{name}.png")
 
 
 def assert_drawn_apart(page: Any) -> list[dict[str, Any]]:
