@@ -20,8 +20,8 @@ fleet page's
 * deep page ``/?page=150`` (robots 14,901-15,000) and a deep page sorted by
   a count ``/?sort=devices&page=150``;
 
-each cold (the counts by model and device type not yet kept for the store's
-revision: the first view after any write) and warm (median of K, default 9:
+each cold (the first view after a write to one robot: the counts by model
+and device type brought up to date from the robots it touched) and warm (median of K, default 9:
 every later view until the next write).  For each: server ms, KB, and the
 ratio to the raw baseline, the bare SQL the page ran (caught from the
 connection as it rendered) replayed in the same process on the driver's own
@@ -39,7 +39,7 @@ import argparse
 import statistics
 import tempfile
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
@@ -129,14 +129,16 @@ def raw_ms(engine: Engine, sql: list[tuple[str, Any]], repeat: int) -> tuple[flo
     return statistics.median(walls), statistics.median(cpus)
 
 
-def measure(client: TestClient, engine: Engine, url: str, repeat: int) -> list[str]:
+def measure(
+    client: TestClient, engine: Engine, url: str, repeat: int, write: Callable[[], None]
+) -> list[str]:
     out = []
     for cold in (True, False):
         walls, cpus, size = [], [], 0
         sql: list[tuple[str, Any]] = []
         for _ in range(1 if cold else repeat):
             if cold:
-                fleet_table._COUNTS.clear()
+                write()  # a real write to one robot: the counts are brought up to date
             with statements(engine) as caught:
                 wall, cpu = clocks()
                 r = client.get(url)
@@ -147,8 +149,6 @@ def measure(client: TestClient, engine: Engine, url: str, repeat: int) -> list[s
             size = len(r.content)
             sql = list(caught)  # the last run's: a warm one's without the counts
         wall, cpu = statistics.median(walls), statistics.median(cpus)
-        if cold:
-            fleet_table._COUNTS.clear()  # the replay runs the same cold statements
         raw_wall, raw_cpu = raw_ms(engine, sql, 1 if cold else repeat)
         kb = size / 1024
         # On SQLite the database works in this process, so CPU time is all of it; on
@@ -177,10 +177,25 @@ def main() -> None:
             engine = store.engine()
             app = asgi(store, "127.0.0.1", 8642, TOKEN)
             with TestClient(app, base_url="http://127.0.0.1:8642") as client:
-                client.get("/")  # templates compiled, statements cached
+                fleet_table._SUMMARIES.clear()
+                fleet_table._COUNTS.clear()
+                wall, cpu = clocks()
+                client.get("/")  # also: templates compiled, statements cached
+                wall2, cpu2 = clocks()
+                print(
+                    f"first view after start (every robot's counts read): "
+                    f"{wall2 - wall:.1f} ms wall {cpu2 - cpu:.1f} ms CPU"
+                )
+                names = store.robots()
+                touches = iter(range(10**6))
+
+                def write() -> None:
+                    k = next(touches)
+                    store.set_param("bench_touch", str(k), robots=[names[k % len(names)]])
+
                 for label, url in PAGES:
                     print(f"{label} {url}")
-                    for line in measure(client, engine, url, args.repeat):
+                    for line in measure(client, engine, url, args.repeat, write):
                         print(line)
                 client.post("/login", data={"token": TOKEN})
                 page = client.get("/").text

@@ -237,12 +237,27 @@ class Counts:
     by_type: tuple[tuple[str, int, int], ...]
 
 
-#: Counts by (store, revision, filter): they depend on nothing else, and over a
-#: 20,000-robot fleet the device counts alone are a sort of ~230,000 rows (~100 ms
-#: on SQLite), which the pages of one filter need not pay again until a write.
+#: Counts by (store, revision, filter): they depend on nothing else; the pages of
+#: one filter need not count again until a write.
 _COUNTS: OrderedDict[tuple[str, int, FleetFilter], Counts] = OrderedDict()
 _COUNTS_KEPT: Final = 64
 _lock = threading.Lock()
+
+
+@dataclass(frozen=True, slots=True)
+class _Summary:
+    """What each robot adds to the counts, as of the store's revision ``revision``: its
+    model, and its devices by type (folded).  Over 20,000 robots, counting 230,000
+    devices again after every write took 90–120 ms; after a write only the robots
+    its changesets touched are read again."""
+
+    store: tuple[str, str]  # the URL, and when its first changeset was made
+    revision: int
+    robots: dict[int, tuple[str, dict[str, int]]]  # robot id -> (model, {type: devices})
+
+
+#: The newest summary of each store (by URL).
+_SUMMARIES: dict[str, _Summary] = {}
 
 
 def fleet_table(conn: Connection, query: FleetQuery = FleetQuery()) -> FleetTable:
@@ -250,13 +265,15 @@ def fleet_table(conn: Connection, query: FleetQuery = FleetQuery()) -> FleetTabl
     fleet's size (the counts are kept per store revision)."""
     where = _where(query.filter)
     filtered = and_(true(), *where)
-    key = (conn.engine.url.render_as_string(), timeline.latest(conn), query.filter)
+    url = conn.engine.url.render_as_string()
+    revision = timeline.latest(conn)
+    key = (url, revision, query.filter)
     with _lock:
         counts = _COUNTS.get(key)
         if counts is not None:
             _COUNTS.move_to_end(key)
     if counts is None:
-        counts = _counts(conn, query.filter, filtered)
+        counts = _counts(conn, query.filter, filtered, _summary(conn, url, revision))
         with _lock:
             _COUNTS[key] = counts
             while len(_COUNTS) > _COUNTS_KEPT:
@@ -269,43 +286,76 @@ def fleet_table(conn: Connection, query: FleetQuery = FleetQuery()) -> FleetTabl
     )
 
 
-def _counts(conn: Connection, f: FleetFilter, filtered: ColumnElement[bool]) -> Counts:
-    model = _model().label("model")
-    by_model = [
-        (str(m), int(n))
-        for m, n in conn.execute(
-            select(model, func.count()).select_from(robot_t).where(filtered).group_by(model)
-        )
-    ]
-    by_model.sort(key=lambda mn: (-mn[1], mn[0]))
-    matched = sum(n for _m, n in by_model)
-    total = (
-        int(conn.execute(select(func.count()).select_from(robot_t)).scalar_one())
-        if f.active
-        else matched
-    )
-    by_type = tuple(sorted(_types(conn, f, filtered), key=lambda t: (-t[2], t[0])))
-    return Counts(matched, total, tuple(by_model), by_type)
+def _summary(conn: Connection, url: str, revision: int) -> _Summary:
+    """The store's summary at ``revision``: the one kept, brought up to date."""
+    born = conn.execute(select(func.min(changeset_t.c.created_at))).scalar_one()
+    store = (url, "" if born is None else str(born))
+    with _lock:
+        kept = _SUMMARIES.get(url)
+    if kept is not None and kept.store == store and kept.revision == revision:
+        return kept
+    if kept is None or kept.store != store or kept.revision > revision:
+        robots = _contributions(conn, None)  # another store at this URL, or rolled back
+    else:
+        c = change_t.c
+        names = select(c.key).where(c.scope == "robot", c.changeset_id > kept.revision)
+        now = {int(i): str(n) for i, n in conn.execute(select(r.id, r.name))}
+        touched = set(conn.execute(names.distinct()).scalars())
+        again = [i for i, n in now.items() if n in touched or i not in kept.robots]
+        robots = {i: v for i, v in kept.robots.items() if i in now}
+        robots.update(_contributions(conn, again))
+    summary = _Summary(store, revision, robots)
+    with _lock:
+        _SUMMARIES[url] = summary
+    return summary
 
 
-def _types(
-    conn: Connection, f: FleetFilter, filtered: ColumnElement[bool]
-) -> list[tuple[str, int, int]]:
-    """(type in lower case, devices, robots with one) over the filtered robots."""
+def _contributions(
+    conn: Connection, ids: list[int] | None
+) -> dict[int, tuple[str, dict[str, int]]]:
+    """What the robots ``ids`` (None: every robot) add to the counts."""
     d = device_t.c
+    models = select(r.id, _model())
+    kinds = select(d.robot_id, d.type, func.count()).group_by(d.robot_id, d.type)
+    out: dict[int, tuple[str, dict[str, int]]] = {}
+    for chunk in [None] if ids is None else [ids[k : k + 500] for k in range(0, len(ids), 500)]:
+        if chunk == []:
+            continue
+        m = models if chunk is None else models.where(r.id.in_(chunk))
+        for i, model in conn.execute(m):
+            out[int(i)] = (str(model), {})
+        t = kinds if chunk is None else kinds.where(d.robot_id.in_(chunk))
+        for i, kind, n in conn.execute(t):
+            by_type = out[int(i)][1]
+            folded = ini.fold(str(kind))
+            by_type[folded] = by_type.get(folded, 0) + int(n)
+    return out
 
-    def count(kind: ColumnElement[Any]) -> list[tuple[str, int, int]]:
-        q = select(kind, func.count(), func.count(func.distinct(d.robot_id))).group_by(kind)
-        if f.active:  # the robots first, then their devices (not a filter per device row)
-            q = q.where(d.robot_id.in_(select(r.id).where(filtered)))
-        return [(str(k), int(n), int(robots)) for k, n, robots in conn.execute(q)]
 
-    # Grouped as stored first: a fifth faster than lower() on every row, and exact as
-    # long as no two spellings of one type (sonar, Sonar) are both there.
-    found = count(d.type)
-    if len({ini.fold(k) for k, _n, _r in found}) == len(found):
-        return [(ini.fold(k), n, robots) for k, n, robots in found]
-    return count(func.lower(d.type))
+def _counts(
+    conn: Connection, f: FleetFilter, filtered: ColumnElement[bool], summary: _Summary
+) -> Counts:
+    robots = summary.robots
+    if not f.active:
+        matched_ids: Any = robots.keys()
+    elif f.type is not None and f.type.isascii() and f.model is None and not f.text.strip():
+        # A type alone: the summary knows which robots carry one (for an ASCII type,
+        # the database's lower() and ini.fold agree on every stored spelling).
+        matched_ids = [i for i, (_model, kinds) in robots.items() if f.type in kinds]
+    else:
+        matched_ids = [int(i) for (i,) in conn.execute(select(r.id).where(filtered))]
+    by_model: dict[str, int] = {}
+    devices: dict[str, int] = {}
+    carrying: dict[str, int] = {}
+    for i in matched_ids:
+        model, by_type = robots[i]
+        by_model[model] = by_model.get(model, 0) + 1
+        for kind, n in by_type.items():
+            devices[kind] = devices.get(kind, 0) + n
+            carrying[kind] = carrying.get(kind, 0) + 1
+    models = sorted(by_model.items(), key=lambda mn: (-mn[1], mn[0]))
+    kinds = sorted(((k, devices[k], carrying[k]) for k in devices), key=lambda t: (-t[2], t[0]))
+    return Counts(len(matched_ids), len(robots), tuple(models), tuple(kinds))
 
 
 def _page(

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import html as htmllib
 import re
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from typing import Any
 
 import pytest
@@ -331,3 +331,46 @@ def test_two_spellings_of_a_device_type_count_as_one(fleet: Store, anon: TestCli
     assert kinds["sonar"][1:] == (str(len(sonar) + 1), str(devices + 2))
     page = anon.get("/", params={"type": "Sonar"}).text
     assert "Scout2" in names(page) and f"{len(sonar) + 1} of" in page
+
+
+def test_counts_kept_across_writes_equal_counts_made_afresh(fleet: Store) -> None:
+    """The fleet's counts are kept per robot and brought up to date from the changesets
+    since (a write reads only the robots it touched): after every kind of write they
+    must equal the counts of a store read from scratch, for every filter."""
+    from rpdstore import fleet_table as ft
+
+    filters = [ft.FleetFilter(), ft.FleetFilter(type="sonar"), ft.FleetFilter(model="PatrolBot"),
+               ft.FleetFilter(text="b0001")]  # fmt: skip
+
+    def counts() -> list[tuple[Any, ...]]:
+        out = []
+        for f in filters:
+            t = fleet.fleet_table(ft.FleetQuery(filter=f))
+            out.append((t.matched, t.total, t.by_model, t.by_type))
+        return out
+
+    def afresh() -> list[tuple[Any, ...]]:
+        ft._SUMMARIES.clear()
+        ft._COUNTS.clear()
+        return counts()
+
+    def leaf(devices: list[Any]) -> int:
+        return int(next(d.id for d in devices if not any(o.base == d.id for o in devices)))
+
+    counts()  # the summary kept from here on
+    cs = fleet.history()[0].id
+    writes: list[Callable[[], object]] = [
+        lambda: fleet.set_param("model", "Other", robots=["B00003"]),
+        lambda: fleet.add_device("B00004", NewDevice("sonar", 0.1, 0.0, 0.0, 0.0)),
+        lambda: fleet.remove_device("Guide", leaf(fleet.all_logical_devices("Guide"))),
+        lambda: fleet.rename_robot("B00006", "Renamed"),
+        lambda: fleet.remove_robots(["B00007"]),
+        lambda: fleet.copy_robot("Porter", "Porter2"),
+        lambda: fleet.add_robot("Empty"),
+        lambda: fleet.revert(cs, force=True),
+    ]
+    for write in writes:
+        write()
+        kept = counts()
+        assert kept == afresh()
+    assert kept[0][1] == len(fleet.robots())
