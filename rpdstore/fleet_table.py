@@ -256,8 +256,9 @@ class _Summary:
     robots: dict[int, tuple[str, dict[str, int]]]  # robot id -> (model, {type: devices})
 
 
-#: The newest summary of each store (by URL).
-_SUMMARIES: dict[str, _Summary] = {}
+#: The newest summary of each store (by URL), the stores least recently read dropped.
+_SUMMARIES: OrderedDict[str, _Summary] = OrderedDict()
+_SUMMARIES_KEPT: Final = 8
 
 
 def fleet_table(conn: Connection, query: FleetQuery = FleetQuery()) -> FleetTable:
@@ -288,7 +289,8 @@ def fleet_table(conn: Connection, query: FleetQuery = FleetQuery()) -> FleetTabl
 
 def _summary(conn: Connection, url: str, revision: int) -> _Summary:
     """The store's summary at ``revision``: the one kept, brought up to date."""
-    born = conn.execute(select(func.min(changeset_t.c.created_at))).scalar_one()
+    cs = changeset_t.c
+    born = conn.execute(select(cs.created_at).order_by(cs.id).limit(1)).scalar()
     store = (url, "" if born is None else str(born))
     with _lock:
         kept = _SUMMARIES.get(url)
@@ -307,6 +309,9 @@ def _summary(conn: Connection, url: str, revision: int) -> _Summary:
     summary = _Summary(store, revision, robots)
     with _lock:
         _SUMMARIES[url] = summary
+        _SUMMARIES.move_to_end(url)
+        while len(_SUMMARIES) > _SUMMARIES_KEPT:
+            _SUMMARIES.popitem(last=False)
     return summary
 
 
