@@ -308,6 +308,9 @@ def _summary(conn: Connection, url: str, revision: int) -> _Summary:
         robots.update(_contributions(conn, again))
     summary = _Summary(store, revision, robots)
     with _lock:
+        newer = _SUMMARIES.get(url)
+        if newer is not None and newer.store == store and newer.revision > revision:
+            return summary  # a reader of an older snapshot: keep the newer one
         _SUMMARIES[url] = summary
         _SUMMARIES.move_to_end(url)
         while len(_SUMMARIES) > _SUMMARIES_KEPT:
