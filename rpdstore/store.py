@@ -33,7 +33,7 @@ if TYPE_CHECKING:
     from rpdstore.fleet_table import FleetFilter, FleetQuery, FleetTable, Selection
     from rpdstore.model import Fleet, Robot
     from rpdstore.query import DevicePose
-    from rpdstore.view import FleetView, RobotView
+    from rpdstore.view import RobotView
 
 __all__ = ["Edited", "Plotted", "Store", "open_store"]
 
@@ -329,14 +329,6 @@ class Store(EditMethods, FileMethods):
         with db_engine.read_connection(self.engine()) as conn:
             robot_id(conn, robot)
             return timeline.robot_revisions(conn, [robot])[robot]
-
-    def fleet_view(self, text: str = "", limit: int = 500) -> FleetView:
-        """The robots whose name or model contains ``text``, with counts (the fleet page)."""
-        from rpdstore.db import engine as db_engine
-        from rpdstore.view import fleet_view
-
-        with db_engine.read_connection(self.engine()) as conn:
-            return fleet_view(conn, text, limit)
 
     def fleet_table(self, query: FleetQuery | None = None) -> FleetTable:
         """One page of the fleet, filtered and sorted, with counts (``rpdstore.fleet_table``)."""

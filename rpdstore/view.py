@@ -12,12 +12,12 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, cast
 
-from sqlalchemy import Connection, Table, func, select
+from sqlalchemy import Connection, Table
 
 from rpdstore import devices, ini, pose
 from rpdstore.db import history as h
 from rpdstore.db import schema, timeline
-from rpdstore.db.load import param_t, robot_names, robot_t, selected_name, settings_t, unknown_robot
+from rpdstore.db.load import robot_names, selected_name, unknown_robot
 from rpdstore.devices import LogicalDevice
 from rpdstore.errors import ShapeError
 from rpdstore.model import GlobalParam, ModuleSettings, Shape2D
@@ -108,88 +108,4 @@ def robot_view(conn: Connection, name: str) -> RobotView:
         device_problem=problem,
         shape=shape,
         shape_problem=shape_problem,
-    )
-
-
-@dataclass(frozen=True, slots=True)
-class FleetRow:
-    name: str
-    model: str  # "" without a model parameter
-    settings: int
-    devices: int
-    selected: bool
-
-
-@dataclass(frozen=True, slots=True)
-class FleetView:
-    """The fleet page: the robots matching a filter, and counts over them."""
-
-    rows: tuple[FleetRow, ...]  # at most ``limit``, in store order
-    matched: int
-    total: int
-    by_model: tuple[tuple[str, int], ...]  # over the matched robots
-    #: (type, devices of it, robots with one), over the matched robots
-    by_type: tuple[tuple[str, int, int], ...]
-
-
-MODEL_PARAM = "model"
-
-
-def fleet_view(conn: Connection, text: str = "", limit: int = 500) -> FleetView:
-    """Robots whose name or model contains ``text`` (case-insensitive): four queries."""
-    robots = conn.execute(select(robot_t.c.id, robot_t.c.name).order_by(robot_t.c.position)).all()
-    models: dict[int, str] = {}
-    q = select(param_t.c.robot_id, param_t.c.value).where(func.lower(param_t.c.name) == MODEL_PARAM)
-    for rid, value in conn.execute(q.order_by(param_t.c.robot_id, param_t.c.position.desc())):
-        models[rid] = value  # descending: the first record wins, as getParam
-    n_settings: dict[int, int] = dict(
-        conn.execute(
-            select(settings_t.c.robot_id, func.count()).group_by(settings_t.c.robot_id)
-        ).all()
-    )
-    types: dict[int, dict[str, int]] = {}
-    dc = device_t.c
-    for rid, kind, n in conn.execute(
-        select(dc.robot_id, dc.type, func.count()).group_by(dc.robot_id, dc.type)
-    ):
-        types.setdefault(rid, {})[kind] = int(n)
-    sel = selected_name(conn)
-    want = text.strip().casefold()
-    matched = [
-        (rid, name)
-        for rid, name in robots
-        if not want or want in name.casefold() or want in models.get(rid, "").casefold()
-    ]
-    by_model: dict[str, int] = {}
-    by_type: dict[str, list[int]] = {}
-    for rid, _name in matched:
-        model = models.get(rid, "")
-        by_model[model] = by_model.get(model, 0) + 1
-        seen: set[str] = set()
-        for kind, n in types.get(rid, {}).items():
-            key = kind.lower()
-            counts = by_type.setdefault(key, [0, 0])
-            counts[0] += n
-            if key not in seen:
-                seen.add(key)
-                counts[1] += 1
-    rows = tuple(
-        FleetRow(
-            name,
-            models.get(rid, ""),
-            int(n_settings.get(rid, 0)),
-            sum(types.get(rid, {}).values()),
-            name == sel,
-        )
-        for rid, name in matched[:limit]
-    )
-    return FleetView(
-        rows,
-        len(matched),
-        len(robots),
-        tuple(sorted(by_model.items(), key=lambda kv: (-kv[1], kv[0]))),
-        tuple(
-            (kind, n, robots)
-            for kind, (n, robots) in sorted(by_type.items(), key=lambda kv: (-kv[1][1], kv[0]))
-        ),
     )

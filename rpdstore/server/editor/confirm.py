@@ -24,7 +24,7 @@ from rpdstore.db.timeline import Expect
 from rpdstore.diff import Change, FleetDiff
 from rpdstore.errors import ConflictError, NotFoundError, RpdstoreError, StaleError
 from rpdstore.history import Reverted, describe
-from rpdstore.server.editor.forms import diff_classes
+from rpdstore.server.editor.forms import diff_classes, form_number
 from rpdstore.server.editor.pages import Editor, robot_url
 from rpdstore.server.editor.people import local_path
 from rpdstore.server.writes import exactly, reverted
@@ -50,8 +50,7 @@ def local(url: str, default: str) -> str:
 
 
 def revision_of(form: dict[str, str]) -> int | None:
-    rev = form.get("rev", "")
-    return int(rev) if rev.isascii() and rev.isdigit() and len(rev) < 19 else None
+    return form_number(form.get("rev", ""))
 
 
 def effect_lines(diff: FleetDiff, limit: int = MAX_LINES) -> tuple[list[tuple[str, str]], int]:

@@ -162,6 +162,12 @@ def sensor_device(form: Mapping[str, str]) -> NewDevice:
     )
 
 
+def form_number(text: str) -> int | None:
+    """A revision or changeset id as a form or query sends it (None: not one): digits
+    only, fewer than 19 of them (a 64-bit integer, as both databases store it)."""
+    return int(text) if text.isascii() and text.isdigit() and len(text) < 19 else None
+
+
 def params_of(form: Mapping[str, str]) -> list[tuple[str, str]]:
     """The parameters form's rows ``name<i>``/``value<i>``, less those ``drop<i>`` ticks off."""
     out = []

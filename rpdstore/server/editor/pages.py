@@ -25,6 +25,7 @@ from rpdstore.server.editor.forms import (
     diff_lines,
     field_error,
     fields_of,
+    form_number,
     params_text,
 )
 from rpdstore.server.sessions import FLASH_LIFETIME, LIFETIME, Flash, Session
@@ -63,10 +64,6 @@ class _Compiled(jinja2.BytecodeCache):
 
 
 _COMPILED = _Compiled()
-
-
-def _changeset_id(text: str) -> int | None:
-    return int(text) if text.isascii() and text.isdigit() and len(text) < 19 else None
 
 
 def robot_url(name: str) -> str:
@@ -161,7 +158,7 @@ class Editor:
         if flash is None or unquote(flash.path) != request.url.path:
             return "", None, False
         msg = request.query_params.get("msg", "")
-        cs = _changeset_id(request.query_params.get("cs", ""))
+        cs = form_number(request.query_params.get("cs", ""))
         if (msg, cs) != (flash.message, flash.changeset):
             return "", None, False
         return flash.message, flash.changeset, True

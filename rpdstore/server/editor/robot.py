@@ -18,6 +18,7 @@ from rpdstore.server.editor.forms import (
     FormError,
     MergeState,
     Pending,
+    form_number,
     line_ends,
     merge_state,
     merge_view,
@@ -69,10 +70,9 @@ def add_routes(app: FastAPI, ed: Editor) -> None:
             view = ed.store.robot_view(robot)
         except NotFoundError as e:
             return ed.error_page(request, 404, str(e))
-        rev = form.get("rev", "")
-        if not (rev.isascii() and rev.isdigit()) or len(rev) >= 19:  # past SQLite's integers
+        started = form_number(form.get("rev", ""))
+        if started is None:
             return ed.error_page(request, 400, "the form has no robot revision")
-        started = int(rev)
         based_on = parts(form, view) if parts is not None else None
         expect = (
             Expect({robot: started})
