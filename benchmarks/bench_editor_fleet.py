@@ -20,15 +20,18 @@ fleet page's
 * deep page ``/?page=150`` (robots 14,901-15,000) and a deep page sorted by
   a count ``/?sort=devices&page=150``;
 
-each cold (the first view after a write to one robot: the counts by model
-and device type brought up to date from the robots it touched) and warm (median of K, default 9:
-every later view until the next write).  For each: server ms, KB, and the
-ratio to the raw baseline, the bare SQL the page ran (caught from the
-connection as it rendered) replayed in the same process on the driver's own
-connection, with no SQLAlchemy, template or HTTP.  Wall and CPU time are
-both shown: on SQLite the database works in this process, so its CPU time is
-the server time whatever the machine's load (the target is checked on it); on
-PostgreSQL the wall time.  Targets: <= 150 ms and <= 100 KB.  Last, the bulk
+each cold (the first view after a write to one robot: what the page keeps per
+robot brought up to date from the robots it touched) and warm (median of K,
+default 9: every later view until the next write).  For each: server ms, KB,
+and the ratio to the raw baseline: the same page computed in SQL alone, on
+the driver's own connection in the same process (the page's 100 rows sorted
+and cut by the database, their columns as correlated subqueries, and the
+counts by model and device type over the filter as GROUP BYs; what the page
+ran until the summary, with no SQLAlchemy, template or HTTP).  The SQL the
+page itself ran is counted too.  Wall and CPU time are both shown: on SQLite
+the database works in this process, so its CPU time is the server time
+whatever the machine's load (the target is checked on it); on PostgreSQL
+the wall time.  Targets: <= 150 ms and <= 100 KB.  Last, the bulk
 edit's preview over every robot (POST /fleet/edit, ``set_param`` on all N),
 which reads every robot's state.
 """
@@ -65,6 +68,42 @@ PAGES = (
     ("deep page", "/?page=150"),
     ("deep page by devices", "/?sort=devices&page=150"),
 )
+# The same pages in SQL alone (the baseline): (WHERE, ORDER BY, OFFSET).
+HAS_SONAR = (
+    "EXISTS (SELECT 1 FROM logical_device d WHERE d.robot_id = r.id AND lower(d.type) = 'sonar')"
+)
+LAST_CHANGE = (
+    "(SELECT max(c.changeset_id) FROM change c WHERE c.scope = 'robot' AND c.key = r.name)"
+)
+DEVICES = "(SELECT count(*) FROM logical_device d WHERE d.robot_id = r.id)"
+MODEL = (
+    "coalesce((SELECT p.value FROM global_param p WHERE p.robot_id = r.id"
+    " AND lower(p.name) = 'model' ORDER BY p.position LIMIT 1), '')"
+)
+IN_SQL = {
+    "/": ("1 = 1", "r.position, r.id", 0),
+    "/?sort=changed&desc=1": ("1 = 1", f"coalesce({LAST_CHANGE}, 0) DESC, r.position, r.id", 0),
+    "/?type=sonar": (HAS_SONAR, "r.position, r.id", 0),
+    "/?page=150": ("1 = 1", "r.position, r.id", 14_900),
+    "/?sort=devices&page=150": ("1 = 1", f"{DEVICES}, r.position, r.id", 14_900),
+}
+
+
+def in_sql(url: str) -> list[tuple[str, Any]]:
+    """The page ``url`` computed by the database alone: its rows, its counts."""
+    where, order, offset = IN_SQL[url]
+    cs = f"(SELECT cs.{{}} FROM changeset cs WHERE cs.id = {LAST_CHANGE})"
+    rows = (
+        f"SELECT r.name, {MODEL}, (SELECT count(*) FROM module_settings s WHERE s.robot_id = r.id),"
+        f" {DEVICES}, {LAST_CHANGE}, {cs.format('created_at')}, {cs.format('actor')}"
+        f" FROM robot r WHERE {where} ORDER BY {order} LIMIT 100 OFFSET {offset}"
+    )
+    by_model = f"SELECT {MODEL} AS m, count(*) FROM robot r WHERE {where} GROUP BY m"
+    by_type = (
+        "SELECT lower(d.type), count(*), count(DISTINCT d.robot_id) FROM logical_device d"
+        f" JOIN robot r ON r.id = d.robot_id WHERE {where} GROUP BY lower(d.type)"
+    )
+    return [(q, ()) for q in (rows, by_model, by_type)]
 
 
 def build(store: Store, n: int) -> float:
@@ -149,7 +188,7 @@ def measure(
             size = len(r.content)
             sql = list(caught)  # the last run's: a warm one's without the counts
         wall, cpu = statistics.median(walls), statistics.median(cpus)
-        raw_wall, raw_cpu = raw_ms(engine, sql, 1 if cold else repeat)
+        raw_wall, raw_cpu = raw_ms(engine, in_sql(url), 1 if cold else repeat)
         kb = size / 1024
         # On SQLite the database works in this process, so CPU time is all of it; on
         # PostgreSQL the server's share is only in the wall time.
@@ -157,8 +196,8 @@ def measure(
         flag = "" if server <= MS_TARGET and kb <= KB_TARGET else "  << over target"
         out.append(
             f"  {'cold' if cold else 'warm'}: {wall:6.1f} ms wall {cpu:6.1f} ms CPU {kb:5.1f} KB"
-            f" | raw SQL ({len(sql)} statements) {raw_wall:6.1f} ms wall {raw_cpu:6.1f} ms CPU"
-            f" | ratio {wall / raw_wall:4.1f}x wall {cpu / max(raw_cpu, 0.01):4.1f}x CPU{flag}"
+            f" ({len(sql)} statements) | in SQL {raw_wall:6.1f} ms wall {raw_cpu:6.1f} ms CPU"
+            f" | ratio {wall / raw_wall:5.2f}x wall {cpu / max(raw_cpu, 0.01):5.2f}x CPU{flag}"
         )
     return out
 
@@ -177,8 +216,7 @@ def main() -> None:
             engine = store.engine()
             app = asgi(store, "127.0.0.1", 8642, TOKEN)
             with TestClient(app, base_url="http://127.0.0.1:8642") as client:
-                fleet_table._SUMMARIES.clear()
-                fleet_table._COUNTS.clear()
+                fleet_table.clear_cache()
                 wall, cpu = clocks()
                 client.get("/")  # also: templates compiled, statements cached
                 wall2, cpu2 = clocks()

@@ -7,7 +7,7 @@ from __future__ import annotations
 import html as htmllib
 import re
 from collections.abc import Callable, Iterator
-from typing import Any
+from typing import Any, cast
 
 import pytest
 from fastapi.testclient import TestClient
@@ -334,24 +334,28 @@ def test_two_spellings_of_a_device_type_count_as_one(fleet: Store, anon: TestCli
 
 
 def test_counts_kept_across_writes_equal_counts_made_afresh(fleet: Store) -> None:
-    """The fleet's counts are kept per robot and brought up to date from the changesets
-    since (a write reads only the robots it touched): after every kind of write they
-    must equal the counts of a store read from scratch, for every filter."""
+    """The fleet's counts, columns and sort keys are kept per robot and brought up to
+    date from the changesets since (a write reads only the robots it touched): after
+    every kind of write they must equal those of a store read from scratch, for every
+    filter and every sort."""
     from rpdstore import fleet_table as ft
 
     filters = [ft.FleetFilter(), ft.FleetFilter(type="sonar"), ft.FleetFilter(model="PatrolBot"),
                ft.FleetFilter(text="b0001")]  # fmt: skip
 
     def counts() -> list[tuple[Any, ...]]:
-        out = []
+        out: list[tuple[Any, ...]] = []
         for f in filters:
             t = fleet.fleet_table(ft.FleetQuery(filter=f))
             out.append((t.matched, t.total, t.by_model, t.by_type))
+            for sort in ft.SORTS:  # and every row, in every order, as kept
+                for desc in (False, True):
+                    q = ft.FleetQuery(filter=f, sort=cast(Any, sort), desc=desc, size=500)
+                    out.append(fleet.fleet_table(q).rows)
         return out
 
     def afresh() -> list[tuple[Any, ...]]:
-        ft._SUMMARIES.clear()
-        ft._COUNTS.clear()
+        ft.clear_cache()
         return counts()
 
     def leaf(devices: list[Any]) -> int:
