@@ -17,7 +17,14 @@ from rpdstore.db import history as h
 from rpdstore.db import timeline
 from rpdstore.diff import FleetDiff, diff_fleets
 from rpdstore.errors import ConflictError
-from rpdstore.merge import Conflict, Prefer, merge_robot, merge_selection, merge_table
+from rpdstore.merge import (
+    Conflict,
+    Prefer,
+    merge_robot,
+    merge_selection,
+    merge_table,
+    merge_whole,
+)
 from rpdstore.model import Fleet
 
 
@@ -159,6 +166,9 @@ def _merge(
             cast(h.TableState | None, theirs),
             prefer,
         )
+    if scope in ("profile", "layers"):
+        what = f"profile {name!r}" if scope == "profile" else f"robot {name!r}'s profiles"
+        return merge_whole(what, base, ours, theirs, prefer)
     return merge_selection(
         cast(str | None, base), cast(str | None, ours), cast(str | None, theirs), prefer
     )

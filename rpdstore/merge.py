@@ -212,9 +212,17 @@ def merge_table(
 def merge_selection(
     base: str | None, ours: str | None, theirs: str | None, prefer: Prefer = None
 ) -> tuple[str | None, list[Conflict]]:
+    return merge_whole("selected", base, ours, theirs, prefer)
+
+
+def merge_whole(
+    item: str, base: Any, ours: Any, theirs: Any, prefer: Prefer = None
+) -> tuple[Any, list[Conflict]]:
+    """A thing merged as one value (the selection, a profile, a robot's profile list
+    and own layer): either side's change, or a conflict when both changed it."""
     value, clash = _value(base, ours, theirs)
     if not clash:
         return value, []
     if prefer is not None:
         return (ours if prefer == "ours" else theirs), []
-    return ours, [Conflict(None, "selected", base, ours, theirs)]
+    return ours, [Conflict(None, item, base, ours, theirs)]

@@ -2,7 +2,8 @@
 
 :class:`Store` is put together from its parts by concern: ``store_core`` (naming,
 opening and closing the store), ``store_edits`` (every edit, one changeset
-each), ``store_files`` (legacy files in and out), and here the RPD_Server
+each), ``store_profiles`` (layered profiles), ``store_files`` (legacy files in and
+out), and here the RPD_Server
 services, reports, devices, history and views.  ``import rpdstore`` loads none
 of SQLAlchemy, Alembic or the codec: each method imports what it needs.
 """
@@ -19,8 +20,9 @@ from rpdstore.db import direct
 from rpdstore.errors import NotFoundError, ShapeError, UsageError
 from rpdstore.model import Shape2D
 from rpdstore.store_core import PathOrUrl
-from rpdstore.store_edits import Edited, EditMethods
+from rpdstore.store_edits import Edited
 from rpdstore.store_files import FileMethods
+from rpdstore.store_profiles import ProfileEdit, ProfileMethods
 
 if TYPE_CHECKING:
     from rpdstore import history as changes
@@ -35,7 +37,7 @@ if TYPE_CHECKING:
     from rpdstore.query import DevicePose
     from rpdstore.view import RobotView
 
-__all__ = ["Edited", "Plotted", "Store", "open_store"]
+__all__ = ["Edited", "Plotted", "ProfileEdit", "Store", "open_store"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -47,7 +49,7 @@ class Plotted:
     problem: str | None  # why the footprint is missing, if it is
 
 
-class Store(EditMethods, FileMethods):
+class Store(ProfileMethods, FileMethods):
     """An rpdstore store: RPD_Server services, import and export.
 
     Reads need an existing store at head and never write: on SQLite they need

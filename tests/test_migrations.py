@@ -36,6 +36,11 @@ TABLES = {
     "settings_entry",
     "logical_device",
     "device_param",
+    "profile",
+    "robot_profile",
+    "layer_param",
+    "layer_table",
+    "layer_key",
 }
 
 
@@ -113,7 +118,7 @@ def test_upgrade_empty_file_reaches_head(store_url: str) -> None:
     assert migrate.current_revision(engine) is None
     assert not migrate.is_current(engine)
     migrate.upgrade(engine)
-    assert migrate.current_revision(engine) == migrate.head_revision() == "0003"
+    assert migrate.current_revision(engine) == migrate.head_revision() == "0004"
     assert migrate.is_current(engine)
     assert table_names(engine) == TABLES | {"alembic_version"}
     assert set(metadata.tables) == TABLES
@@ -258,7 +263,7 @@ def test_open_for_write_refuses_old_store(store_url: str) -> None:
 def test_open_for_read_refuses_old_store(store_url: str) -> None:
     path = store_url
     old_store(path)
-    with pytest.raises(StoreVersionError, match="is at 0000, code expects 0003"):
+    with pytest.raises(StoreVersionError, match="is at 0000, code expects 0004"):
         migrate.open_for_read(path)
 
 

@@ -49,6 +49,8 @@ COMMANDS = {
     "param": "rpdstore.cli.edit:param_app",
     "settings": "rpdstore.cli.edit:settings_app",
     "report": "rpdstore.cli.reports:app",
+    "profile": "rpdstore.cli.profiles:profile_app",
+    "explain": "rpdstore.cli.profiles:explain",
 }
 
 

@@ -13,7 +13,7 @@ from typing import Annotated
 
 import typer
 
-from rpdstore.cli import services
+from rpdstore.cli import profiles, services
 from rpdstore.cli._context import store_of
 from rpdstore.cli._errors import cli_errors, fail
 from rpdstore.cli._groups import with_default
@@ -37,6 +37,7 @@ settings_app = typer.Typer(
     help="Read (settings MODULE [ALIAS]) and edit settings tables.",
 )
 
+robot_app.command("profiles")(profiles.robot_profiles)
 param_app.command("get")(services.param)
 settings_app.command("show")(services.settings)
 settings_app.command("get")(services.settings_get)

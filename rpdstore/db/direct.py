@@ -49,7 +49,7 @@ DEFAULT_WAIT = 5.0
 #: The schema revision this code reads and writes: the newest migration under
 #: migrations/versions (a test checks it against Alembic's head).  Reads compare
 #: the store's ``alembic_version`` with it, so they need not load Alembic.
-SCHEMA_HEAD = "0003"
+SCHEMA_HEAD = "0004"
 
 
 def store_value(path_or_url: str | os.PathLike[str] | None) -> str:

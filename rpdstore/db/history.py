@@ -40,15 +40,18 @@ from rpdstore.db.load import (
     settings_t,
     write_settings,
 )
-from rpdstore.errors import NotFoundError
+from rpdstore.errors import EditError, NotFoundError
+from rpdstore.layers import Layer, factor, merge, same_rpd
 from rpdstore.model import GlobalParam, ModuleSettings, OpaqueTable, Robot
 
-from . import derived, notify, schema
+from . import derived, layering, notify, schema
 
 changeset_t = cast(Table, schema.Changeset.__table__)
 change_t = cast(Table, schema.Change.__table__)
 
-Scope = Literal["robot", "table", "selection"]
+#: "profile": a profile's layer (key its name); "layers": the profiles a robot inherits
+#: and its own layer (key the robot; None: flat), see ``rpdstore.db.layering``.
+Scope = Literal["robot", "table", "selection", "profile", "layers"]
 Key = tuple[str, str]  # (scope, key)
 SELECTION: Key = ("selection", "")
 
@@ -101,7 +104,8 @@ class TableState:
         return hash(self.table)
 
 
-State = RobotState | TableState | str | None  # str: the selected robot's name
+# str: the selected robot's name
+State = RobotState | TableState | str | Layer | layering.Layering | None
 
 
 def _dumps(obj: Any) -> str:
@@ -136,6 +140,12 @@ def dump_state(scope: str, state: State) -> str | None:
     if scope == "table":
         assert isinstance(state, TableState)
         return _dumps(_table_json(state.table, state.position))
+    if scope == "profile":
+        assert isinstance(state, Layer)
+        return layering.dump_profile(state)
+    if scope == "layers":
+        assert isinstance(state, layering.Layering)
+        return layering.dump_layering(state)
     assert isinstance(state, str)
     return _dumps(state)
 
@@ -156,6 +166,10 @@ def load_state(scope: str, key: str, text: str | None) -> State:
     if scope == "table":
         table, pos = _table_of(data, None)
         return TableState(table, pos)
+    if scope == "profile":
+        return layering.load_profile(key, text)
+    if scope == "layers":
+        return layering.load_layering(key, text)
     return cast(str, data)
 
 
@@ -227,6 +241,10 @@ def current_state(conn: Connection, key: Key) -> State:
         return robot_states(conn, [name]).get(name)
     if scope == "table":
         return table_states(conn, [name]).get(name)
+    if scope == "profile":
+        return layering.read_profiles(conn, [name]).get(name)
+    if scope == "layers":
+        return layering.layerings(conn, [name]).get(name)
     return selected_name(conn)
 
 
@@ -279,6 +297,20 @@ class Recorder:
         for n in names:
             self.before.setdefault(("table", n), None)
 
+    def profiles(self, conn: Connection, names: Iterable[str]) -> None:
+        todo = [n for n in dict.fromkeys(names) if ("profile", n) not in self.before]
+        if todo:
+            now = layering.read_profiles(conn, todo)
+            for n in todo:
+                self.before[("profile", n)] = layering.dump_profile(now.get(n))
+
+    def layerings(self, conn: Connection, robots: Iterable[str]) -> None:
+        todo = [n for n in dict.fromkeys(robots) if ("layers", n) not in self.before]
+        if todo:
+            now = layering.layerings(conn, todo)
+            for n in todo:
+                self.before[("layers", n)] = layering.dump_layering(now.get(n))
+
     def selection(self, conn: Connection) -> None:
         self.selection_was(selected_name(conn))
 
@@ -323,7 +355,13 @@ class Recorder:
 # -- writing states ---------------------------------------------------------------------
 
 
-def put_robots(conn: Connection, states: Mapping[str, RobotState | None], rec: Recorder) -> None:
+def put_robots(
+    conn: Connection,
+    states: Mapping[str, RobotState | None],
+    rec: Recorder,
+    *,
+    reconcile_layers: bool = True,
+) -> None:
     """Make each named robot exactly ``states[name]`` (None: no such robot), recording it.
 
     An existing robot keeps its id (and so the selection and its provenance);
@@ -393,6 +431,35 @@ def put_robots(conn: Connection, states: Mapping[str, RobotState | None], rec: R
             rows.append(_opaque_row(table, pos, ids[n]))
     if rows:
         conn.execute(insert(opaque_t), rows)
+    if reconcile_layers:  # not when the states are what the robots' layers merge to
+        reconcile(conn, list(kept), rec)
+
+
+def reconcile(conn: Connection, names: list[str], rec: Recorder) -> None:
+    """Keep each layered robot of ``names`` what its layers merge to: a robot whose
+    effective RPD was written (an edit, an import, a sync, a revert) gets its own
+    layer factored again over its profiles, so the write is its own value and the
+    profiles stay as they are (``rpdstore.layers.factor``)."""
+    anyone = select(layering.robot_profile_t.c.robot_id).limit(1)
+    if not names or conn.execute(anyone).first() is None:
+        return  # no robot inherits a profile: nothing to keep
+    layered = layering.layerings(conn, names)
+    if not layered:
+        return
+    profiles = layering.read_profiles(conn, {p for x in layered.values() for p in x.profiles})
+    effective = {r.name: r for r in load_fleet(conn, list(layered)).robots}
+    ids = robot_ids(conn, list(layered))
+    for name, x in layered.items():
+        robot = effective[name]
+        inherited = [profiles[p] for p in x.profiles]
+        try:
+            if same_rpd(merge(name, [*inherited, x.own], robot.encoding), robot):
+                continue
+        except EditError:
+            pass  # a key of the old own layer no longer lands: factored again
+        rec.layerings(conn, [name])
+        own = factor(robot, inherited)
+        layering.write_layering(conn, ids[name], layering.Layering(x.profiles, own))
 
 
 def _opaque_row(t: OpaqueTable, pos: int, robot_id: int | None) -> dict[str, Any]:
@@ -450,6 +517,8 @@ def put_state(conn: Connection, states: Mapping[Key, State], rec: Recorder) -> N
     own (or back) in one write, and names are unique.
     """
     tables = {k: cast(TableState | None, s) for (scope, k), s in states.items() if scope == "table"}
+    profiles = {k: cast(Layer | None, s) for (scope, k), s in states.items() if scope == "profile"}
+    put_profiles(conn, {k: s for k, s in profiles.items() if s is not None}, rec)
     put_tables(conn, {k: s for k, s in tables.items() if s is None}, rec)
     put_robots(
         conn,
@@ -459,3 +528,39 @@ def put_state(conn: Connection, states: Mapping[Key, State], rec: Recorder) -> N
     put_tables(conn, {k: s for k, s in tables.items() if s is not None}, rec)
     if SELECTION in states:
         put_selection(conn, cast(str | None, states[SELECTION]), rec)
+    chains = {k: x for (scope, k), x in states.items() if scope == "layers"}
+    put_layerings(conn, cast(dict[str, layering.Layering | None], chains), rec)
+    put_profiles(conn, {k: s for k, s in profiles.items() if s is None}, rec)
+
+
+def put_profiles(conn: Connection, states: Mapping[str, Layer | None], rec: Recorder) -> None:
+    """Make each named profile exactly ``states[name]`` (None: no such profile; it must
+    then be unused).  Robots are not materialised here: their states are written too."""
+    if not states:
+        return
+    rec.profiles(conn, states)
+    ids = layering.profile_ids(conn, states)
+    for name, layer in states.items():
+        if layer is None:
+            if name in ids:
+                layering.delete_profile(conn, ids[name])
+            continue
+        pid = ids.get(name)
+        if pid is None:
+            pid = layering.create_profile(conn, name)
+        layering.write_profile(conn, pid, layer)
+
+
+def put_layerings(
+    conn: Connection, states: Mapping[str, layering.Layering | None], rec: Recorder
+) -> None:
+    """Make each named robot inherit ``states[name]`` (None: flat); then its own layer
+    is checked against the profiles as they now are (:func:`reconcile`)."""
+    if not states:
+        return
+    rec.layerings(conn, states)
+    ids = robot_ids(conn, list(states))
+    for name, x in states.items():
+        if name in ids:
+            layering.write_layering(conn, ids[name], x)
+    reconcile(conn, [n for n in states if n in ids], rec)

@@ -319,3 +319,99 @@ class SyncLink(Base):
     tables: Mapped[list[str]] = mapped_column(JSON)
     skipped: Mapped[list[str]] = mapped_column(JSON)
     synced_at: Mapped[datetime] = mapped_column(UTCDateTime())
+
+
+# -- layered profiles (issue 15) ---------------------------------------------------------
+#
+# A profile is a named layer; a robot that inherits profiles (``robot_profile``) has
+# its own values as a layer too, in the same three tables with ``robot_id`` set
+# instead of ``profile_id``.  The robot's effective RPD stays in ``global_param`` and
+# ``module_settings`` (materialised by ``rpdstore.profiles``), so every reader and
+# export is unchanged; a robot without profiles has no layer rows at all.
+
+#: Exactly one owner: a profile or a robot.
+_ONE_OWNER = "(profile_id IS NULL) <> (robot_id IS NULL)"
+
+
+class Profile(Base):
+    """A named layer (``model/PatrolBot``, ``site/lab-3``)."""
+
+    __tablename__ = "profile"
+    __table_args__ = (UniqueConstraint("name"),)
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    name: Mapped[str] = mapped_column(FileText())
+
+
+class RobotProfile(Base):
+    """The profiles a robot inherits, least specific first (``position``)."""
+
+    __tablename__ = "robot_profile"
+    __table_args__ = (Index(None, "profile_id"),)
+
+    robot_id: Mapped[int] = mapped_column(
+        ForeignKey("robot.id", ondelete="CASCADE"), primary_key=True
+    )
+    position: Mapped[int] = mapped_column(primary_key=True, autoincrement=False)
+    # A profile in use cannot be dropped under its robots (RESTRICT: remove it from them).
+    profile_id: Mapped[int] = mapped_column(ForeignKey("profile.id", ondelete="RESTRICT"))
+
+
+class LayerParam(Base):
+    """A global parameter of a layer; ``value`` NULL: the layer removes the inherited
+    parameters of that name (``name`` then folded)."""
+
+    __tablename__ = "layer_param"
+    __table_args__ = (
+        CheckConstraint(_ONE_OWNER, name="one_owner"),
+        Index(None, "profile_id"),
+        Index(None, "robot_id"),
+    )
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    profile_id: Mapped[int | None] = mapped_column(ForeignKey("profile.id", ondelete="CASCADE"))
+    robot_id: Mapped[int | None] = mapped_column(ForeignKey("robot.id", ondelete="CASCADE"))
+    position: Mapped[int]
+    name: Mapped[str] = mapped_column(FileText())
+    value: Mapped[str | None] = mapped_column(FileText())
+
+
+class LayerTable(Base):
+    """A whole settings table of a layer; ``config`` NULL: the layer removes it."""
+
+    __tablename__ = "layer_table"
+    __table_args__ = (
+        CheckConstraint(_ONE_OWNER, name="one_owner"),
+        Index(None, "profile_id"),
+        Index(None, "robot_id"),
+    )
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    profile_id: Mapped[int | None] = mapped_column(ForeignKey("profile.id", ondelete="CASCADE"))
+    robot_id: Mapped[int | None] = mapped_column(ForeignKey("robot.id", ondelete="CASCADE"))
+    position: Mapped[int]
+    module: Mapped[str] = mapped_column(FileText())
+    alias: Mapped[str] = mapped_column(FileText())
+    config: Mapped[str | None] = mapped_column(FileText())
+
+
+class LayerKey(Base):
+    """One key of one settings table set by a layer (``section`` NULL: no section given,
+    as ``settings set-key`` without ``--section``)."""
+
+    __tablename__ = "layer_key"
+    __table_args__ = (
+        CheckConstraint(_ONE_OWNER, name="one_owner"),
+        Index(None, "profile_id"),
+        Index(None, "robot_id"),
+    )
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    profile_id: Mapped[int | None] = mapped_column(ForeignKey("profile.id", ondelete="CASCADE"))
+    robot_id: Mapped[int | None] = mapped_column(ForeignKey("robot.id", ondelete="CASCADE"))
+    position: Mapped[int]
+    module: Mapped[str] = mapped_column(FileText())
+    alias: Mapped[str] = mapped_column(FileText())
+    section: Mapped[str | None] = mapped_column(FileText())
+    key: Mapped[str] = mapped_column(FileText())
+    value: Mapped[str] = mapped_column(FileText())

@@ -15,12 +15,14 @@ from typing import Any, cast
 from sqlalchemy import Connection, Table, case, func, select
 
 from rpdstore.db.history import (
+    SELECTION,
     Key,
     RobotState,
     State,
     TableState,
     change_t,
     changeset_t,
+    current_state,
     load_state,
     robot_states,
     table_states,
@@ -162,8 +164,10 @@ def states_after(
             out[k] = robots.get(k[1])
         elif k[0] == "table":
             out[k] = tables.get(k[1])
-        else:
+        elif k == SELECTION:
             out[k] = selected_name(conn)
+        else:  # a profile, or a robot's layering
+            out[k] = current_state(conn, k)
     return out
 
 
@@ -315,7 +319,7 @@ def fleet_at(conn: Connection, cs: int) -> Fleet:
             robots[key] = cast(RobotState | None, state)
         elif scope == "table":
             tables[key] = cast(TableState | None, state)
-        else:
+        elif (scope, key) == SELECTION:
             selected = cast(str | None, state)
     return states_to_fleet(robots, tables, selected)
 
