@@ -232,10 +232,12 @@ def set_robot_profiles(
 ) -> Materialised:
     """Make ``robot`` inherit ``chain`` (least specific first; empty: flat again).
 
-    The robot keeps its values: its own layer is factored over the new chain, so
-    its effective RPD does not change; what it shares with a profile from then on
-    follows that profile.  With ``adopt``, values the added profiles define are
-    taken from them instead (the robot's own ones are dropped).
+    The robot's own values keep priority: its own layer is factored over the new
+    chain, so what it shares with a profile follows that profile from then on.
+    An added profile brings what the robot lacks (a parameter, a table, a key);
+    a removed profile's values that the robot reads stay, as its own.  With
+    ``adopt``, the values the added profiles define are taken from them instead
+    (the robot's own ones are dropped).
     """
     rid = robot_id(conn, robot)
     if len(set(chain)) != len(chain):
@@ -254,11 +256,26 @@ def set_robot_profiles(
         layering.write_layering(conn, rid, None)  # flat: the effective RPD is all its own
         return Materialised(robot, 1, ())
     own = layers.factor(state.robot, inherited)
+    added = [profiles[p] for p in chain if old is None or p not in old.profiles]
+    if added:
+        own = _inherit_missing(own, added)
     if adopt:
-        added = [profiles[p] for p in chain if old is None or p not in old.profiles]
         own = _without(own, added)
     layering.write_layering(conn, rid, layering.Layering(tuple(chain), own))
     return materialise(conn, robot, [robot], rec)
+
+
+def _inherit_missing(own: Layer, added: Sequence[Layer]) -> Layer:
+    """``own`` without the removals that only hide what ``added`` brings: a robot that
+    lacks a parameter or table an added profile defines gets it."""
+    names = {ini.fold(p.name) for d in added for p in d.params}
+    tables = {(s.module, s.alias) for d in added for s in d.tables}
+    tables |= {(k.module, k.alias) for d in added for k in d.keys}
+    return replace(
+        own,
+        unset_params=tuple(n for n in own.unset_params if ini.fold(n) not in names),
+        unset_tables=tuple(t for t in own.unset_tables if t not in tables),
+    )
 
 
 def _without(own: Layer, defined: Sequence[Layer]) -> Layer:
