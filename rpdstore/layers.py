@@ -289,7 +289,9 @@ def factor(want: Robot, inherited: Sequence[Layer]) -> Layer:
     """
     name = robot_layer_name(want.name)
     base = merge_params(inherited)
-    params = _factor_params(want.params, base)
+    # Inherited duplicates the robot keeps: _factor_params would list the second of
+    # each as the robot's own (a duplicate cannot replace in place), needlessly.
+    params = ((), ()) if want.params == base else _factor_params(want.params, base)
     got = merge_params([*inherited, Layer(name, params[0], unset_params=params[1])])
     if got != want.params:  # order or duplicates: the robot's whole list
         params = (want.params, tuple(dict.fromkeys(ini.fold(p.name) for p in base)))
