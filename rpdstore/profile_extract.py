@@ -145,13 +145,17 @@ def extract(
 ) -> Extraction:
     """Factor ``robots`` into one new profile per value of parameter ``by`` (see the
     module doc); ``profiles`` are the existing ones by name.  UsageError: a
-    ``min_share`` outside (0, 1], or a new profile's name already taken.
+    ``min_share`` outside (0, 1], a new profile's name already taken, or a robot
+    inheriting a profile ``profiles`` lacks.
 
     ``keyed`` (the default) lets a table shared up to some key values, and a key
     setting some robots already read, go to the profile too (see
     :func:`_shared_tables`, :func:`_shared_keys`); False: exact sharing only."""
     if not 0 < min_share <= 1:
         raise UsageError(f"--min-share must be above 0 and at most 1, not {min_share}")
+    unknown = sorted({p for r in robots for p in r.profiles if p not in profiles})
+    if unknown:
+        raise UsageError(f"robots inherit profiles that do not exist: {', '.join(unknown)}")
     want = ini.fold(by)
     groups: dict[str, list[Layered]] = {}
     lacking = 0
