@@ -18,7 +18,7 @@ from typing import Final
 
 from sqlalchemy import Connection
 
-from rpdstore import ini, layers
+from rpdstore import ini, layers, profile_extract
 from rpdstore.db import history as h
 from rpdstore.db import layering
 from rpdstore.db.load import load_fleet, robot_id, robot_ids
@@ -379,3 +379,35 @@ def explain(
 
 def known_robots(conn: Connection, names: Sequence[str]) -> dict[str, int]:
     return robot_ids(conn, list(names))
+
+
+# -- factoring a fleet -------------------------------------------------------------------------
+
+
+def extract(
+    conn: Connection, by: str, min_share: float, rec: h.Recorder
+) -> profile_extract.Extraction:
+    """Factor the store's robots into profiles by parameter ``by`` (``rpdstore.profile_extract``)
+    and store them: new profiles, each robot's new profile list and own layer.  No robot's
+    effective RPD changes, so none is written again (and every export stays the same)."""
+    fleet = load_fleet(conn)
+    lay = layering.layerings(conn)
+    profiles = layering.read_profiles(conn)
+    robots = [
+        profile_extract.Layered(r, lay[r.name].profiles, lay[r.name].own)
+        if r.name in lay
+        else profile_extract.Layered(
+            r, (), Layer(layers.robot_layer_name(r.name), r.params, r.settings)
+        )
+        for r in fleet.robots
+    ]
+    done = profile_extract.extract(robots, profiles, by, min_share)
+    if done.profiles:
+        h.put_profiles(conn, done.profiles, rec)
+        rec.layerings(conn, list(done.robots))
+        layering.write_layerings(
+            conn,
+            robot_ids(conn, list(done.robots)),
+            {n: layering.Layering(x.profiles, x.own) for n, x in done.robots.items()},
+        )
+    return done

@@ -16,7 +16,7 @@ from rpdstore.store_edits import EditMethods
 if TYPE_CHECKING:
     from sqlalchemy import Connection
 
-    from rpdstore import layers
+    from rpdstore import layers, profile_extract
     from rpdstore.db import history as db_history
     from rpdstore.profiles import Materialised, ProfileInfo
 
@@ -48,6 +48,32 @@ class ProfileEdit:
             return f"{head}: {self.what}; {changed}"
         users = f"{d.users} robot{'s' if d.users != 1 else ''} inherit it"
         return f"{head}: {d.profile}: {users}; {changed}"
+
+
+@dataclass(frozen=True, slots=True)
+class Extracted:
+    """``profile extract``: its changeset (None: a dry run, or nothing to factor)."""
+
+    changeset: int | None
+    extraction: profile_extract.Extraction
+    dry_run: bool = False
+
+    def lines(self) -> list[str]:
+        x = self.extraction
+        if self.dry_run:
+            head = "dry run"
+        else:
+            head = "nothing to factor" if self.changeset is None else f"changeset {self.changeset}"
+        out = [f"{head}: {len(x.profiles)} profiles, {len(x.robots)} robots inherit them"]
+        for r in x.reports:
+            out.append(
+                f"  {r.name}: {r.robots} robots; their own params {r.params_before:,} -> "
+                f"{r.params_after:,}, tables {r.tables_before:,} -> {r.tables_after:,}, "
+                f"keys {r.keys_before:,} -> {r.keys_after:,}; the profile holds {r.params} "
+                f"params, {r.tables} tables, {r.keys} keys"
+            )
+        out += [f"  skipped: {line}" for line in x.skipped]
+        return out
 
 
 class _DryRun(Exception):
@@ -304,3 +330,32 @@ class ProfileMethods(EditMethods):
                 conn, robot, param=param, module=module, alias=alias, key=key, section=section
             )
         )
+
+    def extract_profiles(
+        self,
+        by: str,
+        *,
+        min_share: float = 0.8,
+        dry_run: bool = False,
+        actor: str | None = None,
+        message: str | None = None,
+    ) -> Extracted:
+        """Factor the fleet into a profile per value of parameter ``by`` (``profile
+        extract``): every robot's RPD, and every export, stays byte for byte the same."""
+        from rpdstore import profiles
+        from rpdstore.db import engine as db_engine
+        from rpdstore.db import history as db_history
+
+        self.engine()
+        found: list[profile_extract.Extraction] = []
+        try:
+            with db_engine.write_transaction(self.engine(write=True)) as conn:
+                rec = db_history.Recorder()
+                found.append(profiles.extract(conn, by, min_share, rec))
+                if dry_run:
+                    raise _DryRun
+                msg = message or f"profile extract --by {by} --min-share {min_share:g}"
+                cs = rec.commit(conn, command="edit", actor=actor, message=msg)
+        except _DryRun:
+            return Extracted(None, found[0], dry_run=True)
+        return Extracted(cs, found[0])

@@ -13,6 +13,7 @@ from helpers import ok, one_error, store_content
 from typer.testing import CliRunner
 
 from rpdstore.cli import app
+from rpdstore.model import GlobalParam
 from rpdstore.store import Store
 
 RUNNER = CliRunner()
@@ -157,7 +158,7 @@ def test_bad_input_is_one_line_and_changes_nothing(layered: Store) -> None:
     assert rows(layered) == before
 
 
-def _params(store: Store, robot: str) -> list[object]:
+def _params(store: Store, robot: str) -> list[GlobalParam]:
     from rpdstore.db.engine import read_connection
     from rpdstore.db.load import load_fleet
 

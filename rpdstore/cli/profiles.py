@@ -312,6 +312,52 @@ def settings_unset_key(
         _report(done, dry_run)
 
 
+@profile_app.command("extract")
+def extract(
+    ctx: typer.Context,
+    by: Annotated[str, typer.Option("--by", help="The parameter whose values name the profiles.")],
+    min_share: Annotated[
+        float,
+        typer.Option("--min-share", help="The share of a group's robots that must hold a value."),
+    ] = 0.8,
+    dry_run: Annotated[
+        bool, typer.Option("--dry-run", help="Report what it would factor; write nothing.")
+    ] = False,
+    json: JsonFlag = False,
+    actor: ActorOption = None,
+    message: MessageOption = None,
+    db: DbOption = None,
+) -> None:
+    """Factor a flat fleet into a profile per value of parameter --by (e.g. model/PatrolBot).
+
+    What at least --min-share of a group's robots hold identically (parameters,
+    whole tables, keys) moves into the group's profile; each robot keeps only
+    what differs.  Every robot's RPD and every export stay byte for byte the same.
+
+    Example: rpdstore profile extract --by model --dry-run
+    """
+    with cli_errors(), store_of(ctx) as store:
+        done = store.extract_profiles(
+            by, min_share=min_share, dry_run=dry_run, actor=actor, message=message
+        )
+        if json:
+            from dataclasses import asdict
+
+            x = done.extraction
+            emit_json(
+                {
+                    "changeset": done.changeset,
+                    "dry_run": done.dry_run,
+                    "profiles": [asdict(r) for r in x.reports],
+                    "robots": len(x.robots),
+                    "skipped": list(x.skipped),
+                }
+            )
+            return
+        for line in done.lines():
+            typer.echo(line)
+
+
 # -- robots ------------------------------------------------------------------------------------
 
 

@@ -23,7 +23,7 @@ from rpdstore.layers import KeySetting, Layer, robot_layer_name
 from rpdstore.model import GlobalParam, ModuleSettings
 
 from . import schema
-from .load import _chunks, robot_ids
+from .load import _bulk_insert, _chunks, robot_ids
 
 profile_t = cast(Table, schema.Profile.__table__)
 robot_profile_t = cast(Table, schema.RobotProfile.__table__)
@@ -163,6 +163,45 @@ def write_layering(conn: Connection, rid: int, layering: Layering | None) -> Non
         ],
     )
     _write_layer(conn, "robot_id", rid, layering.own)
+
+
+def write_layerings(
+    conn: Connection, ids: Mapping[str, int], chains: Mapping[str, Layering]
+) -> None:
+    """:func:`write_layering` for many robots at once (a fleet factored into profiles):
+    one delete and one bulk insert per table, whatever the number of robots."""
+    rids = sorted(ids[n] for n in chains)
+    for chunk in _chunks(rids):
+        conn.execute(delete(robot_profile_t).where(robot_profile_t.c.robot_id.in_(chunk)))
+        for t in LAYER_TABLES:
+            conn.execute(delete(t).where(t.c.robot_id.in_(chunk)))
+    pids = profile_ids(conn, {p for x in chains.values() for p in x.profiles})
+    _bulk_insert(
+        conn,
+        robot_profile_t,
+        ("robot_id", "position", "profile_id"),
+        ((ids[n], k, pids[p]) for n, x in chains.items() for k, p in enumerate(x.profiles)),
+    )
+    params: list[tuple[Any, ...]] = []
+    tables: list[tuple[Any, ...]] = []
+    keys: list[tuple[Any, ...]] = []
+    for n, x in chains.items():
+        rid, own = ids[n], x.own
+        params += [(rid, k, p.name, p.value) for k, p in enumerate(own.params)]
+        params += [(rid, len(own.params) + k, u, None) for k, u in enumerate(own.unset_params)]
+        tables += [(rid, k, t.module, t.alias, t.config) for k, t in enumerate(own.tables)]
+        tables += [
+            (rid, len(own.tables) + k, m, a, None) for k, (m, a) in enumerate(own.unset_tables)
+        ]
+        keys += [(rid, k, *kv) for k, kv in enumerate(own.keys)]
+    _bulk_insert(conn, layer_param_t, ("robot_id", "position", "name", "value"), params)
+    _bulk_insert(conn, layer_table_t, ("robot_id", "position", "module", "alias", "config"), tables)
+    _bulk_insert(
+        conn,
+        layer_key_t,
+        ("robot_id", "position", "module", "alias", "section", "key", "value"),
+        keys,
+    )
 
 
 # -- the rows of a layer -------------------------------------------------------------------
