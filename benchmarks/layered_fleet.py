@@ -60,7 +60,8 @@ def _shape(rnd: random.Random) -> str:
 
 
 def layered_fleet(n: int, seed: int = 1) -> Fleet:
-    """``n`` robots as the module doc says; the first is the selected one."""
+    """``n`` robots as the module doc says; the first is the selected one.  Equal to
+    what importing :func:`layered_fleet_xml` gives (``read_fleet``)."""
     if n < 1:
         raise ValueError(f"a fleet needs at least one robot, not {n}")
     rnd = random.Random(seed)
@@ -96,6 +97,8 @@ def layered_fleet(n: int, seed: int = 1) -> Fleet:
                     "HAD_THERMAL", "0", _text(model, "HAD_THERMAL", "0", "thermal", keys)
                 )
             )
+        # In the file's (bytewise) table order, so the fleet is what importing it gives.
+        settings.sort(key=lambda s: f"{s.module}:{s.alias}".encode())
         robots.append(Robot(f"R{i:05d}", params, tuple(settings)))
     return Fleet(tuple(robots), robots[0].name)
 

@@ -107,10 +107,24 @@ class Extraction:
     skipped: tuple[str, ...]
 
 
+def _control(text: str) -> bool:
+    return any(c < " " or "\x7f" <= c <= "\x9f" for c in text)
+
+
+def _check_by(by: str) -> None:
+    """UsageError for a parameter name no profile name can start with."""
+    if not by.strip() or _control(by) or len(by) > MAX_NAME:
+        raise UsageError(
+            f"--by {by!r}: a parameter name to extract by is 1 to {MAX_NAME} characters, "
+            "none of them a line end or control character"
+        )
+
+
 def profile_name(by: str, value: str) -> str:
     """``by/value`` (``model/PatrolBot``); UsageError for a value no profile can be
     named after: empty, over ``MAX_NAME`` characters, or holding a line end or any
     other control character (a name is shown, and typed, on one line)."""
+    _check_by(by)
     if not value.strip():
         raise UsageError(f"parameter {by!r} is empty: it cannot name a profile")
     if len(value) > MAX_NAME:
@@ -118,7 +132,7 @@ def profile_name(by: str, value: str) -> str:
             f"parameter {by!r} is {len(value)} characters long, over {MAX_NAME}: "
             "it cannot name a profile"
         )
-    if any(c < " " or "\x7f" <= c <= "\x9f" for c in value):
+    if _control(value):
         raise UsageError(
             f"parameter {by!r} = {value!r} holds a control character: it cannot name a profile"
         )
@@ -145,14 +159,15 @@ def extract(
 ) -> Extraction:
     """Factor ``robots`` into one new profile per value of parameter ``by`` (see the
     module doc); ``profiles`` are the existing ones by name.  UsageError: a
-    ``min_share`` outside (0, 1], a new profile's name already taken, or a robot
-    inheriting a profile ``profiles`` lacks.
+    ``min_share`` outside (0, 1], a ``by`` no profile name can start with, a new
+    profile's name already taken, or a robot inheriting a profile ``profiles`` lacks.
 
     ``keyed`` (the default) lets a table shared up to some key values, and a key
     setting some robots already read, go to the profile too (see
     :func:`_shared_tables`, :func:`_shared_keys`); False: exact sharing only."""
     if not 0 < min_share <= 1:
         raise UsageError(f"--min-share must be above 0 and at most 1, not {min_share}")
+    _check_by(by)
     unknown = sorted({p for r in robots for p in r.profiles if p not in profiles})
     if unknown:
         raise UsageError(f"robots inherit profiles that do not exist: {', '.join(unknown)}")

@@ -10,20 +10,23 @@ the names, an existing profile, a robot a profile's key cannot apply to.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import pytest
-from layered_fleet import SITES, layered_fleet
+from hypothesis import HealthCheck, event, given, settings
+from hypothesis import strategies as st
+from layered_fleet import SITES, layered_fleet, layered_fleet_xml
 
-from rpdstore.errors import UsageError
+from rpdstore.errors import EditError, UsageError
 from rpdstore.importers.csimpledb.binary import Format
-from rpdstore.importers.csimpledb.files import encode, read_legacy
+from rpdstore.importers.csimpledb.files import encode, read_fleet, read_legacy
 from rpdstore.importers.csimpledb.mapping import document_to_fleet, fleet_to_document
 from rpdstore.ini import fold
-from rpdstore.layers import KeySetting, Layer, merge, same_rpd
+from rpdstore.layers import KeySetting, Layer, merge, same_rpd, set_key
 from rpdstore.model import Fleet, GlobalParam, ModuleSettings, Robot
 from rpdstore.profile_extract import Extraction, Layered, extract, profile_name
 
@@ -102,6 +105,10 @@ def test_extract_by_each_parameter_of_a_genuine_vector_changes_no_byte(
     before = _exported(fleet, fleet.robots, fmt)
     made = 0
     for by in _param_names(fleet):
+        if not by.strip() or not by.isprintable():  # special_chars has such names
+            with pytest.raises(UsageError, match="a parameter name to extract by"):
+                extract(_layered(fleet), {}, by)
+            continue
         for share in (0.8, 0.5):
             robots, profiles, e = _run(_layered(fleet), {}, by, share)
             made += len(e.profiles)
@@ -172,6 +179,13 @@ def test_a_generated_fleet_by_model_then_by_site_moves_nearly_everything_to_prof
     for report in by_site.reports:
         assert report.keys == 1 and report.params == 2  # COM_port; site and map_file
     assert _exported(fleet, _effective(robots, profiles), "xml") == before
+
+
+def test_the_generated_fleet_is_what_its_legacy_file_imports_as(tmp_path: Path) -> None:
+    path = tmp_path / "layered.db"
+    path.write_bytes(layered_fleet_xml(200, seed=3))
+    assert read_fleet(path)[1] == layered_fleet(200, seed=3)
+    assert layered_fleet(200, seed=3) != layered_fleet(200, seed=4)
 
 
 def test_second_run_layers_over_the_first() -> None:
@@ -262,6 +276,14 @@ def test_a_value_that_cannot_name_a_profile(value: str, why: str) -> None:
         profile_name("model", value)
 
 
+@pytest.mark.parametrize("by", ["", " ", "mo\ndel", "x" * 201])
+def test_a_parameter_name_that_cannot_start_a_profile_name(by: str) -> None:
+    with pytest.raises(UsageError, match="a parameter name to extract by is 1 to 200"):
+        extract(_fleet(["1", "1"]), {}, by)
+    with pytest.raises(UsageError, match="a parameter name to extract by is 1 to 200"):
+        profile_name(by, "PatrolBot")
+
+
 def test_a_new_profile_that_exists_already_is_an_error() -> None:
     with pytest.raises(UsageError, match="profile 'model/M' already exists"):
         extract(_fleet(["1", "1"]), {"model/M": Layer("model/M")}, "model")
@@ -315,3 +337,73 @@ def test_a_robot_a_profile_key_cannot_apply_to_keeps_its_layers() -> None:
     assert set(e.robots) == {"R1", "R2"}
     assert any(s.startswith("R3: not layered over site/lab: ") for s in e.skipped)
     _run(robots, profiles, "site", 0.6)
+
+
+# -- any fleet -------------------------------------------------------------------------
+
+#: Settings texts as copied descriptors hold them, quirks included: CRLF, a comment,
+#: a repeated key, a case variant, a continued line, keys before any section.
+TEXTS = (
+    "// GPS\n[gps]\nCOM_port = COM3\nbaud_rate = 9600 // bps\n",
+    "; sonar\r\n[sonar]\r\nmax_range = 5\r\nMax_Range = 6\r\n[SONAR]\r\nbeam = 0.3",
+    "x = 1\n[ir]\nmax_range = 2.5\\\n3\n",
+    "[a]\n[b]\nk = v\n",
+)
+SLOTS = (("HAD_GPS", "0"), ("HAD_SONAR", "1"), ("HAD_IR", "0"), ("HAD_X", "0"))
+EDITS = st.tuples(
+    st.sampled_from([None, "gps", "SONAR", "ir", "b", "new"]),
+    st.sampled_from(["COM_port", "max_range", "beam", "k", "z"]),
+    st.sampled_from(["COM5", "7", "", "w"]),
+)
+
+
+@st.composite
+def copied_robot(draw: st.DrawFn, i: int) -> Robot:
+    """A copy of one of two models' descriptors, with a few values of its own."""
+    model = draw(st.sampled_from(["A", "B"]))
+    params = [P("model", model)]
+    if draw(st.booleans()):
+        params.append(P("site", draw(st.sampled_from(["lab", "hall"]))))
+    params += draw(
+        st.lists(
+            st.builds(P, st.sampled_from(["speed", "Speed", "MODEL", "x"]), st.sampled_from("12")),
+            max_size=3,
+        )
+    )
+    if draw(st.booleans()):
+        params.reverse()
+    settings_ = []
+    for n, (module, alias) in enumerate(SLOTS):
+        if draw(st.integers(0, 4)) == 0:
+            continue  # a table this copy lacks
+        text = TEXTS[(n + (model == "B")) % len(TEXTS)]
+        for section, key, value in draw(st.lists(EDITS, max_size=2)):
+            with contextlib.suppress(EditError):
+                text = set_key(text, KeySetting(module, alias, section, key, value))
+        if draw(st.integers(0, 9)) == 0:
+            text = draw(st.sampled_from(TEXTS))  # replaced whole
+        settings_.append(ModuleSettings(module, alias, text))
+    return Robot(f"R{i}", tuple(params), tuple(settings_), "utf-8")
+
+
+@st.composite
+def copied_fleets(draw: st.DrawFn) -> list[Robot]:
+    return [draw(copied_robot(i)) for i in range(draw(st.integers(2, 9)))]
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(copied_fleets(), st.sampled_from([0.3, 0.5, 0.8, 1.0]), st.booleans())
+def test_extract_by_model_then_site_never_changes_a_robot(
+    fleet: list[Robot], share: float, keyed: bool
+) -> None:
+    robots = [Layered.flat(r) for r in fleet]
+    profiles: dict[str, Layer] = {}
+    for by in ("model", "site"):
+        e = extract(robots, profiles, by, share, keyed=keyed)  # AssertionError: a bug
+        robots = [e.robots.get(r.robot.name, r) for r in robots]
+        profiles = {**profiles, **e.profiles}
+        for layer in e.profiles.values():
+            event(f"by {by}: a profile holds " + ("keys" if layer.keys else "no keys"))
+            event(f"by {by}: a profile holds " + ("tables" if layer.tables else "no tables"))
+        for r, got in zip(robots, _effective(robots, profiles), strict=True):
+            assert same_rpd(got, r.robot), r.robot.name
