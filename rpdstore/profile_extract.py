@@ -10,6 +10,15 @@ robot's most specific profile, and the robot's own layer is factored again
 differs.  No robot's effective RPD changes: that is checked robot by robot, and
 an extraction that would change one is a bug, never a result.
 
+Beyond exact sharing (``keyed``, the default): a table that enough robots hold
+in texts differing from its most common text only in key values goes to the
+profile as that text, and those robots keep only their keys (``settings
+set-key``'s rule, checked by :func:`rpdstore.layers.key_diff`); and a robot whose
+settings already read a key setting's value, without its own layer touching that
+key, counts as holding it.  So copies of a model's descriptor that differ in a
+site's serial port give the model profile the table and the site profile the
+port.
+
 Parameters go to a profile only as a common *leading run* of what the robots
 hold themselves: a profile's parameters come, in the merged list, before the
 robot's own ones (``layers.merge_params`` appends what the layers before lack),
@@ -385,8 +394,10 @@ def _reads(r: Layered, k: KeySetting) -> bool:
     text = next((s.config for s in r.robot.settings if _table_slot(s) == (k.module, k.alias)), None)
     if text is None:
         return False
-    hits = ini.lookup(text, k.key, "" if k.section is None else k.section)
-    return bool(hits) and hits[-1].value == k.value
+    # The entry set_key would change: of a key set without a section, the first of
+    # that name in any section (``ini_edit.set_ini_value``).
+    hits = ini.lookup(text, k.key, k.section)
+    return bool(hits) and hits[0].value == k.value
 
 
 def _appended(r: Layered, profiles: Mapping[str, Layer]) -> list[GlobalParam]:
