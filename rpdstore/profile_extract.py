@@ -10,6 +10,15 @@ robot's most specific profile, and the robot's own layer is factored again
 differs.  No robot's effective RPD changes: that is checked robot by robot, and
 an extraction that would change one is a bug, never a result.
 
+Beyond exact sharing (``keyed``, the default): a table that enough robots hold
+in texts differing from its most common text only in key values goes to the
+profile as that text, and those robots keep only their keys (``settings
+set-key``'s rule, checked by :func:`rpdstore.layers.key_diff`); and a robot whose
+settings already read a key setting's value, without its own layer touching that
+key, counts as holding it.  So copies of a model's descriptor that differ in a
+site's serial port give the model profile the table and the site profile the
+port.
+
 Parameters go to a profile only as a common *leading run* of what the robots
 hold themselves: a profile's parameters come, in the merged list, before the
 robot's own ones (``layers.merge_params`` appends what the layers before lack),
@@ -107,10 +116,24 @@ class Extraction:
     skipped: tuple[str, ...]
 
 
+def _control(text: str) -> bool:
+    return any(c < " " or "\x7f" <= c <= "\x9f" for c in text)
+
+
+def _check_by(by: str) -> None:
+    """UsageError for a parameter name no profile name can start with."""
+    if not by.strip() or _control(by) or len(by) > MAX_NAME:
+        raise UsageError(
+            f"--by {by!r}: a parameter name to extract by is 1 to {MAX_NAME} characters, "
+            "none of them a line end or control character"
+        )
+
+
 def profile_name(by: str, value: str) -> str:
     """``by/value`` (``model/PatrolBot``); UsageError for a value no profile can be
     named after: empty, over ``MAX_NAME`` characters, or holding a line end or any
     other control character (a name is shown, and typed, on one line)."""
+    _check_by(by)
     if not value.strip():
         raise UsageError(f"parameter {by!r} is empty: it cannot name a profile")
     if len(value) > MAX_NAME:
@@ -118,7 +141,7 @@ def profile_name(by: str, value: str) -> str:
             f"parameter {by!r} is {len(value)} characters long, over {MAX_NAME}: "
             "it cannot name a profile"
         )
-    if any(c < " " or "\x7f" <= c <= "\x9f" for c in value):
+    if _control(value):
         raise UsageError(
             f"parameter {by!r} = {value!r} holds a control character: it cannot name a profile"
         )
@@ -145,14 +168,15 @@ def extract(
 ) -> Extraction:
     """Factor ``robots`` into one new profile per value of parameter ``by`` (see the
     module doc); ``profiles`` are the existing ones by name.  UsageError: a
-    ``min_share`` outside (0, 1], a new profile's name already taken, or a robot
-    inheriting a profile ``profiles`` lacks.
+    ``min_share`` outside (0, 1], a ``by`` no profile name can start with, a new
+    profile's name already taken, or a robot inheriting a profile ``profiles`` lacks.
 
     ``keyed`` (the default) lets a table shared up to some key values, and a key
     setting some robots already read, go to the profile too (see
     :func:`_shared_tables`, :func:`_shared_keys`); False: exact sharing only."""
     if not 0 < min_share <= 1:
         raise UsageError(f"--min-share must be above 0 and at most 1, not {min_share}")
+    _check_by(by)
     unknown = sorted({p for r in robots for p in r.profiles if p not in profiles})
     if unknown:
         raise UsageError(f"robots inherit profiles that do not exist: {', '.join(unknown)}")
@@ -370,8 +394,10 @@ def _reads(r: Layered, k: KeySetting) -> bool:
     text = next((s.config for s in r.robot.settings if _table_slot(s) == (k.module, k.alias)), None)
     if text is None:
         return False
-    hits = ini.lookup(text, k.key, "" if k.section is None else k.section)
-    return bool(hits) and hits[-1].value == k.value
+    # The entry set_key would change: of a key set without a section, the first of
+    # that name in any section (``ini_edit.set_ini_value``).
+    hits = ini.lookup(text, k.key, k.section)
+    return bool(hits) and hits[0].value == k.value
 
 
 def _appended(r: Layered, profiles: Mapping[str, Layer]) -> list[GlobalParam]:
