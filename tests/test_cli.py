@@ -517,14 +517,21 @@ def test_every_command_has_help_with_an_example() -> None:
         "settings get",
         "db", "db upgrade", "db current", "db check", "db copy", "legacy", "legacy dump",
         "legacy sample",
+        "robot profiles", "explain",
+        "profile", "profile create", "profile remove", "profile list", "profile show",
+        "profile extract", "profile param", "profile param set", "profile param unset",
+        "profile settings", "profile settings set", "profile settings remove",
+        "profile settings set-key", "profile settings unset-key",
     }  # fmt: skip
     assert "Usage" in ok(invoke("--help"))
     for path, is_group in found:
         out = ok(invoke(*path, "--help"))
         assert "Usage" in out, path
         if is_group:
-            group = root.commands[path[0]]  # type: ignore[attr-defined]
-            for sub in group.commands:
+            group = root
+            for part in path:  # groups nest: "profile settings"
+                group = group.commands[part]  # type: ignore[attr-defined]
+            for sub in group.commands:  # type: ignore[attr-defined]
                 assert sub in out, (path, sub)
         else:
             assert "Example:" in out, path
