@@ -25,6 +25,7 @@ here touches a database.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -137,10 +138,17 @@ def merge_tables(layers: Sequence[Layer]) -> tuple[ModuleSettings, ...]:
 
 def set_key(text: str, k: KeySetting, layers: Sequence[Layer] = ()) -> str:
     try:
-        return set_ini_value(text, k.section, k.key, k.value, table=f"{k.module}:{k.alias}")
+        return _set_key(text, k)
     except EditError as e:
         owner = next((la.name for la in layers if k in la.keys), "a layer")
         raise EditError(f"{owner}: {e}") from None
+
+
+@functools.lru_cache(maxsize=4096)
+def _set_key(text: str, k: KeySetting) -> str:
+    # Memoised: the robots of a profile share its texts, so a profile edit materialised
+    # over 5,000 robots sets the same key on the same text (0.15 ms each) 5,000 times.
+    return set_ini_value(text, k.section, k.key, k.value, table=f"{k.module}:{k.alias}")
 
 
 def merge(name: str, layers: Sequence[Layer], encoding: str = "utf-8") -> Robot:

@@ -20,7 +20,7 @@ from sqlalchemy import Connection
 
 from rpdstore import ini, layers, profile_extract
 from rpdstore.db import history as h
-from rpdstore.db import layering
+from rpdstore.db import layering, settings_texts
 from rpdstore.db.load import load_fleet, robot_id, robot_ids
 from rpdstore.errors import ConflictError, EditError, NotFoundError, UsageError
 from rpdstore.layers import KeySetting, Layer
@@ -103,6 +103,7 @@ def materialise(
     now = h.robot_states(conn, list(lay))
     changed: list[tuple[Robot, Robot]] = []
     new: dict[str, h.RobotState] = {}
+    texts: dict[str, tuple[h.RobotState, Robot]] = {}
     for name, x in lay.items():
         state = now[name]
         try:
@@ -112,8 +113,13 @@ def materialise(
         except EditError as e:
             raise EditError(f"robot {name!r}: {e}") from None
         if not layers.same_rpd(robot, state.robot):
-            new[name] = replace(state, robot=robot)
+            if settings_texts.texts_only(state.robot, robot):
+                texts[name] = (state, robot)
+            else:
+                new[name] = replace(state, robot=robot)
             changed.append((state.robot, robot))
+    settings_texts.put_texts(conn, texts, rec)  # the usual profile edit: a key, a text
+    rec.robots_known({n: now[n] for n in new})
     h.put_robots(conn, new, rec, reconcile_layers=False)
     return Materialised(profile, len(lay), tuple(changed))
 

@@ -280,6 +280,12 @@ class Recorder:
         for n in todo:
             self.before[("robot", n)] = dump_state("robot", states.get(n))
 
+    def robots_known(self, states: Mapping[str, RobotState | None]) -> None:
+        """Robots whose current states the caller has just read (not read again)."""
+        for n, state in states.items():
+            if ("robot", n) not in self.before:
+                self.before[("robot", n)] = dump_state("robot", state)
+
     def new_robots(self, names: Iterable[str]) -> None:
         """Robots known not to exist (no lookup): a fresh import's robots."""
         for n in names:
