@@ -39,6 +39,7 @@ REPORTS = {
     "device-inventory": [],
     "drift": [("module", None), ("key", None), ("section", ""), ("model_param", "model")],
     "fleet-summary": [("model_param", "model")],
+    "profile-drift": [],
     "settings-key": [("module", None), ("key", None), ("section", "")],
 }
 VIEW_COLUMNS = {
