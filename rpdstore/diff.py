@@ -256,4 +256,6 @@ def resolve_side(spec: str, load_store: Any) -> tuple[str, Fleet]:
         return spec, load_store(None, int(number))
     if path.exists():
         raise InputError(path, "is a directory, not a legacy RPD file")
-    raise SideError(f"{spec}: no such file (a side is a legacy file, store or store:ROBOT)")
+    raise SideError(
+        f"{spec}: no such file (a side is a legacy file, store, store:ROBOT, @N or profile:NAME)"
+    )

@@ -120,11 +120,13 @@ class FileMethods(StoreCore):
         )
 
     def diff(self, a: str, b: str) -> diff.FleetDiff:
-        """Compare two sides: legacy files, ``store``, ``store:ROBOT`` or ``@CHANGESET``.
+        """Compare two sides: legacy files, ``store``, ``store:ROBOT``, ``@CHANGESET`` or
+        ``profile:NAME`` (``rpdstore.layer_sides``: with ``store:ROBOT``, the robot's
+        chain of profiles up to NAME, without its own values).
 
         With a ``store:ROBOT`` side, both sides are narrowed to that robot.
         """
-        from rpdstore import diff
+        from rpdstore import diff, layer_sides
         from rpdstore.db import engine as db_engine
         from rpdstore.db import timeline
         from rpdstore.db.load import load_fleet
@@ -135,8 +137,14 @@ class FileMethods(StoreCore):
                     return timeline.fleet_at(conn, at)
                 return load_fleet(conn, robots)
 
-        a_name, a_fleet = diff.resolve_side(a, load)
-        b_name, b_fleet = diff.resolve_side(b, load)
+        def side(spec: str, other: str) -> tuple[str, Fleet]:
+            if not layer_sides.is_profile_side(spec):
+                return diff.resolve_side(spec, load)
+            with db_engine.read_connection(self.engine()) as conn:
+                return layer_sides.profile_side(conn, spec, other, a)
+
+        a_name, a_fleet = side(a, b)
+        b_name, b_fleet = side(b, a)
         scoped = [s.split(":", 1)[1] for s in (a, b) if s.startswith("store:")]
         if scoped:
             a_fleet, b_fleet = diff.only(a_fleet, scoped), diff.only(b_fleet, scoped)

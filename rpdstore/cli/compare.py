@@ -20,7 +20,9 @@ from rpdstore.cli._output import JsonFlag, emit_json, emit_text
 
 def diff(
     ctx: typer.Context,
-    a: Annotated[str, typer.Argument(help="A legacy file, store or store:ROBOT.")],
+    a: Annotated[
+        str, typer.Argument(help="A legacy file, store, store:ROBOT, @CHANGESET or profile:NAME.")
+    ],
     b: Annotated[str, typer.Argument(help="The other side, the same kinds.")],
     json: JsonFlag = False,
     max_size: MaxSizeOption = None,
@@ -34,7 +36,14 @@ def diff(
     Parameters and settings tables added, removed and changed (settings text as a
     unified diff), verbatim tables, and the selection.
 
+    profile:NAME against store:ROBOT is what the robot's profiles alone give it (its
+    chain merged up to and including NAME, without its own values): the diff is
+    exactly what ROBOT overrides or adds over that profile.  Against anything else
+    it is NAME's layer alone, as one robot.
+
     Example: rpdstore diff store roboticPlatformDescriptors.db
+
+    Example: rpdstore diff store:Scout2 profile:model/PatrolBot
     """
     with cli_errors(), store_of(ctx) as store:
         result = store.diff(a, b)
