@@ -33,7 +33,7 @@ from sqlalchemy import Connection, Engine
 from rpdstore.atomic import atomic_write
 from rpdstore.bulk import expand
 from rpdstore.db import history as h
-from rpdstore.db import timeline
+from rpdstore.db import layering, timeline
 from rpdstore.db.engine import read_connection, write_transaction
 from rpdstore.db.links import Link, links, put_link
 from rpdstore.db.load import Source, opaque_owners, robot_ids
@@ -419,6 +419,7 @@ def _merge(
             f"the file's selected robot {file_fleet.selected!r} is gone; "
             f"it now selects {new_fleet.selected!r}",
         )
+    notes += _kept_as_own(conn, store_diff, dry_run=write is None)
     _refuse_clashes(conn, to_store, before_store, path)
     from_store, from_file = _removals(link, base_known, current_robots, file_robots, merged)
     if (from_store or from_file) and not force:
@@ -458,6 +459,27 @@ def _merge(
         # file changed (with the store's changes in it) and merges them cleanly.
         write(new_bytes)
     return dataclasses.replace(planned, changeset=cs)
+
+
+def _kept_as_own(conn: Connection, store_diff: FleetDiff, *, dry_run: bool) -> tuple[str, ...]:
+    """A note per layered robot the file changes: its changes become the robot's own
+    values over its profiles (``rpdstore.db.history.reconcile``), the profiles stay."""
+    counts = {
+        r.robot: sum(c.what in ("param", "settings") for c in r.changes)
+        for r in store_diff.robots
+        if r.kind == "changed"
+    }
+    counts = {name: n for name, n in counts.items() if n}
+    if not counts:
+        return ()
+    layered = layering.layerings(conn, list(counts))
+    verb = "would be kept" if dry_run else "kept"
+    return tuple(
+        f"{name}: {_plural(n, 'change')} {verb} as the robot's own "
+        f"value{'s' if n != 1 else ''} over {', '.join(layered[name].profiles)}"
+        for name, n in counts.items()
+        if name in layered
+    )
 
 
 def _removals(

@@ -462,6 +462,45 @@ def reconcile(conn: Connection, names: list[str], rec: Recorder) -> None:
         layering.write_layering(conn, ids[name], layering.Layering(x.profiles, own))
 
 
+def layerings_before_replace(
+    conn: Connection, names: list[str], rec: Recorder | None
+) -> dict[str, layering.Layering]:
+    """The layering of robots an import is about to delete and insert again (the delete
+    cascades it away), recorded as it was: :func:`layer_replaced` puts it back."""
+    if (
+        not names
+        or conn.execute(select(layering.robot_profile_t.c.robot_id).limit(1)).first() is None
+    ):
+        return {}
+    kept = layering.layerings(conn, names)
+    if kept and rec is not None:
+        rec.layerings(conn, list(kept))
+    return kept
+
+
+def layer_replaced(
+    conn: Connection,
+    kept: Mapping[str, layering.Layering],
+    ids: Mapping[str, int],
+    rec: Recorder | None,
+) -> str | None:
+    """Give replaced robots their layering back (the profiles they inherit, their own
+    layer), then factor their own layer again so the file's values are their own over
+    the profiles; returns the note that says so (None: no layered robot replaced)."""
+    if not kept:
+        return None
+    for name, x in kept.items():
+        layering.write_layering(conn, ids[name], x)
+    reconcile(conn, list(kept), rec if rec is not None else Recorder())
+    if len(kept) == 1:
+        ((name, x),) = kept.items()
+        return (
+            f"{name} keeps inheriting {', '.join(x.profiles)}: "
+            "the file's values are its own over them"
+        )
+    return f"{len(kept)} replaced robots keep their profiles: the file's values are their own"
+
+
 def _opaque_row(t: OpaqueTable, pos: int, robot_id: int | None) -> dict[str, Any]:
     return {
         "name": t.name,

@@ -318,6 +318,9 @@ def save_fleet(
         rec.robots(conn, sorted(set(owners.values())))
         rec.tables(conn, [n for n in opaque_clash if n not in owners])
         rec.new_tables(o.name for o in fleet.opaque if o.robot is None)
+    from rpdstore.db import history  # a layered robot keeps its profiles (cascade below)
+
+    layered = history.layerings_before_replace(conn, clash, rec)
     for chunk in _chunks(sorted(replaced_ids)):
         conn.execute(delete(robot_t).where(robot_t.c.id.in_(chunk)))
     for names in _chunks(list(opaque_clash)):
@@ -377,6 +380,9 @@ def save_fleet(
     if others - set(ids):
         derived.refresh_devices(conn, others - set(ids), _bulk_insert)
 
+    relayered = history.layer_replaced(conn, layered, ids, rec)
+    if relayered is not None:
+        notes.append(relayered)
     # Only deleting a robot can have cleared the selection (ON DELETE CASCADE).
     current = _selected_name(conn) if replaced_ids else previously_selected
     if current is None and previously_selected is not None and previously_selected in ids:
