@@ -265,6 +265,63 @@ def set_robot_profiles(
     return materialise(conn, robot, [robot], rec)
 
 
+def reset_to_profile(
+    conn: Connection,
+    robot: str,
+    rec: h.Recorder,
+    *,
+    param: str | None = None,
+    table: tuple[str, str] | None = None,
+) -> Materialised:
+    """Drop ``robot``'s own value of parameter ``param`` or of settings table ``table``
+    (its whole text, its key settings, its removal), so what its profiles set shows.
+
+    UsageError when the robot inherits no profile, when no profile sets the value
+    (resetting would remove it: that is a removal, say so), or when the robot has
+    no own value of it (nothing to reset).
+    """
+    if (param is None) == (table is None):
+        raise UsageError("reset a parameter or a settings table, one of them")
+    rid = robot_id(conn, robot)
+    x = layering.layerings(conn, [robot]).get(robot)
+    if x is None:
+        raise UsageError(f"robot {robot!r} inherits no profile: there is nothing to reset to")
+    inherited = list(layering.read_profiles(conn, x.profiles).values())
+    own = x.own
+    if param is not None:
+        want = ini.fold(param)
+        if not any(ini.fold(p.name) == want for d in inherited for p in d.params):
+            raise UsageError(
+                f"no profile of robot {robot!r} sets parameter {param!r}: remove it instead"
+            )
+        new = replace(
+            own,
+            params=tuple(p for p in own.params if ini.fold(p.name) != want),
+            unset_params=tuple(n for n in own.unset_params if ini.fold(n) != want),
+        )
+        what = f"parameter {param!r}"
+    else:
+        assert table is not None
+        if not any(
+            (s.module, s.alias) == table for d in inherited for s in d.tables
+        ) and not any((k.module, k.alias) == table for d in inherited for k in d.keys):
+            raise UsageError(
+                f"no profile of robot {robot!r} sets table {table[0]}:{table[1]}: remove it instead"
+            )
+        new = replace(
+            own,
+            tables=tuple(s for s in own.tables if (s.module, s.alias) != table),
+            keys=tuple(k for k in own.keys if (k.module, k.alias) != table),
+            unset_tables=tuple(t for t in own.unset_tables if t != table),
+        )
+        what = f"table {table[0]}:{table[1]}"
+    if new == own:
+        raise UsageError(f"robot {robot!r} has no own value of {what}: it shows its profile's")
+    rec.layerings(conn, [robot])
+    layering.write_layering(conn, rid, layering.Layering(x.profiles, new))
+    return materialise(conn, robot, [robot], rec)
+
+
 def _inherit_missing(own: Layer, added: Sequence[Layer]) -> Layer:
     """``own`` without the removals that only hide what ``added`` brings: a robot that
     lacks a parameter or table an added profile defines gets it."""

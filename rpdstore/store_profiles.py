@@ -18,6 +18,7 @@ if TYPE_CHECKING:
 
     from rpdstore import layers, profile_extract
     from rpdstore.db import history as db_history
+    from rpdstore.db.timeline import Expect
     from rpdstore.profiles import Materialised, ProfileInfo
 
 
@@ -310,6 +311,40 @@ class ProfileMethods(EditMethods):
             dry_run,
             f"robot {robot} inherits {shown}",
         )
+
+    def robot_layers(self, robot: str) -> list[layers.Layer]:
+        """``robot``'s layers, least specific first: its profiles, then its own values
+        (a robot that inherits no profile: one layer, its whole RPD)."""
+        from rpdstore import profiles
+
+        robot = self.queries.stored_robot(robot)
+        return self._read_profiles(lambda conn: profiles.layers_of(conn, robot))
+
+    def reset_to_profile(
+        self,
+        robot: str,
+        *,
+        param: str | None = None,
+        table: tuple[str, str] | None = None,
+        dry_run: bool = False,
+        actor: str | None = None,
+        message: str | None = None,
+        expect: Expect | None = None,
+    ) -> ProfileEdit:
+        """Drop ``robot``'s own value of ``param`` or of settings ``table`` (module, alias)
+        so its profiles' shows: one changeset (``expect``: checked in its transaction)."""
+        from rpdstore import profiles
+
+        robot = self.queries.stored_robot(robot)
+        shown = f"param {param}" if param is not None else ":".join(table or ("", ""))
+        what = f"robot {robot}: {shown} reset to profile"
+
+        def run(conn: Connection, rec: db_history.Recorder) -> Materialised:
+            if expect is not None:
+                expect.check(conn)
+            return profiles.reset_to_profile(conn, robot, rec, param=param, table=table)
+
+        return self._profile_edit("edit", actor, message or what, run, dry_run, what)
 
     def explain(
         self,

@@ -16,6 +16,7 @@ from rpdstore.server.editor import add_editor_routes
 from rpdstore.server.hosts import HostCheck, allowed_hosts
 from rpdstore.server.limits import Limits, RequestLimits
 from rpdstore.server.names import JSON, ExactNames
+from rpdstore.server.profiles_api import add_profile_routes
 from rpdstore.server.reads import add_read_routes
 from rpdstore.server.transfer import Transfer
 from rpdstore.server.writes import add_write_routes
@@ -62,9 +63,11 @@ def create_app(
     # Outermost: a write wakes every long-poll at once, and each answer costs
     # what the layers in front of its route cost.
     app.add_middleware(LongPolls, feed=feed)
+    auth = Auth(token, revoked=revoked) if token is not None else None
+    # Before the reads: the robot resource /robots/{robot} takes the rest of the path.
+    add_profile_routes(app, store, auth)
     add_read_routes(app, store)
     add_change_routes(app, feed)
-    auth = Auth(token, revoked=revoked) if token is not None else None
     add_write_routes(app, store, auth)
     add_editor_routes(app, store, auth)
     app.state.auth = auth
