@@ -415,6 +415,16 @@ def layers_of(conn: Connection, robot: str) -> list[Layer]:
     return [*(profiles[p] for p in x.profiles), x.own]
 
 
+def robot_layers(conn: Connection, robot: str) -> list[Layer]:
+    """``robot``'s layers as :func:`layers_of` has them, or none when it inherits no
+    profile (one query then, not a flat robot's whole RPD: the editor asks for every page)."""
+    if not layering.chain_of(conn, robot):
+        return []
+    x = layering.layerings(conn, [robot])[robot]
+    profiles = layering.read_profiles(conn, x.profiles)
+    return [*(profiles[p] for p in x.profiles), x.own]
+
+
 def explain(
     conn: Connection,
     robot: str,

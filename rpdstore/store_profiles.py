@@ -314,11 +314,11 @@ class ProfileMethods(EditMethods):
 
     def robot_layers(self, robot: str) -> list[layers.Layer]:
         """``robot``'s layers, least specific first: its profiles, then its own values
-        (a robot that inherits no profile: one layer, its whole RPD)."""
+        (none: it inherits no profile, its RPD is all its own)."""
         from rpdstore import profiles
 
         robot = self.queries.stored_robot(robot)
-        return self._read_profiles(lambda conn: profiles.layers_of(conn, robot))
+        return self._read_profiles(lambda conn: profiles.robot_layers(conn, robot))
 
     def reset_to_profile(
         self,

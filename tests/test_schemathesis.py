@@ -58,6 +58,18 @@ CONFIG: dict[str, Any] = {
             "include-name": [
                 "POST /api/v1/robots/{robot}/devices",
                 "POST /api/v1/robots/{robot}/rename",
+                # The same for a robot's profiles and explain, and for a profile's name
+                # (model/PatrolBot), which takes the path up to the route's suffix:
+                # GET /profiles/A/params/b reads a profile named 'A/params/b'.
+                "GET /api/v1/robots/{robot}/profiles",
+                "PUT /api/v1/robots/{robot}/profiles",
+                "GET /api/v1/robots/{robot}/explain",
+                "PUT /api/v1/profiles/{profile}/params/{name}",
+                "DELETE /api/v1/profiles/{profile}/params/{name}",
+                "PUT /api/v1/profiles/{profile}/settings/{module}/{alias}",
+                "PATCH /api/v1/profiles/{profile}/settings/{module}/{alias}",
+                "DELETE /api/v1/profiles/{profile}/settings/{module}/{alias}",
+                "DELETE /api/v1/profiles/{profile}/settings/{module}/{alias}/keys/{key}",
             ],
             "checks": {"unsupported_method": {"enabled": False}},
         }

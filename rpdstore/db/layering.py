@@ -144,6 +144,23 @@ def layerings(conn: Connection, robots: Iterable[str] | None = None) -> dict[str
     return {by_id[i]: Layering(tuple(c), own[i]) for i, c in chains.items()}
 
 
+def chain_of(conn: Connection, robot: str) -> tuple[str, ...]:
+    """The profiles robot ``robot`` inherits, least specific first, in one query (empty:
+    none, or no such robot): what the editor's robot page asks of every robot."""
+    from .load import robot_t
+
+    rp, p = robot_profile_t.c, profile_t.c
+    q = (
+        select(p.name)
+        .select_from(robot_profile_t)
+        .join(profile_t, p.id == rp.profile_id)
+        .join(robot_t, robot_t.c.id == rp.robot_id)
+        .where(robot_t.c.name == robot)
+        .order_by(rp.position)
+    )
+    return tuple(str(n) for n in conn.execute(q).scalars())
+
+
 def write_layering(conn: Connection, rid: int, layering: Layering | None) -> None:
     """Make robot ``rid`` inherit ``layering`` (None: flat, no layer rows)."""
     conn.execute(delete(robot_profile_t).where(robot_profile_t.c.robot_id == rid))

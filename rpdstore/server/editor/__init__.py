@@ -23,7 +23,15 @@ from __future__ import annotations
 from fastapi import FastAPI
 
 from rpdstore.server.auth import Auth
-from rpdstore.server.editor import changesets, confirm, fleet, fleet_history, robot, session
+from rpdstore.server.editor import (
+    changesets,
+    confirm,
+    fleet,
+    fleet_history,
+    profiles,
+    robot,
+    session,
+)
 from rpdstore.server.editor.pages import Editor
 from rpdstore.store import Store
 
@@ -33,7 +41,7 @@ __all__ = ["add_editor_routes"]
 def add_editor_routes(app: FastAPI, store: Store, auth: Auth | None) -> None:
     """The editor's pages and forms on ``app``."""
     ed = Editor(store, auth)
-    # confirm before robot: its GET /robots/{robot}/remove pages would otherwise be
-    # taken by the robot page's /robots/{robot:rpath}
-    for routes in (session, fleet, confirm, robot, changesets, fleet_history):
+    # confirm and profiles before robot: their GET /robots/{robot}/remove and /reset
+    # pages would otherwise be taken by the robot page's /robots/{robot:rpath}
+    for routes in (session, fleet, confirm, profiles, robot, changesets, fleet_history):
         routes.add_routes(app, ed)
