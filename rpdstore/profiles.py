@@ -302,9 +302,9 @@ def reset_to_profile(
         what = f"parameter {param!r}"
     else:
         assert table is not None
-        if not any(
-            (s.module, s.alias) == table for d in inherited for s in d.tables
-        ) and not any((k.module, k.alias) == table for d in inherited for k in d.keys):
+        if not any((s.module, s.alias) == table for d in inherited for s in d.tables) and not any(
+            (k.module, k.alias) == table for d in inherited for k in d.keys
+        ):
             raise UsageError(
                 f"no profile of robot {robot!r} sets table {table[0]}:{table[1]}: remove it instead"
             )

@@ -70,9 +70,7 @@ def test_the_profiles_pages(layered: Store, anon: TestClient) -> None:
     assert 'href="/profiles"' in anon.get("/").text  # in the top bar
 
 
-def test_a_layered_robot_shows_where_each_value_comes_from(
-    layered: Store, web: TestClient
-) -> None:
+def test_a_layered_robot_shows_where_each_value_comes_from(layered: Store, web: TestClient) -> None:
     html = web.get("/robots/Scout").text
     assert f'inherits <a href="/profiles/{BOT}">{BOT}</a>' in html
     fleet = row(html, "param-layers", "fleet")

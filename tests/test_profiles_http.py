@@ -162,7 +162,8 @@ def test_create_remove_and_a_robots_profile_list(layered: Store, http: TestClien
     assert unknown.status_code == 404
     twice = http.put(url, json={"profiles": [BOT, BOT]}, headers=AUTH)
     assert twice.status_code == 400
-    assert http.put(f"{API}/robots/Nobody/profiles", json={"profiles": []}, headers=AUTH).status_code == 404  # fmt: skip
+    nobody = http.put(f"{API}/robots/Nobody/profiles", json={"profiles": []}, headers=AUTH)
+    assert nobody.status_code == 404
 
     in_use = http.delete(f"{API}/profiles/site/lab", headers=AUTH)
     assert in_use.status_code == 409 and "inherited by 2 robots" in in_use.json()["error"]

@@ -249,7 +249,7 @@ def add_profile_routes(app: FastAPI, store: Store, auth: Auth | None) -> None:
 
     @router.get(
         "/robots/{robot:rpath}/explain",
-        summary="Which layer a robot's parameter (?param=) or key (?module=&alias=&key=) comes from",
+        summary="Where a robot's parameter (?param=) or key (?module=&alias=&key=) comes from",
         response_model=ExplanationBody,
         responses=READ,
     )

@@ -161,7 +161,10 @@ def add_routes(app: FastAPI, ed: Editor) -> None:
             return ed.error_page(request, 404 if isinstance(e, NotFoundError) else 400, str(e))
         changed = plan.done.changed
         diff = diff_fleets(
-            Fleet(tuple(b for b, _a in changed)), Fleet(tuple(a for _b, a in changed)), "now", "after"
+            Fleet(tuple(b for b, _a in changed)),
+            Fleet(tuple(a for _b, a in changed)),
+            "now",
+            "after",
         )
         lines, more = effect_lines(diff)
         return ed.page(
@@ -170,7 +173,9 @@ def add_routes(app: FastAPI, ed: Editor) -> None:
             status=status,
             view=view,
             what=what,
-            fields={"param": param} if param else {"module": query.get("module", ""), "alias": query.get("alias", "")},
+            fields={"param": param}
+            if param
+            else {"module": query.get("module", ""), "alias": query.get("alias", "")},
             action=f"{robot_url(view.name)}/reset",
             rev=view.revision,
             lines=lines,
@@ -197,10 +202,8 @@ def add_routes(app: FastAPI, ed: Editor) -> None:
             return ed.error_page(request, 404, str(e))
         rev = revision_of(form)
         if rev is None or form.get("step") != STEP:
-            query = {k: form[k] for k in ("param", "module", "alias") if k in form}
-            return RedirectResponse(
-                f"{robot_url(robot)}/reset?{urlencode(query)}", status_code=303
-            )
+            query: dict[str, str] = {k: form[k] for k in ("param", "module", "alias") if k in form}
+            return RedirectResponse(f"{robot_url(robot)}/reset?{urlencode(query)}", status_code=303)
         param, table, what = _target(form)
 
         def run() -> ProfileEdit:
