@@ -20,7 +20,7 @@ from sqlalchemy import Connection
 
 from rpdstore import ini, layers, profile_extract
 from rpdstore.db import history as h
-from rpdstore.db import layering, settings_texts
+from rpdstore.db import layered_writes, layering, settings_texts
 from rpdstore.db.load import load_fleet, robot_id, robot_ids
 from rpdstore.errors import ConflictError, EditError, NotFoundError, UsageError
 from rpdstore.layers import KeySetting, Layer
@@ -476,7 +476,7 @@ def extract(
     ]
     done = profile_extract.extract(robots, profiles, by, min_share)
     if done.profiles:
-        h.put_profiles(conn, done.profiles, rec)
+        layered_writes.put_profiles(conn, done.profiles, rec)
         rec.layerings(conn, list(done.robots))
         layering.write_layerings(
             conn,

@@ -463,7 +463,7 @@ def _merge(
 
 def _kept_as_own(conn: Connection, store_diff: FleetDiff, *, dry_run: bool) -> tuple[str, ...]:
     """A note per layered robot the file changes: its changes become the robot's own
-    values over its profiles (``rpdstore.db.history.reconcile``), the profiles stay."""
+    values over its profiles (``rpdstore.db.layered_writes.reconcile``), the profiles stay."""
     counts = {
         r.robot: sum(c.what in ("param", "settings") for c in r.changes)
         for r in store_diff.robots
