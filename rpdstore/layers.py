@@ -14,7 +14,9 @@ values last):
   gives its text; then the key-level settings of that layer and of every more
   specific one are applied in order, with ``settings set-key``'s rule (the line
   MRPT reads the key from; comments and layout of the rest kept).  Key settings
-  of layers *less* specific than the whole table are shadowed by it.
+  of layers *less* specific than the whole table are shadowed by it; key
+  settings of a table no layer holds whole change nothing (as ``settings
+  set-key`` changes only the robots that have the table).
   ``unset_tables`` drops an inherited table.
 
 :func:`explain` says which layer gave a value and what it overrode;
@@ -129,7 +131,9 @@ def merge_tables(layers: Sequence[Layer]) -> tuple[ModuleSettings, ...]:
     not read back from the text it lands in, naming the table and the layer)."""
     out = []
     for (module, alias), t in _tables(layers).items():
-        text = t.text or ""
+        if t.text is None:
+            continue  # keys of a table no layer has: as set-key, only where it exists
+        text = t.text
         for k in t.keys:
             text = set_key(text, k, layers)
         out.append(ModuleSettings(module, alias, text))
@@ -268,7 +272,7 @@ def explain_key(
             setters.append(Setter(layer.name, None, "unset"))
             break
     value = None
-    if t is not None:
+    if t is not None and t.text is not None:
         text = next(
             s.config for s in merge_tables(layers) if (s.module, s.alias) == (module, alias)
         )

@@ -112,9 +112,13 @@ def test_a_whole_table_shadows_the_keys_of_less_specific_layers() -> None:
     assert _table([_model(), robot, over]) == "[gps]\nbaud_rate = 1\nCOM_port = COM7\n"
 
 
-def test_key_settings_alone_make_a_table() -> None:
+def test_key_settings_alone_make_no_table() -> None:
+    # As settings set-key: a key changes the robots that have the table, and a robot
+    # without a GPS does not get a GPS table holding one port (nor a GPS device).
     keys = (KeySetting("HAD_IR", "1", "ir", "max_range", "2.5"),)
-    assert _table([Layer("site/x", keys=keys)], "HAD_IR", "1") == "[ir]\nmax_range = 2.5\n"
+    assert merge_tables([Layer("site/x", keys=keys)]) == ()
+    whole = Layer("model/M", tables=(ModuleSettings("HAD_IR", "1", "[ir]\nmax_range = 1"),))
+    assert _table([whole, Layer("site/x", keys=keys)], "HAD_IR", "1") == "[ir]\nmax_range = 2.5"
 
 
 def test_unset_tables_drops_an_inherited_table_and_a_later_layer_may_give_it_again() -> None:

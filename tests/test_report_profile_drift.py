@@ -26,7 +26,7 @@ def rows(store: Store) -> list[tuple[Any, ...]]:
 
 @pytest.fixture
 def profiled(store: Store) -> Store:
-    """model/PatrolBot (fleet, model, zone, the whole HAD_GPS:0, a key of a new HAD_IMU:0)
+    """model/PatrolBot (fleet, model, zone, the whole HAD_GPS:0 and HAD_IMU:0, a key of it)
     under site/lab (Fleet in another case, the same IMU key spelled otherwise)."""
     store.create_profile(MODEL)
     store.create_profile(SITE)
@@ -35,6 +35,8 @@ def profiled(store: Store) -> Store:
     store.profile_set_param(MODEL, "zone", "A")
     store.profile_set_param(SITE, "Fleet", "lab")
     store.profile_set_settings(MODEL, "HAD_GPS", "0", GPS_TEXT)
+    # Key settings change only a table some layer holds (as settings set-key does).
+    store.profile_set_settings(MODEL, "HAD_IMU", "0", "[imu]\nrate = 50")
     store.profile_set_key(MODEL, "HAD_IMU", "0", "rate", "100", section="imu")
     store.profile_set_key(SITE, "HAD_IMU", "0", "RATE", "150", section="IMU")
     return store
@@ -81,7 +83,7 @@ def test_the_chain_order_decides_the_profile_named(profiled: Store) -> None:
     assert rows(profiled) == [
         ("Scout2", "param", "fleet", "overrides", "south", MODEL, "north"),
         # The key as the robot's text spells it (site/lab's key made the section).
-        ("Scout2", "key", "HAD_IMU:0 [IMU] RATE", "overrides", "200", MODEL, "100"),
+        ("Scout2", "key", "HAD_IMU:0 [imu] rate", "overrides", "200", MODEL, "100"),
     ]
 
 
