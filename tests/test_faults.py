@@ -100,12 +100,32 @@ def test_a_full_disk_during_an_import_is_one_line_and_changes_nothing(tmp_path: 
     bulky(tmp_path / "b.db", 40, "B")  # ~160 KB more in the store
     before = store_dump(tmp_path / STORE)
     size = (tmp_path / STORE).stat().st_size
-    done = rpdstore(tmp_path, "import", "b.db", limit=size + 64 * 1024)
+    # Room for less than the import's own write (its ~160 KB go to the WAL first): with
+    # 64 KB and the 5 tables of schema 0004 (the store 40 KB larger), the WAL fitted,
+    # the commit went through, and only the checkpoint after it hit the limit.
+    done = rpdstore(tmp_path, "import", "b.db", limit=size + 16 * 1024)
     line = one_line_error(done)
     assert "b.db" in line or STORE in line, line
     assert store_dump(tmp_path / STORE) == before
     with open_store(tmp_path / STORE) as store:  # room again: it goes in
         store.import_file(tmp_path / "b.db")
+
+
+def test_a_full_disk_after_an_import_committed_says_it_was_committed(tmp_path: Path) -> None:
+    """Room for the import's write to the WAL but not for folding the WAL into the
+    database file afterwards: the import is committed, and the error must say so (it
+    said "nothing was written")."""
+    with open_store(tmp_path / STORE) as store:
+        store.import_file(fleet(tmp_path / "a.db", 5, "A"))
+    bulky(tmp_path / "b.db", 40, "B")
+    size = (tmp_path / STORE).stat().st_size
+    done = rpdstore(tmp_path, "import", "b.db", limit=size + 64 * 1024)
+    if done.returncode == 0:
+        pytest.skip("the database file had room for the checkpoint on this machine")
+    line = one_line_error(done)
+    assert "the writes were committed" in line and "nothing was written" not in line, line
+    with open_store(tmp_path / STORE) as store:  # committed: the robots are there
+        assert {f"B{i:02d}" for i in range(40)} <= set(store.robots())
 
 
 @pytest.mark.parametrize("per_robot", [False, True], ids=["file", "per-robot"])

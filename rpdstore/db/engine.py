@@ -495,8 +495,12 @@ def flush_to_disk(engine: Engine) -> None:
     if path is None:
         return
     wal = Path(f"{path}-wal")
+    folding: StoreError | None = None
     with engine.connect() as conn:  # never blocks: PASSIVE skips what readers still use
-        conn.exec_driver_sql("PRAGMA wal_checkpoint(PASSIVE)").fetchall()
+        try:
+            conn.exec_driver_sql("PRAGMA wal_checkpoint(PASSIVE)").fetchall()
+        except StoreError as e:  # a full disk: the commits are in the log all the same
+            folding = e
     try:
         fd = os.open(wal, os.O_RDONLY)
     except FileNotFoundError:
@@ -505,6 +509,12 @@ def flush_to_disk(engine: Engine) -> None:
         os.fsync(fd)
     finally:
         os.close(fd)
+    if folding is not None:
+        raise StoreError(
+            f"store {display_name(str(path))}: the writes were committed, but folding them "
+            f"into the database file failed (no space left, or a file-size limit?); they "
+            f"are safe in {wal.name} and are folded in by the next write with room"
+        ) from folding
 
 
 @contextmanager
