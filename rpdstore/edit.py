@@ -20,6 +20,7 @@ from sqlalchemy import Connection, select, update
 
 from rpdstore import devices, ini
 from rpdstore.db import history as h
+from rpdstore.db import layering
 from rpdstore.db.derived import refresh_devices
 from rpdstore.db.links import links, put_link
 from rpdstore.db.load import (
@@ -529,6 +530,8 @@ def rename_robot(conn: Connection, old: str, new: str, rec: h.Recorder) -> None:
     as_new = dataclasses.replace(renamed, robot=dataclasses.replace(renamed.robot, name=new))
     refuse_written_names(conn, [(None, as_new)])
     rec.robots(conn, [old, new])
+    if layering.layerings(conn, [old]):  # it keeps its id and profiles: a revert too
+        rec.layerings(conn, [old, new])
     if selected_name(conn) == old:
         rec.selection_was(old)
     rid = conn.execute(select(robot_t.c.id).where(robot_t.c.name == old)).scalar_one()

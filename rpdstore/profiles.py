@@ -20,9 +20,9 @@ from sqlalchemy import Connection
 
 from rpdstore import ini, layers, profile_extract
 from rpdstore.db import history as h
-from rpdstore.db import layered_writes, layering, settings_texts
+from rpdstore.db import layered_writes, layering
 from rpdstore.db.load import load_fleet, robot_id, robot_ids
-from rpdstore.errors import ConflictError, EditError, NotFoundError, UsageError
+from rpdstore.errors import ConflictError, NotFoundError, UsageError
 from rpdstore.layers import KeySetting, Layer
 from rpdstore.model import GlobalParam, ModuleSettings, Robot
 
@@ -49,6 +49,12 @@ def check_name(name: str) -> str:
         raise UsageError("a profile name cannot be empty")
     if len(name) > MAX_NAME:
         raise UsageError(f"profile name {name[:40]!r}… is over {MAX_NAME} characters")
+    for part in ("/params/", "/settings/"):
+        if part in f"/{name}/":
+            raise UsageError(
+                f"profile name {name!r} holds {part!r}, which the HTTP API's routes read "
+                "as an edit of a profile's parameters or settings"
+            )
     bad = next((c for c in name if unicodedata.category(c) in ("Cc", "Cf", "Zl", "Zp")), None)
     if bad is not None:
         raise UsageError(f"profile name {name!r} holds the control character U+{ord(bad):04X}")
@@ -98,30 +104,8 @@ def materialise(
     conn: Connection, profile: str, robots: Sequence[str], rec: h.Recorder
 ) -> Materialised:
     """Write the effective RPD of each of ``robots`` from its layers as they now are."""
-    lay = layering.layerings(conn, robots)
-    profiles = layering.read_profiles(conn, {p for x in lay.values() for p in x.profiles})
-    now = h.robot_states(conn, list(lay))
-    changed: list[tuple[Robot, Robot]] = []
-    new: dict[str, h.RobotState] = {}
-    texts: dict[str, tuple[h.RobotState, Robot]] = {}
-    for name, x in lay.items():
-        state = now[name]
-        try:
-            robot = layers.merge(
-                name, [*(profiles[p] for p in x.profiles), x.own], state.robot.encoding
-            )
-        except EditError as e:
-            raise EditError(f"robot {name!r}: {e}") from None
-        if not layers.same_rpd(robot, state.robot):
-            if settings_texts.texts_only(state.robot, robot):
-                texts[name] = (state, robot)
-            else:
-                new[name] = replace(state, robot=robot)
-            changed.append((state.robot, robot))
-    settings_texts.put_texts(conn, texts, rec)  # the usual profile edit: a key, a text
-    rec.robots_known({n: now[n] for n in new})
-    h.put_robots(conn, new, rec, reconcile_layers=False)
-    return Materialised(profile, len(lay), tuple(changed))
+    users, changed = layered_writes.rematerialise(conn, robots, rec)
+    return Materialised(profile, users, tuple(changed))
 
 
 def set_param(
@@ -308,9 +292,9 @@ def reset_to_profile(
         what = f"parameter {param!r}"
     else:
         assert table is not None
-        if not any((s.module, s.alias) == table for d in inherited for s in d.tables) and not any(
-            (k.module, k.alias) == table for d in inherited for k in d.keys
-        ):
+        # Key settings alone make no table (layers.merge_tables): resetting to them
+        # would remove the robot's table.
+        if not any((s.module, s.alias) == table for d in inherited for s in d.tables):
             raise UsageError(
                 f"no profile of robot {robot!r} sets table {table[0]}:{table[1]}: remove it instead"
             )

@@ -164,3 +164,49 @@ def _params(store: Store, robot: str) -> list[GlobalParam]:
 
     with read_connection(store.engine()) as conn:
         return list(load_fleet(conn, [robot]).robots[0].params)
+
+
+def test_reverting_a_profile_edit_reaches_robots_that_joined_since(layered: Store) -> None:
+    cs = layered.profile_set_param("model/PatrolBot", "fleet", "east").changeset
+    assert cs is not None
+    layered.set_robot_profiles("Guide", ["model/PatrolBot"])  # joins after the edit
+    assert layered.get_param("fleet", "Guide") == "east"
+    layered.revert(cs, force=True)
+    for r in ("Guide", "Scout", "Scout2"):
+        assert layered.get_param("fleet", r) == "north", r
+        assert layered.explain(r, param="fleet").value == "north"
+
+
+def test_reverting_a_profiles_creation_while_robots_inherit_it_is_one_line(layered: Store) -> None:
+    first = min(c.id for c in layered.history() if "profile create" in c.message)
+    before = rows(layered)
+    assert "cannot be removed: 2 robots inherit it" in fail(
+        layered, "revert", str(first), "--force"
+    )
+    assert rows(layered) == before
+
+
+def test_remove_or_rename_then_revert_keeps_the_robots_profiles(layered: Store) -> None:
+    gone = layered.remove_robots(["Scout2"]).changeset
+    assert gone is not None
+    layered.revert(gone)
+    assert layered.robot_profiles("Scout2") == ("model/PatrolBot",)
+    moved = layered.rename_robot("Scout", "Scout9").changeset
+    assert moved is not None and layered.robot_profiles("Scout9") == ("model/PatrolBot",)
+    layered.revert(moved)
+    assert layered.robot_profiles("Scout") == ("model/PatrolBot",)
+    layered.profile_set_param("model/PatrolBot", "fleet", "east")  # still reaches both
+    assert layered.get_param("fleet", "Scout") == layered.get_param("fleet", "Scout2") == "east"
+
+
+def test_key_settings_alone_are_no_table_to_reset_to_and_names_routes_misread(
+    layered: Store,
+) -> None:
+    from rpdstore.errors import UsageError
+
+    layered.profile_set_key("model/PatrolBot", GPS, "0", "baud_rate", "19200", section="gps")
+    text = layered.settings_for_module(GPS, "0", "Scout")
+    with pytest.raises(UsageError):
+        layered.reset_to_profile("Scout", table=(GPS, "0"))
+    assert layered.settings_for_module(GPS, "0", "Scout") == text
+    assert "HTTP API" in fail(layered, "profile", "create", "site/params/x", code=2)

@@ -379,6 +379,11 @@ def put_robots(
     ids = robot_ids(conn, list(states))
     gone = [ids[n] for n, s in states.items() if s is None and n in ids]
     if gone:
+        # The delete cascades to a layered robot's profiles and own layer: recorded, so
+        # that a revert brings the robot back layered.
+        layered = layering.layerings(conn, [n for n, s in states.items() if s is None])
+        if layered:
+            rec.layerings(conn, list(layered))
         sel = selected_name(conn)
         if sel is not None and sel in states and states[sel] is None:
             rec.selection(conn)
@@ -499,7 +504,11 @@ def put_state(conn: Connection, states: Mapping[Key, State], rec: Recorder) -> N
     """
     tables = {k: cast(TableState | None, s) for (scope, k), s in states.items() if scope == "table"}
     profiles = {k: cast(Layer | None, s) for (scope, k), s in states.items() if scope == "profile"}
-    from .layered_writes import put_layerings, put_profiles  # they write through this module
+    from .layered_writes import (  # they write through this module
+        profiles_written,
+        put_layerings,
+        put_profiles,
+    )
 
     put_profiles(conn, {k: s for k, s in profiles.items() if s is not None}, rec)
     put_tables(conn, {k: s for k, s in tables.items() if s is None}, rec)
@@ -513,4 +522,7 @@ def put_state(conn: Connection, states: Mapping[Key, State], rec: Recorder) -> N
         put_selection(conn, cast(str | None, states[SELECTION]), rec)
     chains = {k: x for (scope, k), x in states.items() if scope == "layers"}
     put_layerings(conn, cast(dict[str, layering.Layering | None], chains), rec)
+    if profiles:  # robots that joined a profile since: from the profile as it now is
+        written = {k for scope, k in states if scope == "robot"}
+        profiles_written(conn, [k for k, x in profiles.items() if x is not None], written, rec)
     put_profiles(conn, {k: s for k, s in profiles.items() if s is None}, rec)

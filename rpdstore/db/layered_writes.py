@@ -10,12 +10,14 @@ recorder.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
+from dataclasses import replace
 
 from sqlalchemy import Connection, select
 
-from rpdstore.errors import EditError
+from rpdstore.errors import ConflictError, EditError
 from rpdstore.layers import Layer, factor, merge, same_rpd
+from rpdstore.model import Robot
 
 from . import layering
 from .history import Recorder
@@ -35,7 +37,7 @@ def reconcile(conn: Connection, names: list[str], rec: Recorder) -> None:
         return
     profiles = layering.read_profiles(conn, {p for x in layered.values() for p in x.profiles})
     effective = {r.name: r for r in load_fleet(conn, list(layered)).robots}
-    ids = robot_ids(conn, list(layered))
+    again: dict[str, layering.Layering] = {}
     for name, x in layered.items():
         robot = effective[name]
         inherited = [profiles[p] for p in x.profiles]
@@ -44,9 +46,10 @@ def reconcile(conn: Connection, names: list[str], rec: Recorder) -> None:
                 continue
         except EditError:
             pass  # a key of the old own layer no longer lands: factored again
-        rec.layerings(conn, [name])
-        own = factor(robot, inherited)
-        layering.write_layering(conn, ids[name], layering.Layering(x.profiles, own))
+        again[name] = layering.Layering(x.profiles, factor(robot, inherited))
+    if again:
+        rec.layerings(conn, list(again))  # as they were (read before the write below)
+        layering.write_layerings(conn, robot_ids(conn, list(again)), again)
 
 
 def layerings_before_replace(
@@ -98,6 +101,14 @@ def put_profiles(conn: Connection, states: Mapping[str, Layer | None], rec: Reco
     for name, layer in states.items():
         if layer is None:
             if name in ids:
+                using = layering.users(conn, ids[name])
+                if using:
+                    raise ConflictError(
+                        f"profile {name!r} cannot be removed: {len(using)} robot"
+                        f"{'s' if len(using) != 1 else ''} inherit it ({', '.join(using[:5])}); "
+                        f"remove it from them first ('rpdstore robot profiles ROBOT "
+                        f"--remove {name}')"
+                    )
                 layering.delete_profile(conn, ids[name])
             continue
         pid = ids.get(name)
@@ -115,7 +126,54 @@ def put_layerings(
         return
     rec.layerings(conn, states)
     ids = robot_ids(conn, list(states))
-    for name, x in states.items():
-        if name in ids:
-            layering.write_layering(conn, ids[name], x)
-    reconcile(conn, [n for n in states if n in ids], rec)
+    here = [n for n in states if n in ids]
+    layered = {n: x for n in here if (x := states[n]) is not None and x.profiles}
+    flat = [n for n in here if n not in layered]
+    for name in flat:
+        layering.write_layering(conn, ids[name], None)
+    layering.write_layerings(conn, ids, layered)
+    reconcile(conn, here, rec)
+
+
+def rematerialise(
+    conn: Connection, robots: Sequence[str], rec: Recorder
+) -> tuple[int, list[tuple[Robot, Robot]]]:
+    """Write the effective RPD of each layered robot of ``robots`` from its layers as
+    they now are; (how many are layered, (before, after) of each that changed)."""
+    from . import history as h
+    from . import settings_texts
+
+    lay = layering.layerings(conn, robots)
+    profiles = layering.read_profiles(conn, {p for x in lay.values() for p in x.profiles})
+    now = h.robot_states(conn, list(lay))
+    changed: list[tuple[Robot, Robot]] = []
+    new: dict[str, h.RobotState] = {}
+    texts: dict[str, tuple[h.RobotState, Robot]] = {}
+    for name, x in lay.items():
+        state = now[name]
+        try:
+            robot = merge(name, [*(profiles[p] for p in x.profiles), x.own], state.robot.encoding)
+        except EditError as e:
+            raise EditError(f"robot {name!r}: {e}") from None
+        if not same_rpd(robot, state.robot):
+            if settings_texts.texts_only(state.robot, robot):
+                texts[name] = (state, robot)
+            else:
+                new[name] = replace(state, robot=robot)
+            changed.append((state.robot, robot))
+    settings_texts.put_texts(conn, texts, rec)  # the usual profile edit: a key, a text
+    rec.robots_known({n: now[n] for n in new})
+    h.put_robots(conn, new, rec, reconcile_layers=False)
+    return len(lay), changed
+
+
+def profiles_written(
+    conn: Connection, names: Sequence[str], written: set[str], rec: Recorder
+) -> None:
+    """After profiles were written from history states (a revert): every robot that
+    inherits one of them now, other than the robots ``written`` with them, gets its
+    effective RPD from the profiles as they now are."""
+    ids = layering.profile_ids(conn, names)
+    users = {r for pid in ids.values() for r in layering.users(conn, pid)} - written
+    if users:
+        rematerialise(conn, sorted(users), rec)
