@@ -30,7 +30,7 @@ from __future__ import annotations
 import functools
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 from rpdstore import ini
 from rpdstore.errors import EditError
@@ -195,6 +195,18 @@ class Explanation:
     what: str
     value: str | None
     setters: tuple[Setter, ...]
+
+    def to_json(self, robot: str) -> dict[str, Any]:
+        """As ``rpdstore explain --json`` prints it and the HTTP API answers it."""
+        return {
+            "robot": robot,
+            "what": self.what,
+            "value": self.value,
+            "layers": [
+                {"layer": s.layer, "value": s.value, "how": s.how, "line": s.line, "table": s.table}
+                for s in self.setters
+            ],
+        }
 
     def line(self) -> str:
         """``4800  (overrides model/PatrolBot: 9600, line 3 of HAD_GPS:0)``"""

@@ -8,7 +8,7 @@ effective diff instead and writes nothing.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated
 
 import typer
 
@@ -442,19 +442,7 @@ def explain(
     with cli_errors(), store_of(ctx) as store:
         e = store.explain(robot, param=param, module=module, alias=alias, key=key, section=section)
         if json:
-            emit_json(explanation_json(robot, e))
+            emit_json(e.to_json(robot))
             return
         typer.echo(f"{robot} {e.what}")
         typer.echo(f"  {e.line()}")
-
-
-def explanation_json(robot: str, e: Any) -> dict[str, Any]:
-    return {
-        "robot": robot,
-        "what": e.what,
-        "value": e.value,
-        "layers": [
-            {"layer": s.layer, "value": s.value, "how": s.how, "line": s.line, "table": s.table}
-            for s in e.setters
-        ],
-    }

@@ -28,7 +28,6 @@ from pydantic import BaseModel, Field
 from rpdstore.db.layering import layer_json
 from rpdstore.diff import diff_fleets
 from rpdstore.errors import RpdstoreError
-from rpdstore.layers import Explanation
 from rpdstore.model import Fleet
 from rpdstore.server.auth import Auth
 from rpdstore.server.bodies import KeyBody, ParamBody
@@ -130,19 +129,6 @@ def _responses(*codes: int) -> dict[int | str, dict[str, Any]]:
 READ = _responses(400, 404, 503)
 WRITE = _responses(400, 401, 403, 404, 409, 503)
 DRY_RUN = Query(default=False, description="Answer each robot's change; write nothing.")
-
-
-def explanation_json(robot: str, e: Explanation) -> dict[str, Any]:
-    """As ``rpdstore explain --json`` prints it."""
-    return {
-        "robot": robot,
-        "what": e.what,
-        "value": e.value,
-        "layers": [
-            {"layer": s.layer, "value": s.value, "how": s.how, "line": s.line, "table": s.table}
-            for s in e.setters
-        ],
-    }
 
 
 def written(done: ProfileEdit) -> dict[str, Any]:
@@ -273,7 +259,7 @@ def add_profile_routes(app: FastAPI, store: Store, auth: Auth | None) -> None:
                 ("section", section),
             )
         }
-        return await read(lambda: explanation_json(robot, store.explain(robot, **args)))
+        return await read(lambda: store.explain(robot, **args).to_json(robot))
 
     # -- writes --------------------------------------------------------------------------
     # The routes with a suffix come before those the bare name ends: the name takes
