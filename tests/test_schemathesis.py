@@ -28,8 +28,10 @@ from rpdstore.server._asgi import ASGIApp  # noqa: E402
 from rpdstore.store import Store, open_store  # noqa: E402
 
 TOKEN = "s" * 43
-#: Examples per operation: enough to hit every documented status, in about a minute.
-EXAMPLES = 100
+#: Examples per operation.  100 took ~3.5 min of the suite's wall time once the 13
+#: profile operations (issue 15) came, and CI has 20 minutes for everything; with
+#: derandomize the same 60 examples run every time.
+EXAMPLES = 60
 # What the checks expect besides their defaults, and why.
 CONFIG: dict[str, Any] = {
     "checks": {
