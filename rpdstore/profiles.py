@@ -434,10 +434,6 @@ def explain(
     return layers.explain_key(chain, module, alias, key, section)
 
 
-def known_robots(conn: Connection, names: Sequence[str]) -> dict[str, int]:
-    return robot_ids(conn, list(names))
-
-
 # -- factoring a fleet -------------------------------------------------------------------------
 
 

@@ -12,7 +12,7 @@ materialises: ``rpdstore.db.history`` and ``rpdstore.profiles`` do.
 from __future__ import annotations
 
 import json
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from typing import Any, cast
 
@@ -334,7 +334,3 @@ def load_layering(robot: str, text: str | None) -> Layering | None:
         return None
     data = json.loads(text)
     return Layering(tuple(data["profiles"]), layer_of(robot_layer_name(robot), data["own"]))
-
-
-def inherited(profiles: Mapping[str, Layer], chain: Sequence[str]) -> list[Layer]:
-    return [profiles[p] for p in chain]
