@@ -6,6 +6,7 @@ edit whole, and bad input is one line with the store unchanged."""
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -14,10 +15,11 @@ from typer.testing import CliRunner
 
 from rpdstore.cli import app
 from rpdstore.model import GlobalParam
-from rpdstore.store import Store
+from rpdstore.store import Store, open_store
 
 RUNNER = CliRunner()
 GPS = "HAD_GPS"
+NewStore = Callable[[str], str]
 
 
 def cli(store: Store, *args: str) -> str:
@@ -210,3 +212,35 @@ def test_key_settings_alone_are_no_table_to_reset_to_and_names_routes_misread(
         layered.reset_to_profile("Scout", table=(GPS, "0"))
     assert layered.settings_for_module(GPS, "0", "Scout") == text
     assert "HTTP API" in fail(layered, "profile", "create", "site/params/x", code=2)
+
+
+def test_inferred_devices_follow_a_profile_key_as_a_fresh_import_derives_them(
+    layered: Store, new_store: NewStore, tmp_path: Path
+) -> None:
+    """A profile key edit rewrites settings texts in place (``db/settings_texts.py``) and
+    derives devices again only where a pose key moved one: the devices must be those a
+    fresh import of the exported fleet derives, for a pose key and for any other key."""
+    laser = "HAD_LASER"
+    layered.profile_set_settings(
+        "model/PatrolBot", laser, "0", layered.settings_for_module(laser, "0", "Scout")
+    )
+    for r in ("Scout", "Scout2"):
+        layered.set_robot_profiles(r, [])
+        layered.set_robot_profiles(r, ["model/PatrolBot"], adopt=True)
+
+    def devices_now() -> dict[str, object]:
+        return {r: layered.all_logical_devices(r) for r in layered.robots()}
+
+    def devices_afresh(name: str) -> dict[str, object]:
+        out = tmp_path / f"{name}.db"
+        layered.export_file(out)
+        with open_store(new_store(name)) as fresh:
+            fresh.import_file(out)
+            return {r: fresh.all_logical_devices(r) for r in fresh.robots()}
+
+    edits = [("pose_x", "0.5"), ("COM_port", "ttyUSB9"), ("pose_yaw_deg", "-0")]
+    for i, (key, value) in enumerate(edits):
+        layered.profile_set_key("model/PatrolBot", laser, "0", key, value, section="laser")
+        assert devices_now() == devices_afresh(f"fresh{i}"), key
+    lasers = [d for d in layered.all_logical_devices("Scout2") if d.module == laser]
+    assert [d.pose.x for d in lasers] == [0.5]

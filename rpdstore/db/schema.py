@@ -6,7 +6,9 @@ runs ``alembic check`` so these models and the migrations cannot drift.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from datetime import UTC, datetime
+from typing import Any
 
 from sqlalchemy import (
     JSON,
@@ -37,6 +39,8 @@ NAMING_CONVENTION = {
 }
 
 metadata = MetaData(naming_convention=NAMING_CONVENTION)
+
+_Processor = Callable[[Any], Any]
 
 #: Length of the ``encoding`` and ``format`` columns: codec and format names are short.
 SHORT = 16
@@ -89,6 +93,16 @@ class FileText(TypeDecorator[str]):
     def process_result_value(self, value: str | None, dialect: Dialect) -> str | None:
         codec = text_codec(dialect)
         return value if value is None or codec is None else codec[1](value)
+
+    # No processors at all where there is no codec (SQLite): a call per value that
+    # returns it unchanged cost ~0.6 s of a profile key edit over 5,000 robots.
+    def bind_processor(self, dialect: Dialect) -> _Processor | None:
+        return None if text_codec(dialect) is None else super().bind_processor(dialect)
+
+    def result_processor(self, dialect: Dialect, coltype: object) -> _Processor | None:
+        if text_codec(dialect) is None:
+            return None
+        return super().result_processor(dialect, coltype)
 
 
 class Base(DeclarativeBase):

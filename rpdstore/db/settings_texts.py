@@ -12,8 +12,10 @@ revert and the derived tables cannot tell the difference.
 from __future__ import annotations
 
 import functools
+from collections import defaultdict
 from collections.abc import Mapping
-from typing import cast
+from dataclasses import replace
+from typing import Any, cast
 
 from sqlalchemy import Connection, Table, and_, bindparam, delete, select, update
 
@@ -61,42 +63,73 @@ def put_texts(
     rec.robots_known({n: before for n, (before, _after) in changes.items()})
     ids = robot_ids(conn, list(changes))
     rows = []
+    moved: set[str] = set()  # robots whose devices a new text may move
     for name, (before, after) in changes.items():
         old = {(s.module, s.alias): s.config for s in before.robot.settings}
-        rows += [
-            {"b_robot": ids[name], "b_module": s.module, "b_alias": s.alias, "b_config": s.config}
-            for s in after.settings
-            if old[(s.module, s.alias)] != s.config
-        ]
+        for s in after.settings:
+            was = old[(s.module, s.alias)]
+            if was == s.config:
+                continue
+            rows.append(
+                {
+                    "b_robot": ids[name],
+                    "b_module": s.module,
+                    "b_alias": s.alias,
+                    "b_config": s.config,
+                }
+            )
+            if devices.module_type(s.module) is not None and _pose(was) != _pose(s.config):
+                moved.add(name)
     if not rows:
         return
     conn.execute(_UPDATE, rows)
-    by_id = {ids[n]: after for n, (_before, after) in changes.items()}
-    new_text = {
-        (rid, x.module, x.alias): x.config for rid, after in by_id.items() for x in after.settings
-    }
-    texts = {(r["b_robot"], r["b_module"], r["b_alias"]) for r in rows}
-    s = settings_t.c
-    changed: list[tuple[int, str]] = []
-    for chunk in _chunks(sorted(by_id)):
-        q = select(s.id, s.robot_id, s.module, s.alias).where(s.robot_id.in_(chunk))
-        for sid, rid, module, alias in conn.execute(q):
-            if (rid, module, alias) in texts:
-                changed.append((int(sid), new_text[(rid, module, alias)]))
-    for chunk in _chunks([sid for sid, _text in changed]):
+    changed = _settings_ids(conn, rows)
+    for chunk in _chunks(sorted(sid for sid, _text in changed)):
         conn.execute(delete(entry_t).where(entry_t.c.settings_id.in_(chunk)))
     out = derived.Derived()
     out.entries.extend((sid, *row) for sid, text in changed for row in _rows(text))
-    # The devices inferred from HAD_* tables follow their texts.
+    # The devices inferred from HAD_* tables follow their pose keys (devices.infer; a
+    # device table reads no settings): derived again where a new text moves one, from
+    # the tables in the order the rows keep (the order of the merged robot may differ).
+    by_id = {ids[n]: _in_stored_order(*changes[n]) for n in moved}
     for chunk in _chunks(sorted(by_id)):
         derived.clear(conn, chunk)
-    bound = {rid: before.opaque for n, (before, _a) in changes.items() for rid in [ids[n]]}
+    bound = {ids[n]: changes[n][0].opaque for n in moved}
     items = derived.with_unbound(conn, [(rid, r, bound[rid]) for rid, r in by_id.items()])
     for rid, robot, tables in items:
         parsed = [_rows(x.config) for x in robot.settings]
         found, _problem = devices.robot_devices(robot, tables, parsed)
         out.add_devices(rid, found)
     out.write(conn, _bulk_insert)
+
+
+def _in_stored_order(before: RobotState, after: Robot) -> Robot:
+    """``after`` with its settings in ``before``'s order: the rows stay where they are."""
+    text = {(s.module, s.alias): s.config for s in after.settings}
+    settings = tuple(s._replace(config=text[(s.module, s.alias)]) for s in before.robot.settings)
+    return replace(after, settings=settings)
+
+
+def _settings_ids(conn: Connection, rows: list[dict[str, Any]]) -> list[tuple[int, str]]:
+    """(settings row id, its new text) of each updated row, looked up table by table
+    (the usual profile edit changes the same table of every robot)."""
+    s = settings_t.c
+    by_table: dict[tuple[str, str], dict[int, str]] = defaultdict(dict)
+    for r in rows:
+        by_table[(r["b_module"], r["b_alias"])][r["b_robot"]] = r["b_config"]
+    out: list[tuple[int, str]] = []
+    for (module, alias), texts in by_table.items():
+        q = select(s.id, s.robot_id).where(s.module == module, s.alias == alias)
+        for chunk in _chunks(sorted(texts)):
+            for sid, rid in conn.execute(q.where(s.robot_id.in_(chunk))):
+                out.append((int(sid), texts[rid]))
+    return out
+
+
+@functools.lru_cache(maxsize=8192)
+def _pose(text: str) -> str:
+    # repr: -0.0 and 0.0 are stored differently, and a NaN equals itself here.
+    return repr(devices.pose_from_entries(_rows(text)).as_tuple())
 
 
 @functools.lru_cache(maxsize=8192)
