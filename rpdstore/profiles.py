@@ -255,6 +255,15 @@ def set_robot_profiles(
     return materialise(conn, robot, [robot], rec)
 
 
+def copy_layering(conn: Connection, source: str, new: str, rec: h.Recorder) -> None:
+    """A copy of a layered robot inherits what its source does: the same profiles, the
+    source's own values as its own (``new`` must exist already, as the source's copy)."""
+    x = layering.layerings(conn, [source]).get(source)
+    if x is not None:
+        own = replace(x.own, name=layers.robot_layer_name(new))
+        layered_writes.put_layerings(conn, {new: layering.Layering(x.profiles, own)}, rec)
+
+
 def reset_to_profile(
     conn: Connection,
     robot: str,

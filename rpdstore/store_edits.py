@@ -342,10 +342,11 @@ class EditMethods(StoreCore):
         message: str | None = None,
         expect: Expect | None = None,
     ) -> Edited:
-        from rpdstore import edit
+        from rpdstore import edit, profiles
 
         def run(conn: Connection, rec: db_history.Recorder) -> list[str]:
             edit.copy_robot(conn, source, new, rec)
+            profiles.copy_layering(conn, source, new, rec)  # a layered robot's copy too
             return [new]
 
         return self._edit(

@@ -142,6 +142,15 @@ def test_cli_round(layered: Store) -> None:
     assert cli(layered, "explain", "Scout", "--param", "fleet").splitlines()[1].strip() == (
         "model/PatrolBot: north"
     )
+    scout = layered.settings_for_module(GPS, "0", "Scout")
+    ok(RUNNER.invoke(
+        app, ["--db", layered.url, "profile", "settings", "set", "model/PatrolBot", GPS, "0", "-"],
+        input=scout,
+    ))  # fmt: skip
+    assert layered.profile("model/PatrolBot").layer.tables[0].config == scout
+    out = cli(layered, "profile", "settings", "remove", "model/PatrolBot", GPS, "0")
+    assert "model/PatrolBot" in out and not layered.profile("model/PatrolBot").layer.tables
+    assert layered.settings_for_module(GPS, "0", "Scout") == scout  # what it reads stays
 
 
 def test_bad_input_is_one_line_and_changes_nothing(layered: Store) -> None:
@@ -157,6 +166,12 @@ def test_bad_input_is_one_line_and_changes_nothing(layered: Store) -> None:
         layered, "profile", "settings", "set-key", "model/PatrolBot", GPS, "0", "k", "a\nb"
     )
     assert "unknown robot" in fail(layered, "explain", "Nobody", "--param", "x")
+    for flag in (["--before", "model/PatrolBot"], ["--adopt"]):
+        line = fail(layered, "robot", "profiles", "Scout", *flag, code=2)
+        assert line == f"error: {flag[0]} goes with --add"
+    assert "holds no table" in fail(
+        layered, "profile", "settings", "remove", "model/PatrolBot", GPS, "0"
+    )
     assert rows(layered) == before
 
 
@@ -244,3 +259,18 @@ def test_inferred_devices_follow_a_profile_key_as_a_fresh_import_derives_them(
         assert devices_now() == devices_afresh(f"fresh{i}"), key
     lasers = [d for d in layered.all_logical_devices("Scout2") if d.module == laser]
     assert [d.pose.x for d in lasers] == [0.5]
+
+
+def test_a_copy_of_a_layered_robot_inherits_its_profiles_and_revert_removes_it(
+    layered: Store,
+) -> None:
+    layered.set_param("fleet", "south", robots=["Scout"])  # its own value
+    done = layered.copy_robot("Scout", "Scout3")
+    assert layered.robot_profiles("Scout3") == ("model/PatrolBot",)
+    assert layered.get_param("fleet", "Scout3") == "south"  # its own value, copied
+    assert _params(layered, "Scout3") == _params(layered, "Scout")
+    layered.profile_set_param("model/PatrolBot", "gps_lock", "1")
+    assert layered.get_param("gps_lock", "Scout3") == "1"  # the profile reaches the copy
+    assert done.changeset is not None
+    layered.revert(done.changeset, force=True)
+    assert "Scout3" not in layered.robots()
