@@ -78,15 +78,47 @@ def pytest_sessionstart(session: pytest.Session) -> None:
     url = os.environ.get(PG_ENV)
     if not url:
         return
-    engine = create_engine(url, connect_args={"connect_timeout": 5})
+    engine = create_engine(url, connect_args={"connect_timeout": 5}, isolation_level="AUTOCOMMIT")
     try:
         with engine.connect() as conn:
             conn.exec_driver_sql("SELECT 1")
     except Exception as e:  # any failure to connect, reported as one line
+        engine.dispose()
         first = (str(e).strip().splitlines() or [repr(e)])[0]
         pytest.exit(f"${PG_ENV}={url}: cannot reach the PostgreSQL server: {first}", returncode=1)
-    finally:
-        engine.dispose()
+    if not hasattr(session.config, "workerinput"):  # once, not in each xdist worker
+        with engine.connect() as conn:
+            vacuum_catalogs(conn, full=True)  # what earlier runs left behind
+    engine.dispose()
+
+
+#: A worker vacuums the system catalogs after dropping this many schemas (see below).
+VACUUM_EVERY = 40
+_dropped = 0
+
+
+def vacuum_catalogs(conn: Connection, *, full: bool = False) -> None:
+    """Vacuum the system catalogs that hold many dead rows.
+
+    The test server may run with autovacuum off (this workplace's does): each store
+    made and dropped leaves ~1,000 dead rows in ``pg_attribute``, ``pg_depend``,
+    ``pg_class``…, and one run of the suite left 500 MB of catalogs behind, which
+    every catalog query (a migration, an inspector, DROP SCHEMA) then scans: the
+    PostgreSQL half of the suite ran twice as slowly on a server that had run it
+    before.  ``full`` gives the space back (it locks the catalogs: the session's
+    start only); a plain VACUUM lets it be reused.  Skipped where it is locked; a
+    role that may not vacuum a catalog gets a warning from the server, not an error.
+    """
+    found = conn.execute(
+        text(
+            "SELECT relname FROM pg_stat_sys_tables"
+            " WHERE schemaname = 'pg_catalog' AND n_dead_tup > 1000"
+        )
+    )
+    names = [f"pg_catalog.{name}" for (name,) in found]
+    if names:
+        how = "FULL, SKIP_LOCKED" if full else "SKIP_LOCKED"
+        conn.exec_driver_sql(f"VACUUM ({how}) {', '.join(names)}")
 
 
 @pytest.fixture(scope="session")
@@ -145,6 +177,11 @@ def new_store(backend: str, tmp_path: Path, _pg_admin: Engine | None) -> Iterato
             )
             conn.exec_driver_sql(f'DROP SCHEMA "{schema}" CASCADE')
             _drop_reader(conn, schema)
+        global _dropped
+        _dropped += len(schemas)
+        if _dropped >= VACUUM_EVERY:
+            _dropped = 0
+            vacuum_catalogs(conn)
 
 
 def _drop_reader(conn: Connection, schema: str) -> None:

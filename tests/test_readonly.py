@@ -72,8 +72,9 @@ def state(url: str) -> dict[str, Any]:
     with engine.connect() as conn:
         inspector = sa.inspect(conn)
         seen["views"] = sorted(inspector.get_view_names())
-        for table in inspector.get_table_names():
-            seen[f"indexes {table}"] = sorted(i["name"] or "" for i in inspector.get_indexes(table))
+        # One catalog query for every table's indexes, not one per table (~10 ms each).
+        for (_schema, table), indexes in inspector.get_multi_indexes().items():
+            seen[f"indexes {table}"] = sorted(i["name"] or "" for i in indexes)
     engine.dispose()
     seen.update(store_content(url))
     return seen
