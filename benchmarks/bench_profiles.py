@@ -67,12 +67,13 @@ def main() -> None:
             assert same
             profiles = {name: k for name, _layer, k in store.profiles()}
             model = max((p for p in profiles if p.startswith("model/")), key=profiles.__getitem__)
-            t = time.perf_counter()
+            t, cpu = time.perf_counter(), time.process_time()
             edit = store.profile_set_key(model, "HAD_GPS", "0", "baud_rate", "57600", section="gps")
-            secs = time.perf_counter() - t
+            secs, cpu = time.perf_counter() - t, time.process_time() - cpu
+            # CPU beside wall: on a shared machine the wall time says more of the others.
             print(
-                f"key edit in {model} ({profiles[model]:,} robots): {secs:.2f} s, {edit}"
-                " (target <= 2 s)"
+                f"key edit in {model} ({profiles[model]:,} robots): {secs:.2f} s"
+                f" ({cpu:.2f} s of CPU here), {edit} (target <= 2 s)"
             )
             robot = store.robots()[len(store.robots()) // 2]
             times = []
