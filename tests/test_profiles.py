@@ -243,17 +243,28 @@ def test_inferred_devices_follow_a_profile_key_as_a_fresh_import_derives_them(
         layered.set_robot_profiles(r, [])
         layered.set_robot_profiles(r, ["model/PatrolBot"], adopt=True)
 
+    def derived(store: Store) -> dict[str, object]:
+        """Every robot's devices and settings entries (what a write derives)."""
+        q = (
+            "SELECT r.name, s.module, s.alias, e.line, e.section, e.key, e.value, e.value_num"
+            " FROM settings_entry e JOIN module_settings s ON s.id = e.settings_id"
+            " JOIN robot r ON r.id = s.robot_id"
+        )
+        with store.engine().connect() as conn:
+            entries = sorted(tuple(row) for row in conn.exec_driver_sql(q))
+        return {"entries": entries, **{r: store.all_logical_devices(r) for r in store.robots()}}
+
     def devices_now() -> dict[str, object]:
-        return {r: layered.all_logical_devices(r) for r in layered.robots()}
+        return derived(layered)
 
     def devices_afresh(name: str) -> dict[str, object]:
         out = tmp_path / f"{name}.db"
         layered.export_file(out)
         with open_store(new_store(name)) as fresh:
             fresh.import_file(out)
-            return {r: fresh.all_logical_devices(r) for r in fresh.robots()}
+            return derived(fresh)
 
-    edits = [("pose_x", "0.5"), ("COM_port", "ttyUSB9"), ("pose_yaw_deg", "-0")]
+    edits = [("pose_x", "0.5"), ("COM_port", "ttyUSB9"), ("pose_yaw_deg", "-0"), ("new_key", "1")]
     for i, (key, value) in enumerate(edits):
         layered.profile_set_key("model/PatrolBot", laser, "0", key, value, section="laser")
         assert devices_now() == devices_afresh(f"fresh{i}"), key

@@ -42,6 +42,11 @@ _UPDATE = (
 )
 
 
+_DELETE_ENTRY = delete(entry_t).where(
+    and_(entry_t.c.settings_id == bindparam("b_sid"), entry_t.c.line == bindparam("b_line"))
+)
+
+
 def texts_only(before: Robot, after: Robot) -> bool:
     """Whether ``after`` differs from ``before`` only in the texts of tables both have."""
     return (
@@ -63,6 +68,7 @@ def put_texts(
     rec.robots_known({n: before for n, (before, _after) in changes.items()})
     ids = robot_ids(conn, list(changes))
     rows = []
+    was_text: dict[tuple[int, str, str], str] = {}
     moved: set[str] = set()  # robots whose devices a new text may move
     for name, (before, after) in changes.items():
         old = {(s.module, s.alias): s.config for s in before.robot.settings}
@@ -70,24 +76,26 @@ def put_texts(
             was = old[(s.module, s.alias)]
             if was == s.config:
                 continue
+            rid = ids[name]
             rows.append(
-                {
-                    "b_robot": ids[name],
-                    "b_module": s.module,
-                    "b_alias": s.alias,
-                    "b_config": s.config,
-                }
+                {"b_robot": rid, "b_module": s.module, "b_alias": s.alias, "b_config": s.config}
             )
+            was_text[(rid, s.module, s.alias)] = was
             if devices.module_type(s.module) is not None and _pose(was) != _pose(s.config):
                 moved.add(name)
     if not rows:
         return
     conn.execute(_UPDATE, rows)
-    changed = _settings_ids(conn, rows)
-    for chunk in _chunks(sorted(sid for sid, _text in changed)):
-        conn.execute(delete(entry_t).where(entry_t.c.settings_id.in_(chunk)))
+    # The settings entries of each new text: only the lines that read differently are
+    # deleted and inserted again (a key edit changes one line of thousands of texts).
+    gone: list[dict[str, int]] = []
     out = derived.Derived()
-    out.entries.extend((sid, *row) for sid, text in changed for row in _rows(text))
+    for sid, was, text in _settings_ids(conn, rows, was_text):
+        lines, added = _entries_diff(was, text)
+        gone += ({"b_sid": sid, "b_line": line} for line in lines)
+        out.entries.extend((sid, *row) for row in added)
+    if gone:
+        conn.execute(_DELETE_ENTRY, gone)
     # The devices inferred from HAD_* tables follow their pose keys (devices.infer; a
     # device table reads no settings): derived again where a new text moves one, from
     # the tables in the order the rows keep (the order of the merged robot may differ).
@@ -110,20 +118,35 @@ def _in_stored_order(before: RobotState, after: Robot) -> Robot:
     return replace(after, settings=settings)
 
 
-def _settings_ids(conn: Connection, rows: list[dict[str, Any]]) -> list[tuple[int, str]]:
-    """(settings row id, its new text) of each updated row, looked up table by table
-    (the usual profile edit changes the same table of every robot)."""
+def _settings_ids(
+    conn: Connection, rows: list[dict[str, Any]], was_text: Mapping[tuple[int, str, str], str]
+) -> list[tuple[int, str, str]]:
+    """(settings row id, its old text, its new text) of each updated row, looked up table
+    by table (the usual profile edit changes the same table of every robot)."""
     s = settings_t.c
     by_table: dict[tuple[str, str], dict[int, str]] = defaultdict(dict)
     for r in rows:
         by_table[(r["b_module"], r["b_alias"])][r["b_robot"]] = r["b_config"]
-    out: list[tuple[int, str]] = []
+    out: list[tuple[int, str, str]] = []
     for (module, alias), texts in by_table.items():
         q = select(s.id, s.robot_id).where(s.module == module, s.alias == alias)
         for chunk in _chunks(sorted(texts)):
             for sid, rid in conn.execute(q.where(s.robot_id.in_(chunk))):
-                out.append((int(sid), texts[rid]))
+                out.append((int(sid), was_text[(rid, module, alias)], texts[rid]))
     return out
+
+
+@functools.lru_cache(maxsize=8192)
+def _entries_diff(was: str, text: str) -> tuple[tuple[int, ...], tuple[ini.Row, ...]]:
+    """The entry lines of ``was`` that ``text`` does not read the same (to delete), and
+    the entries of ``text`` not in ``was`` as they are (to insert)."""
+    # repr: a NaN value reads the same as itself, -0.0 differently from 0.0.
+    old = {row[0]: repr(row) for row in _rows(was)}
+    new = _rows(text)
+    kept = {row[0] for row in new if old.get(row[0]) == repr(row)}
+    return tuple(line for line in old if line not in kept), tuple(
+        row for row in new if row[0] not in kept
+    )
 
 
 @functools.lru_cache(maxsize=8192)
