@@ -475,7 +475,7 @@ def apply(conn: Connection, robots: Sequence[str], edit: Edit, rec: h.Recorder) 
         if after != states[name]:
             new[name] = after
     refuse_written_names(conn, [(states[n], s) for n, s in new.items()])
-    h.put_robots(conn, new, rec)
+    h.put_robots(conn, new, rec, known=states)
     return list(new)
 
 

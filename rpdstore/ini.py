@@ -52,6 +52,7 @@ Where we differ, on purpose:
 
 from __future__ import annotations
 
+import functools
 import math
 import re
 from collections.abc import Iterable
@@ -130,6 +131,13 @@ def _lines(config: str) -> Iterable[tuple[int, str]]:
 
 
 Row = tuple[int, str, str, str, float | None]
+
+
+@functools.lru_cache(maxsize=8192)
+def parsed(config: str) -> tuple[Row, ...]:
+    """:func:`rows`, memoised: a fleet's robots share most of their texts (copies of a
+    model's, a profile's), and every write derives the rows of each text it writes."""
+    return tuple(rows(config))
 
 
 def rows(config: str) -> list[Row]:

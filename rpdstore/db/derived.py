@@ -134,7 +134,7 @@ class Derived:
     def add(
         self, robot_id: int, robot: Robot, tables: Sequence[OpaqueTable], ids: Sequence[int]
     ) -> None:
-        parsed = [ini.rows(s.config) for s in robot.settings]
+        parsed = [ini.parsed(s.config) for s in robot.settings]
         entries = self.entries
         for sid, rows in zip(ids, parsed, strict=True):
             entries.extend((sid, *row) for row in rows)
@@ -222,7 +222,7 @@ def refresh_devices(conn: Connection, names: Iterable[str], insert: Insert) -> N
     items = with_unbound(conn, [(ids[r.name], r, bound.get(r.name, ())) for r in fleet.robots])
     out = Derived()
     for rid, robot, tables in items:
-        parsed = [ini.rows(s.config) for s in robot.settings]
+        parsed = [ini.parsed(s.config) for s in robot.settings]
         found, _problem = devices.robot_devices(robot, tables, parsed)
         out.add_devices(rid, found)
     insert(conn, device_t, DEVICE_COLUMNS, out.devices)

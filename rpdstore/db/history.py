@@ -361,20 +361,35 @@ class Recorder:
 # -- writing states ---------------------------------------------------------------------
 
 
+_UPDATE_ROBOT = {
+    with_position: update(robot_t)
+    .where(robot_t.c.id == bindparam("b_id"))
+    .values(
+        encoding=bindparam("b_encoding"),
+        **({"position": bindparam("b_pos")} if with_position else {}),
+    )
+    for with_position in (True, False)
+}
+
+
 def put_robots(
     conn: Connection,
     states: Mapping[str, RobotState | None],
     rec: Recorder,
     *,
     reconcile_layers: bool = True,
+    known: Mapping[str, RobotState] | None = None,
 ) -> None:
     """Make each named robot exactly ``states[name]`` (None: no such robot), recording it.
 
     An existing robot keeps its id (and so the selection and its provenance);
-    a state's position is used where given.
+    a state's position is used where given.  ``known``: the current states of
+    robots the caller has just read (recorded as they are, not read again).
     """
     if not states:
         return
+    if known:
+        rec.robots_known({n: known[n] for n in states if n in known})
     rec.robots(conn, states)
     ids = robot_ids(conn, list(states))
     gone = [ids[n] for n, s in states.items() if s is None and n in ids]
@@ -409,12 +424,11 @@ def put_robots(
         q = select(robot_t.c.position).where(robot_t.c.position.in_(chunk))
         taken.update(conn.execute(q).scalars())
     new_rows: list[tuple[Any, ...]] = []
+    updates: dict[bool, list[dict[str, Any]]] = {True: [], False: []}  # by: position given
     for name, s in kept.items():
         if name in ids:
-            values: dict[str, Any] = {"encoding": s.robot.encoding}
-            if s.position is not None:
-                values["position"] = s.position
-            conn.execute(update(robot_t).where(robot_t.c.id == ids[name]).values(**values))
+            values = {"b_id": ids[name], "b_encoding": s.robot.encoding, "b_pos": s.position}
+            updates[s.position is not None].append(values)
         else:
             pos = s.position
             if pos is None or pos in taken:
@@ -422,6 +436,9 @@ def put_robots(
             ids[name] = next_id
             new_rows.append((next_id, name, pos, s.robot.encoding))
             next_id += 1
+    for with_position, rows in updates.items():
+        if rows:  # one executemany, not an UPDATE per robot (2,000 of them took 3 s)
+            conn.execute(_UPDATE_ROBOT[with_position], rows)
     _bulk_insert(conn, robot_t, ("id", "name", "position", "encoding"), new_rows)
     _bulk_insert(
         conn,

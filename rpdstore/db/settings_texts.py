@@ -105,7 +105,7 @@ def put_texts(
     bound = {ids[n]: changes[n][0].opaque for n in moved}
     items = derived.with_unbound(conn, [(rid, r, bound[rid]) for rid, r in by_id.items()])
     for rid, robot, tables in items:
-        parsed = [_rows(x.config) for x in robot.settings]
+        parsed = [ini.parsed(x.config) for x in robot.settings]
         found, _problem = devices.robot_devices(robot, tables, parsed)
         out.add_devices(rid, found)
     out.write(conn, _bulk_insert)
@@ -141,8 +141,8 @@ def _entries_diff(was: str, text: str) -> tuple[tuple[int, ...], tuple[ini.Row, 
     """The entry lines of ``was`` that ``text`` does not read the same (to delete), and
     the entries of ``text`` not in ``was`` as they are (to insert)."""
     # repr: a NaN value reads the same as itself, -0.0 differently from 0.0.
-    old = {row[0]: repr(row) for row in _rows(was)}
-    new = _rows(text)
+    old = {row[0]: repr(row) for row in ini.parsed(was)}
+    new = ini.parsed(text)
     kept = {row[0] for row in new if old.get(row[0]) == repr(row)}
     return tuple(line for line in old if line not in kept), tuple(
         row for row in new if row[0] not in kept
@@ -152,11 +152,4 @@ def _entries_diff(was: str, text: str) -> tuple[tuple[int, ...], tuple[ini.Row, 
 @functools.lru_cache(maxsize=8192)
 def _pose(text: str) -> str:
     # repr: -0.0 and 0.0 are stored differently, and a NaN equals itself here.
-    return repr(devices.pose_from_entries(_rows(text)).as_tuple())
-
-
-@functools.lru_cache(maxsize=8192)
-def _rows(text: str) -> tuple[ini.Row, ...]:
-    # Memoised: the robots of a profile share most of their texts, and each robot's
-    # devices are read from all of its texts again (~0.1 ms a text).
-    return tuple(ini.rows(text))
+    return repr(devices.pose_from_entries(ini.parsed(text)).as_tuple())
