@@ -416,7 +416,7 @@ def layers_of(conn: Connection, robot: str) -> list[Layer]:
 
 def robot_layers(conn: Connection, robot: str) -> list[Layer]:
     """``robot``'s layers as :func:`layers_of` has them, or none when it inherits no
-    profile (one query then, not a flat robot's whole RPD: the editor asks for every page)."""
+    profile (one query then, not a flat robot's whole RPD)."""
     if not layering.chain_of(conn, robot):
         return []
     x = layering.layerings(conn, [robot])[robot]

@@ -17,6 +17,7 @@ from sqlalchemy import Connection, Table
 from rpdstore import devices, ini, pose
 from rpdstore.db import history as h
 from rpdstore.db import schema, timeline
+from rpdstore.db.layering import chain_of
 from rpdstore.db.load import robot_names, selected_name, unknown_robot
 from rpdstore.devices import LogicalDevice
 from rpdstore.errors import ShapeError
@@ -42,6 +43,9 @@ class RobotView:
     device_problem: str | None
     shape: Shape2D | None
     shape_problem: str | None
+    #: The profiles it inherits, least specific first (empty: a flat robot, its RPD all
+    #: its own), read in the same snapshot: a flat robot's page asks nothing more of them.
+    profiles: tuple[str, ...] = ()
 
     def to_json(self) -> dict[str, Any]:
         return {
@@ -108,4 +112,5 @@ def robot_view(conn: Connection, name: str) -> RobotView:
         device_problem=problem,
         shape=shape,
         shape_problem=shape_problem,
+        profiles=chain_of(conn, name),
     )

@@ -146,7 +146,7 @@ def layerings(conn: Connection, robots: Iterable[str] | None = None) -> dict[str
 
 def chain_of(conn: Connection, robot: str) -> tuple[str, ...]:
     """The profiles robot ``robot`` inherits, least specific first, in one query (empty:
-    none, or no such robot): what the editor's robot page asks of every robot."""
+    none, or no such robot): what a robot's view (``rpdstore.view``) reads of every robot."""
     from .load import robot_t
 
     rp, p = robot_profile_t.c, profile_t.c

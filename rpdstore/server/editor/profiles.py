@@ -127,10 +127,11 @@ def _target(form_or_query: dict[str, str]) -> tuple[str | None, tuple[str, str] 
 
 def add_routes(app: FastAPI, ed: Editor) -> None:
     ed.env.globals["profile_url"] = profile_url
-    # robot_layers.html asks for the robot's layers: 2 queries for a robot that
-    # inherits no profile, so the robot page's cost stays fixed.
-    ed.env.globals["robot_layers"] = lambda view: layers_view(
-        ed.store.robot_layers(view.name), view
+    # robot_layers.html asks for the robot's layers: none for a flat robot (its view
+    # read its profile list, empty), so a flat robot's page costs what it did before
+    # profiles; a layered robot's layers are read once more.
+    ed.env.globals["robot_layers"] = lambda view: (
+        layers_view(ed.store.robot_layers(view.name), view) if view.profiles else None
     )
 
     @app.get("/profiles", include_in_schema=False)
