@@ -1,0 +1,137 @@
+"""What ``export-ros`` needs of many robots, in a few bulk queries (no query per robot).
+
+Per robot: its ``shape_2D`` text (the first parameter of that name compared
+ASCII case-insensitively, as ``get_param`` reads it), its logical devices (the
+derived ``logical_device`` and ``device_param`` rows, in table order) and its
+settings tables with their entries (``settings_entry``: the keys as MRPT reads
+them).  A whole-fleet read scans each table once; a read of some robots asks
+for their ids in chunks, so what one robot costs does not grow with the fleet.
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+from typing import Any, cast
+
+from sqlalchemy import Connection, Table, func, select
+
+from rpdstore.devices import LogicalDevice
+from rpdstore.pose import Pose3D
+from rpdstore.ros_params import Entry
+
+from . import schema
+from .bulk_rows import _chunks
+from .load import robot_names, unknown_robot
+
+robot_t = cast(Table, schema.Robot.__table__)
+param_t = cast(Table, schema.GlobalParam.__table__)
+settings_t = cast(Table, schema.ModuleSettings.__table__)
+entry_t = cast(Table, schema.SettingsEntry.__table__)
+device_t = cast(Table, schema.LogicalDevice.__table__)
+device_param_t = cast(Table, schema.DeviceParam.__table__)
+
+
+@dataclass(slots=True)
+class RosRobot:
+    """One robot as export-ros writes it."""
+
+    name: str
+    shape: str | None = None  # the shape_2D text, if it has one
+    devices: list[LogicalDevice] = field(default_factory=list)
+    #: (module, alias, entries) per settings table, in table order.
+    settings: list[tuple[str, str, list[Entry]]] = field(default_factory=list)
+
+
+def ros_robots(conn: Connection, robots: Sequence[str] | None = None) -> list[RosRobot]:
+    """The robots (all, in RPD_list order, or ``robots`` in that order) for export-ros.
+
+    An unknown name raises :class:`~rpdstore.errors.NotFoundError`.
+    """
+    q = select(robot_t.c.id, robot_t.c.name, robot_t.c.position)
+    if robots is None:
+        rows = list(conn.execute(q.order_by(robot_t.c.position)))
+    else:
+        wanted = list(dict.fromkeys(robots))
+        rows = []
+        for chunk in _chunks(wanted):
+            rows += conn.execute(q.where(robot_t.c.name.in_(chunk))).all()
+        rows.sort(key=lambda r: r[2])
+        known = {r[1] for r in rows}
+        missing = [n for n in wanted if n not in known]
+        if missing:
+            raise unknown_robot(missing[0], robot_names(conn))
+    out = {r[0]: RosRobot(r[1]) for r in rows}
+    ids = list(out)
+
+    def by_robot(stmt: Any, col: Any) -> Iterable[Any]:
+        if robots is None:
+            return conn.execute(stmt)
+        found: list[Any] = []
+        for chunk in _chunks(ids):
+            found += conn.execute(stmt.where(col.in_(chunk))).all()
+        return found
+
+    shape = (
+        select(param_t.c.robot_id, param_t.c.value)
+        .where(func.lower(param_t.c.name) == "shape_2d")
+        .order_by(param_t.c.robot_id, param_t.c.position)
+    )
+    for rid, value in by_robot(shape, param_t.c.robot_id):
+        r = out[rid]
+        if r.shape is None:
+            r.shape = value
+    _devices(out, by_robot)
+    _settings(out, by_robot)
+    return list(out.values())
+
+
+def _devices(out: dict[int, RosRobot], by_robot: Any) -> None:
+    d = device_t.c
+    params: dict[tuple[int, int], list[tuple[str, str]]] = defaultdict(list)
+    p = device_param_t.c
+    for rid, dev, name, value in by_robot(
+        select(p.robot_id, p.device_id, p.name, p.value).order_by(
+            p.robot_id, p.device_id, p.position
+        ),
+        p.robot_id,
+    ):
+        params[rid, dev].append((name, value))
+    stmt = select(
+        d.robot_id, d.device_id, d.type, d.x, d.y, d.z, d.yaw, d.pitch, d.roll,
+        d.base_id, d.chaining, d.joint, d.module, d.alias, d.inferred,
+    ).order_by(d.robot_id, d.position)  # fmt: skip
+    for r in by_robot(stmt, d.robot_id):
+        out[r[0]].devices.append(
+            LogicalDevice(
+                id=r[1],
+                type=r[2],
+                pose=Pose3D(*r[3:9]),
+                base=r[9],
+                chaining=bool(r[10]),
+                joint=r[11],
+                module=r[12],
+                alias=r[13],
+                params=tuple(params.get((r[0], r[1]), ())),
+                inferred=bool(r[14]),
+            )
+        )
+
+
+def _settings(out: dict[int, RosRobot], by_robot: Any) -> None:
+    s, e = settings_t.c, entry_t.c
+    tables: dict[int, list[Entry]] = {}
+    for sid, rid, module, alias in by_robot(
+        select(s.id, s.robot_id, s.module, s.alias).order_by(s.id), s.robot_id
+    ):
+        entries: list[Entry] = []
+        tables[sid] = entries
+        out[rid].settings.append((module, alias, entries))
+    stmt = (
+        select(e.settings_id, e.section, e.key, e.value, e.value_num)
+        .join(settings_t, settings_t.c.id == e.settings_id)
+        .order_by(e.settings_id, e.line)
+    )
+    for sid, section, key, value, num in by_robot(stmt, s.robot_id):
+        tables[sid].append(Entry(section, key, value, num))

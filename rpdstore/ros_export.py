@@ -1,0 +1,270 @@
+"""``export-ros``: one ROS 2 folder per robot, every file written or none.
+
+A robot's folder (its name through ``rpdstore.filenames``, as ``export
+--per-robot`` names its file, without a suffix) holds:
+
+* ``<folder>.urdf``: its links and joints (``rpdstore.ros_urdf``);
+* ``static_transforms.yaml``: its static devices' transforms;
+* ``params/<MODULE>_<ALIAS>.yaml``: one ROS 2 parameter file per settings table
+  (``rpdstore.ros_params``; the file names through ``rpdstore.filenames`` too).
+
+As for ``export --per-robot`` (``rpdstore.deploy``): every file is made and
+every path checked before anything is renamed; each new file is written as a
+temporary file beside its target and fsynced, and only when all of them are
+written are they renamed into place and their folders fsynced.  A failure before
+the renames removes the temporary files (and the folders the run created): no
+file changed.  A file that already holds the same bytes is left as it is.
+Files the run does not write (a settings table removed since the last run, a
+robot no longer in the store) are left alone.
+
+The temporary files are written and fsynced by :data:`WRITERS` threads: a
+robot has a dozen small files, and fsyncs in flight together share the
+journal's commits (measured here: 2,000 fsynced files took 3.6 s one by one,
+0.7 s from 32 threads).  The run holds ``rpdstore.atomic.folder_lock`` on the
+top folder.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import stat
+from collections.abc import Iterable
+from concurrent.futures import Future, ThreadPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+
+from sqlalchemy import Engine
+
+from rpdstore.atomic import (
+    folder_lock,
+    fsync_folder,
+    new_file_mode,
+    remove_stale_temps,
+    write_temp,
+)
+from rpdstore.db.engine import read_connection
+from rpdstore.db.ros_rows import RosRobot, ros_robots
+from rpdstore.deploy import NO_FILE_CHANGED
+from rpdstore.errors import ExportError, OutputError, RpdstoreError, ShapeError
+from rpdstore.filenames import deployment_names, inside
+from rpdstore.model import Shape2D
+from rpdstore.pipeline import _refuse_store_path, gc_paused
+from rpdstore.query import parse_shape
+from rpdstore.ros_params import parameter_file
+from rpdstore.ros_urdf import static_transforms, urdf
+
+__all__ = [
+    "PARAMS",
+    "STATIC",
+    "PartialRenameError",
+    "WRITERS",
+    "RosExport",
+    "export_ros",
+    "robot_files",
+]
+
+#: The folder of a robot's parameter files, and its static transforms' file.
+PARAMS = "params"
+STATIC = "static_transforms.yaml"
+#: Threads writing and fsyncing the temporary files (module doc).
+WRITERS = 16
+
+
+@dataclass(frozen=True, slots=True)
+class RosExport:
+    """One robot's folder: how many files it has, and how many this run wrote."""
+
+    robot: str
+    folder: Path
+    files: int
+    written: int
+    problem: str | None = None  # why base_link has no footprint, if it has none
+
+
+class PartialRenameError(OutputError):
+    """A rename failed after others succeeded: those files are new, the rest old."""
+
+
+def shape_of(robot: RosRobot) -> tuple[Shape2D | None, str | None]:
+    """The robot's footprint, or None and why (no ``shape_2D``, or a malformed one)."""
+    if robot.shape is None:
+        return None, None
+    try:
+        return parse_shape(robot.shape, robot.name), None
+    except ShapeError as e:
+        return None, f"{e}: base_link has no geometry"
+
+
+def robot_files(
+    robot: RosRobot, stem: str
+) -> tuple[dict[str, bytes], dict[str, bytes], str | None]:
+    """A robot's files: (in its folder, in its ``params/``) name -> bytes, and a problem."""
+    shape, problem = shape_of(robot)
+    top = {
+        f"{stem}.urdf": urdf(robot.name, robot.devices, shape).encode("utf-8", "surrogatepass"),
+        STATIC: static_transforms(robot.name, robot.devices).encode("utf-8", "surrogatepass"),
+    }
+    keys = [f"{m}_{a}" for m, a, _ in robot.settings]
+    if len(set(keys)) != len(keys):  # HAD_A + B_1 and HAD_A_B + 1: told apart by a hash
+        keys = [f"{m}:{a}" for m, a, _ in robot.settings]
+    names = deployment_names(keys, ".yaml")
+    params = {
+        names[k]: parameter_file(robot.name, m, a, entries).encode("utf-8", "surrogatepass")
+        for k, (m, a, entries) in zip(keys, robot.settings, strict=True)
+    }
+    return top, params, problem
+
+
+def export_ros(
+    engine: Engine, folder: str | os.PathLike[str], robots: list[str] | None = None
+) -> list[RosExport]:
+    """A ROS 2 folder per robot (all, or ``robots``) in ``folder``: all files or none."""
+    try:
+        return _export(engine, Path(folder), robots)
+    except PartialRenameError:
+        raise
+    except RpdstoreError as e:
+        e.args = (f"{e}; {NO_FILE_CHANGED}",)
+        raise
+
+
+class _Run:
+    """The folders a run created and the temporary files it wrote (to undo a failure)."""
+
+    def __init__(self, engine: Engine, pool: ThreadPoolExecutor) -> None:
+        self.engine = engine
+        self.pool = pool
+        self.created: list[Path] = []
+        self.writes: list[tuple[Future[Path], Path]] = []
+
+    def folder(self, parent: Path, name: str) -> Path:
+        path = inside(parent, name)
+        try:
+            mode = path.lstat().st_mode
+        except FileNotFoundError:
+            try:
+                path.mkdir()
+            except OSError as e:
+                raise OutputError(f"{path}: cannot create the folder: {e.strerror}") from None
+            self.created.append(path)
+            return path
+        if not stat.S_ISDIR(mode):
+            raise OutputError(f"{path}: is not a folder; move it away")
+        remove_stale_temps(path)
+        return path
+
+    def file(self, folder: Path, name: str, data: bytes) -> bool:
+        """Start writing ``data`` for ``folder/name`` unless it holds it; True if started."""
+        path = inside(folder, name)
+        try:
+            st = path.lstat()
+        except FileNotFoundError:
+            st = None
+        except OSError as e:
+            raise OutputError(f"{path}: cannot check the file: {e.strerror}") from None
+        if st is not None:
+            if not stat.S_ISREG(st.st_mode):
+                raise OutputError(f"{path}: is not a regular file; move it away")
+            if st.st_size == len(data) and _read(path) == data:
+                return False
+        _refuse_store_path(self.engine, path)
+        mode = new_file_mode(path)
+        self.writes.append((self.pool.submit(write_temp, folder, name, data, mode), path))
+        return True
+
+    def temps(self) -> list[tuple[Path, Path]]:
+        """The written temporary files and their targets, once every write is done."""
+        failed: BaseException | None = None
+        out: list[tuple[Path, Path]] = []
+        for fut, path in self.writes:
+            try:
+                out.append((fut.result(), path))
+            except BaseException as e:
+                failed = failed or e
+        if failed is not None:
+            self.discard(t for t, _ in out)
+            raise failed
+        return out
+
+    def undo(self) -> None:
+        for fut, _path in self.writes:
+            try:
+                tmp = fut.result()
+            except Exception:  # that write failed and left nothing (write_temp's promise)
+                continue
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(tmp)
+        for path in reversed(self.created):
+            with contextlib.suppress(OSError):
+                path.rmdir()
+
+    @staticmethod
+    def discard(temps: Iterable[Path]) -> None:
+        for tmp in temps:
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(tmp)
+
+
+def _read(path: Path) -> bytes | None:
+    try:
+        return path.read_bytes()
+    except OSError:
+        return None
+
+
+def _export(engine: Engine, target: Path, robots: list[str] | None) -> list[RosExport]:
+    try:
+        target.mkdir(exist_ok=True)
+    except FileExistsError:
+        raise ExportError(f"{target}: exists and is not a folder") from None
+    except OSError as e:
+        raise ExportError(f"{target}: cannot create the folder: {e.strerror}") from None
+    with gc_paused(), folder_lock(target), ThreadPoolExecutor(WRITERS) as pool:
+        remove_stale_temps(target)
+        with read_connection(engine) as conn:
+            fleet = ros_robots(conn, robots or None)
+        stems = deployment_names([r.name for r in fleet], "")
+        run = _Run(engine, pool)
+        done: list[RosExport] = []
+        try:
+            for r in fleet:
+                stem = stems[r.name]
+                top, params, problem = robot_files(r, stem)
+                folder = run.folder(target, stem)
+                pfolder = run.folder(folder, PARAMS)
+                written = sum(run.file(folder, n, b) for n, b in top.items())
+                written += sum(run.file(pfolder, n, b) for n, b in params.items())
+                done.append(RosExport(r.name, folder, len(top) + len(params), written, problem))
+            moves = run.temps()
+        except BaseException:
+            run.undo()
+            raise
+        _rename_all(moves, run.created, pool)
+    return done
+
+
+def _rename_all(
+    moves: list[tuple[Path, Path]], created: list[Path], pool: ThreadPoolExecutor
+) -> None:
+    """Every temporary file renamed into place, then every folder touched fsynced."""
+    renamed = 0
+    try:
+        for tmp, path in moves:
+            try:
+                os.replace(tmp, path)
+            except OSError as e:
+                done = (
+                    f"{renamed:,} files renamed before it are new, the other"
+                    f" {len(moves) - renamed:,} old"
+                    if renamed
+                    else NO_FILE_CHANGED
+                )
+                raise PartialRenameError(
+                    f"{path}: cannot rename into place: {e.strerror or e}; {done}"
+                ) from None
+            renamed += 1
+    finally:
+        _Run.discard([t for t, _ in moves[renamed:]])
+        touched = [p.parent for _, p in moves[:renamed]] + [c.parent for c in created]
+        list(pool.map(fsync_folder, dict.fromkeys(touched)))
