@@ -405,6 +405,41 @@ def remove_device(dev_id: int) -> Edit:
     return edit
 
 
+def replace_devices(new: Sequence[devices.LogicalDevice]) -> Edit:
+    """The robot's device table replaced by one holding exactly ``new`` (``import-urdf``).
+
+    Its fields are :data:`devices.FIELDS` and then the free parameters' names, in
+    the order the devices first give them; the table keeps its place.
+    """
+    extra: dict[str, str] = {}
+    for d in new:
+        check_text("device type", d.type, empty=False)
+        for name, _value in d.params:
+            folded = ini.fold(name.strip(" \t"))
+            if folded in devices.FIELDS:
+                raise EditError(f"device {d.id}: free parameter {name!r} is an RPD field")
+            extra.setdefault(folded, name)
+    fields = (*devices.FIELDS, *extra.values())
+
+    def record(d: devices.LogicalDevice) -> tuple[str, ...]:
+        values = _as_values(d, d.id)
+        values.update((ini.fold(k.strip(" \t")), v) for k, v in d.params)
+        return _device_record(fields, values)
+
+    def edit(state: h.RobotState) -> h.RobotState:
+        robot = state.robot
+        table = OpaqueTable(
+            devices.table_name(robot.name),
+            fields,
+            tuple(record(d) for d in new),
+            robot.encoding,
+            robot.name,
+        )
+        return _with_device_table(state, table)
+
+    return edit
+
+
 def compose(*edits: Edit) -> Edit:
     """The edits one after the other, as one edit (one changeset)."""
 

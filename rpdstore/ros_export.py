@@ -57,8 +57,8 @@ from rpdstore.ros_urdf import static_transforms, urdf
 __all__ = [
     "PARAMS",
     "STATIC",
-    "PartialRenameError",
     "WRITERS",
+    "PartialRenameError",
     "RosExport",
     "export_ros",
     "robot_files",

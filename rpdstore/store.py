@@ -3,7 +3,7 @@
 :class:`Store` is put together from its parts by concern: ``store_core`` (naming,
 opening and closing the store), ``store_edits`` (every edit, one changeset
 each), ``store_profiles`` (layered profiles), ``store_files`` (legacy files in and
-out), and here the RPD_Server
+out), ``store_ros`` (URDF and ROS 2 parameter files out, URDF in), and here the RPD_Server
 services, reports, devices, history and views.  ``import rpdstore`` loads none
 of SQLAlchemy, Alembic or the codec: each method imports what it needs.
 """
@@ -23,6 +23,7 @@ from rpdstore.store_core import PathOrUrl
 from rpdstore.store_edits import Edited
 from rpdstore.store_files import FileMethods
 from rpdstore.store_profiles import ProfileEdit, ProfileMethods
+from rpdstore.store_ros import RosMethods
 
 if TYPE_CHECKING:
     from rpdstore import history as changes
@@ -49,7 +50,7 @@ class Plotted:
     problem: str | None  # why the footprint is missing, if it is
 
 
-class Store(ProfileMethods, FileMethods):
+class Store(ProfileMethods, FileMethods, RosMethods):
     """An rpdstore store: RPD_Server services, import and export.
 
     Reads need an existing store at head and never write: on SQLite they need

@@ -51,6 +51,8 @@ COMMANDS = {
     "report": "rpdstore.cli.reports:app",
     "profile": "rpdstore.cli.profiles:profile_app",
     "explain": "rpdstore.cli.profiles:explain",
+    "export-ros": "rpdstore.cli.ros:export_ros",
+    "import-urdf": "rpdstore.cli.ros:import_urdf",
 }
 
 

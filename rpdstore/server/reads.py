@@ -70,6 +70,20 @@ _SETTINGS_READ = {
     **_READ,
     200: {**_READ[200], "content": {"text/plain": {"schema": {"type": "string"}}}},
 }
+_URDF_READ = {
+    **_READ,
+    200: {
+        "description": "The robot's URDF, as export-ros writes it.",
+        "headers": _HEADERS,
+        "content": {"application/xml": {"schema": {"type": "string"}}},
+    },
+}
+
+
+class XML(Text):
+    """An XML document (a URDF), its text as :class:`Text` sends it."""
+
+    media_type = "application/xml"
 
 
 def _joints(values: list[str]) -> dict[int, float]:
@@ -100,6 +114,7 @@ def answer(
     *,
     text: bool = False,
     vary: str = VARY,
+    kind: type[Text] = Text,
 ) -> Response:
     """``make()``'s answer with its ``etag``, or 304 if If-None-Match holds it.
 
@@ -121,7 +136,7 @@ def answer(
     if etag is not None:
         headers["ETag"] = etag
     # JSON refuses inf and nan: no answer holds one (parse_shape and the pose refuse them).
-    return Text(body, headers=headers) if text else JSON(body, headers=headers)
+    return kind(body, headers=headers) if text else JSON(body, headers=headers)
 
 
 def add_read_routes(app: FastAPI, store: Store) -> None:
@@ -298,6 +313,17 @@ def add_read_routes(app: FastAPI, store: Store) -> None:
             return {"robot": robot or store.robot_name(), **found.to_json()}
 
         return answer(request, about(robot), make)
+
+    # Before the robot resource, whose name takes the rest of the path.
+    @app.get(
+        f"{API}/robots/{{robot:rpath}}/urdf",
+        summary="The robot's URDF: robot_state_publisher's robot_description",
+        response_class=XML,
+        responses=_URDF_READ,
+        openapi_extra=_IF_NONE_MATCH,
+    )
+    async def urdf(request: Request, robot: str) -> Response:
+        return answer(request, about(robot), lambda: store.urdf(robot), text=True, kind=XML)
 
     @read(
         "/robots/{robot:rpath}",
