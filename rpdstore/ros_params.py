@@ -26,7 +26,8 @@ names of one namespace that map to one token (``a-b`` and ``a b``, or a key and
 a section) each get ``__`` and 8 hex digits of the SHA-256 of the original
 name.  Every name that was changed keeps its original spelling in a comment on
 its line (``# RPD: "COM port"``); the file's first lines name the robot,
-module and alias.
+module and alias.  A name YAML would read as a bool or null (``on``, ``yes``,
+``null``) is written quoted, so it stays a string key.
 """
 
 from __future__ import annotations
@@ -67,6 +68,15 @@ def ros_name(name: str) -> str:
         return name
     out = _NOT_TOKEN.sub("_", name) or "_"
     return "_" + out if out[0].isdigit() else out
+
+
+#: Tokens a YAML reader would not take as a string key (PyYAML: a bool or null).
+_SPECIAL_KEYS = frozenset({"y", "n", "yes", "no", "on", "off", "true", "false", "null"})
+
+
+def _key(token: str) -> str:
+    """A token as a mapping key: quoted where YAML would read it as a bool or null."""
+    return f'"{token}"' if token.lower() in _SPECIAL_KEYS else token
 
 
 def _tagged(token: str, name: str) -> str:
@@ -144,19 +154,19 @@ def parameter_file(robot: str, module: str, alias: str, entries: Iterable[Entry]
         f"# rpdstore: robot {yaml_string(robot)}, module {yaml_string(module)},"
         f" alias {yaml_string(alias)}",
         "# Names changed to ROS parameter names keep their RPD spelling in a comment.",
-        f"{node}:{_comment(f'{module}_{alias}', node)}",
+        f"{_key(node)}:{_comment(f'{module}_{alias}', node)}",
         "  ros__parameters:",
     ]
     if not top and not sections:
         lines[-1] += " {}"
     for e in top:
         token = names[e.key]
-        lines.append(f"    {token}: {typed(e.value, e.number)}{_comment(e.key, token)}")
+        lines.append(f"    {_key(token)}: {typed(e.value, e.number)}{_comment(e.key, token)}")
     for section, keyed in sections.items():
         token = names[section]
-        lines.append(f"    {token}:{_comment(section, token)}")
+        lines.append(f"    {_key(token)}:{_comment(section, token)}")
         inner = _names([e.key for e in keyed])
         for e in keyed:
             t = inner[e.key]
-            lines.append(f"      {t}: {typed(e.value, e.number)}{_comment(e.key, t)}")
+            lines.append(f"      {_key(t)}: {typed(e.value, e.number)}{_comment(e.key, t)}")
     return "\n".join(lines) + "\n"
