@@ -45,7 +45,7 @@ __all__ = ["MAX_LINKS", "MAX_SIZE", "read_urdf"]
 MAX_SIZE = 16 * 2**20
 #: Links a URDF may hold.
 MAX_LINKS = 10_000
-_AXES = {
+_AXES: dict[tuple[str, tuple[float, ...]], str] = {
     ("revolute", (0.0, 0.0, 1.0)): "yaw",
     ("revolute", (0.0, 1.0, 0.0)): "pitch",
     ("revolute", (1.0, 0.0, 0.0)): "roll",

@@ -517,7 +517,7 @@ def test_every_command_has_help_with_an_example() -> None:
         "settings get",
         "db", "db upgrade", "db current", "db check", "db copy", "legacy", "legacy dump",
         "legacy sample",
-        "robot profiles", "explain",
+        "robot profiles", "explain", "export-ros", "import-urdf",
         "profile", "profile create", "profile remove", "profile list", "profile show",
         "profile extract", "profile param", "profile param set", "profile param unset",
         "profile settings", "profile settings set", "profile settings remove",
