@@ -66,6 +66,7 @@ CONFIG: dict[str, Any] = {
                 "GET /api/v1/robots/{robot}/profiles",
                 "PUT /api/v1/robots/{robot}/profiles",
                 "GET /api/v1/robots/{robot}/explain",
+                "GET /api/v1/robots/{robot}/urdf",
                 "PUT /api/v1/profiles/{profile}/params/{name}",
                 "DELETE /api/v1/profiles/{profile}/params/{name}",
                 "PUT /api/v1/profiles/{profile}/settings/{module}/{alias}",

@@ -29,10 +29,11 @@ def export_ros(
 
     Each robot's folder holds ROBOT.urdf, params/MODULE_ALIAS.yaml and
     static_transforms.yaml.  The URDF has base_link (the shape_2D footprint's
-    bounding box) and a link and joint per logical device (fixed, continuous/revolute or prismatic); each
-    settings table becomes a ROS 2 parameter file (node: ros__parameters:, sections
-    as namespaces, typed values).  All files or none: every file is written to a
-    temporary name first, then all are renamed; unchanged files are not rewritten.
+    bounding box) and a link and joint per logical device (fixed,
+    continuous/revolute or prismatic); each settings table becomes a ROS 2
+    parameter file (node: ros__parameters:, sections as namespaces, typed
+    values).  All files or none: every file is written to a temporary name first,
+    then all are renamed; unchanged files are not rewritten.
 
     Example: rpdstore export-ros Picasso -o ros
     """

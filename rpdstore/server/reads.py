@@ -318,7 +318,6 @@ def add_read_routes(app: FastAPI, store: Store) -> None:
     @app.get(
         f"{API}/robots/{{robot:rpath}}/urdf",
         summary="The robot's URDF: robot_state_publisher's robot_description",
-        response_class=XML,
         responses=_URDF_READ,
         openapi_extra=_IF_NONE_MATCH,
     )
