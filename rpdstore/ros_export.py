@@ -20,7 +20,10 @@ robot no longer in the store) are left alone.
 The temporary files are written and fsynced by :data:`WRITERS` threads: a
 robot has a dozen small files, and fsyncs in flight together share the
 journal's commits (measured here: 2,000 fsynced files took 3.6 s one by one,
-0.7 s from 32 threads).  The run holds ``rpdstore.atomic.folder_lock`` on the
+0.7 s from 32 threads).  The names are safe by construction
+(``rpdstore.filenames``) and the top folder is resolved once; a robot's
+folder, its ``params/`` or a file that is a symbolic link is refused, never
+followed.  The run holds ``rpdstore.atomic.folder_lock`` on the
 top folder.
 """
 
@@ -43,13 +46,13 @@ from rpdstore.atomic import (
     remove_stale_temps,
     write_temp,
 )
-from rpdstore.db.engine import read_connection
+from rpdstore.db.engine import read_connection, sqlite_files, sqlite_path
 from rpdstore.db.ros_rows import RosRobot, ros_robots
 from rpdstore.deploy import NO_FILE_CHANGED
 from rpdstore.errors import ExportError, OutputError, RpdstoreError, ShapeError
-from rpdstore.filenames import deployment_names, inside
+from rpdstore.filenames import deployment_names
 from rpdstore.model import Shape2D
-from rpdstore.pipeline import _refuse_store_path, gc_paused
+from rpdstore.pipeline import gc_paused
 from rpdstore.query import parse_shape
 from rpdstore.ros_params import parameter_file
 from rpdstore.ros_urdf import static_transforms, urdf
@@ -68,7 +71,7 @@ __all__ = [
 PARAMS = "params"
 STATIC = "static_transforms.yaml"
 #: Threads writing and fsyncing the temporary files (module doc).
-WRITERS = 16
+WRITERS = 32
 
 
 @dataclass(frozen=True, slots=True)
@@ -137,9 +140,14 @@ class _Run:
         self.pool = pool
         self.created: list[Path] = []
         self.writes: list[tuple[Future[Path], Path]] = []
+        # A new file's mode, 0o666 & ~umask, read once (a path that cannot exist).
+        self.new_mode = new_file_mode(Path(os.devnull, "no such file"))
+        store = sqlite_path(engine.url.render_as_string(hide_password=False))
+        self.store_files = set() if store is None else set(sqlite_files(store.resolve()))
 
     def folder(self, parent: Path, name: str) -> Path:
-        path = inside(parent, name)
+        """``parent/name`` (``parent`` resolved), created if missing; never a link."""
+        path = _plain(parent, name)
         try:
             mode = path.lstat().st_mode
         except FileNotFoundError:
@@ -149,6 +157,8 @@ class _Run:
                 raise OutputError(f"{path}: cannot create the folder: {e.strerror}") from None
             self.created.append(path)
             return path
+        if stat.S_ISLNK(mode):
+            raise ExportError(f"{path}: is a symbolic link; export folders must be plain folders")
         if not stat.S_ISDIR(mode):
             raise OutputError(f"{path}: is not a folder; move it away")
         remove_stale_temps(path)
@@ -156,7 +166,7 @@ class _Run:
 
     def file(self, folder: Path, name: str, data: bytes) -> bool:
         """Start writing ``data`` for ``folder/name`` unless it holds it; True if started."""
-        path = inside(folder, name)
+        path = _plain(folder, name)
         try:
             st = path.lstat()
         except FileNotFoundError:
@@ -164,12 +174,13 @@ class _Run:
         except OSError as e:
             raise OutputError(f"{path}: cannot check the file: {e.strerror}") from None
         if st is not None:
-            if not stat.S_ISREG(st.st_mode):
+            if not stat.S_ISREG(st.st_mode):  # a link too: never written through
                 raise OutputError(f"{path}: is not a regular file; move it away")
             if st.st_size == len(data) and _read(path) == data:
                 return False
-        _refuse_store_path(self.engine, path)
-        mode = new_file_mode(path)
+        if path in self.store_files:
+            raise ExportError(f"{path}: is the store itself; export to another folder")
+        mode = stat.S_IMODE(st.st_mode) if st is not None else self.new_mode
         self.writes.append((self.pool.submit(write_temp, folder, name, data, mode), path))
         return True
 
@@ -206,6 +217,13 @@ class _Run:
                 os.unlink(tmp)
 
 
+def _plain(folder: Path, name: str) -> Path:
+    """``folder / name`` for a name made here (a safe file name): never a path elsewhere."""
+    if not name or name in (".", "..") or "/" in name or "\0" in name:
+        raise ExportError(f"{folder}: file name {name!r} would leave the folder")
+    return folder / name
+
+
 def _read(path: Path) -> bytes | None:
     try:
         return path.read_bytes()
@@ -221,6 +239,7 @@ def _export(engine: Engine, target: Path, robots: list[str] | None) -> list[RosE
     except OSError as e:
         raise ExportError(f"{target}: cannot create the folder: {e.strerror}") from None
     with gc_paused(), folder_lock(target), ThreadPoolExecutor(WRITERS) as pool:
+        target = target.resolve()
         remove_stale_temps(target)
         with read_connection(engine) as conn:
             fleet = ros_robots(conn, robots or None)
