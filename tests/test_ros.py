@@ -249,3 +249,26 @@ def test_cli(tmp_path: Path) -> None:
     assert "4 robot folders" in said and "15 unchanged" in said
     assert "--all" in usage_error(runner.invoke(app, ["--db", db, "export-ros", "-o", str(out)]))
     assert "-o DIR" in usage_error(runner.invoke(app, ["--db", db, "export-ros", "Guide"]))
+
+
+def test_links_are_refused_not_followed(tmp_path: Path) -> None:
+    from rpdstore.errors import ExportError
+
+    db = tmp_path / "s.sqlite"
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    with open_store(db) as store:
+        store.import_file(SOURCES["samples"][1])
+        out = tmp_path / "ros"
+        out.mkdir()
+        (out / "Guide").symlink_to(elsewhere)
+        with pytest.raises(ExportError, match=r"is a symbolic link; .*; no file changed$"):
+            store.export_ros(out, robots=["Guide"])
+        (out / "Guide").unlink()
+        store.export_ros(out, robots=["Guide"])
+        urdf = out / "Guide" / "Guide.urdf"
+        urdf.unlink()
+        urdf.symlink_to(elsewhere / "x.urdf")
+        with pytest.raises(OutputError, match="is not a regular file"):
+            store.export_ros(out, robots=["Guide"])
+    assert list(elsewhere.iterdir()) == []
