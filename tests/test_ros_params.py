@@ -37,7 +37,7 @@ def test_values_are_typed_as_rcl_reads_them() -> None:
     config = (
         "int = 42\nneg = -7\nlead = 007\ndouble = 0.5\nexp = 1e-5\nbig = 99999999999999999999\n"
         "t = TRUE\nf = false\nyes = yes\ny = y\nhex = 0x10\nlist = 1 2 3\nempty =\n"
-        "quote = say \"hi\" \\ ok\nnull = ~\n"
+        'quote = say "hi" \\ ok\nnull = ~\n'
     )
     text = parameter_file("R", "M", "0", entries(config))
     assert param_file_problems(text) == []
