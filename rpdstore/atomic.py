@@ -24,7 +24,7 @@ import os
 import re
 import stat
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 
 from rpdstore.errors import OutputError
@@ -108,8 +108,11 @@ def remove_stale_temps(folder: Path, target: str | None = None) -> list[str]:
     return removed
 
 
-def write_temp(folder: Path, target_name: str, data: bytes, mode: int) -> Path:
-    """A new temporary file in ``folder`` for ``target_name`` holding ``data``, fsynced.
+def write_temp(
+    folder: Path, target_name: str, data: bytes, mode: int, *, fsync: bool = True
+) -> Path:
+    """A new temporary file in ``folder`` for ``target_name`` holding ``data``, fsynced
+    (unless ``fsync`` is False: the caller makes it durable with :func:`sync_file_systems`).
 
     On any failure nothing is left behind; an OSError becomes a one-line
     :class:`OutputError` naming ``folder / target_name``.
@@ -124,8 +127,9 @@ def write_temp(folder: Path, target_name: str, data: bytes, mode: int) -> Path:
         with os.fdopen(fd, "wb") as f:
             os.fchmod(f.fileno(), mode)
             f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
+            if fsync:
+                f.flush()
+                os.fsync(f.fileno())
     except BaseException as e:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
@@ -133,6 +137,48 @@ def write_temp(folder: Path, target_name: str, data: bytes, mode: int) -> Path:
             raise OutputError(f"{folder / target_name}: cannot write: {e.strerror}") from None
         raise
     return Path(tmp)
+
+
+def _syncfs() -> Callable[[int], int] | None:
+    """Linux's ``syncfs(2)``, if this system has it."""
+    import ctypes  # here: most commands never flush a file system
+
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        fn: Callable[[int], int] = libc.syncfs
+    except (OSError, AttributeError):
+        return None
+    return fn
+
+
+def sync_file_systems(folders: Iterable[Path]) -> bool:
+    """Make everything written in ``folders`` durable, one ``syncfs(2)`` per file system.
+
+    For a run that writes many thousands of small files: one flush of the file
+    system instead of an fsync per file and per folder (whose journal commits
+    are most of such a run's time).  ``syncfs`` waits for the data and the
+    metadata of the whole file system, so afterwards every file and rename in
+    those folders is on disk, as fsyncs of each would leave them.  False where
+    there is no ``syncfs`` (not Linux): the caller fsyncs file by file instead.
+    An error flushing is a one-line :class:`OutputError`.
+    """
+    fn = _syncfs()
+    if fn is None:
+        return False
+    devices: dict[int, Path] = {}
+    for folder in folders:
+        devices.setdefault(os.stat(folder).st_dev, folder)
+    for folder in devices.values():
+        fd = os.open(folder, os.O_RDONLY | os.O_DIRECTORY)
+        try:
+            if fn(fd) != 0:
+                import ctypes
+
+                err = ctypes.get_errno()
+                raise OutputError(f"{folder}: cannot flush to disk: {os.strerror(err)}")
+        finally:
+            os.close(fd)
+    return True
 
 
 def fsync_folder(folder: Path) -> None:

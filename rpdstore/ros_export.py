@@ -10,21 +10,28 @@ A robot's folder (its name through ``rpdstore.filenames``, as ``export
 
 As for ``export --per-robot`` (``rpdstore.deploy``): every file is made and
 every path checked before anything is renamed; each new file is written as a
-temporary file beside its target and fsynced, and only when all of them are
-written are they renamed into place and their folders fsynced.  A failure before
-the renames removes the temporary files (and the folders the run created): no
-file changed.  A file that already holds the same bytes is left as it is.
-Files the run does not write (a settings table removed since the last run, a
-robot no longer in the store) are left alone.
+temporary file beside its target, and only when all of them are written and on
+disk are they renamed into place, and the renames made durable.  A failure
+before the renames removes the temporary files (and the folders the run
+created): no file changed.  A file that already holds the same bytes is left as
+it is.  Files the run does not write (a settings table removed since the last
+run, a robot no longer in the store) are left alone.
 
-The temporary files are written and fsynced by :data:`WRITERS` threads: a
-robot has a dozen small files, and fsyncs in flight together share the
-journal's commits (measured here: 2,000 fsynced files took 3.6 s one by one,
-0.7 s from 32 threads).  The names are safe by construction
-(``rpdstore.filenames``) and the top folder is resolved once; a robot's
-folder, its ``params/`` or a file that is a symbolic link is refused, never
-followed.  The run holds ``rpdstore.atomic.folder_lock`` on the
-top folder.
+Durability without an fsync per file: a fleet is hundreds of thousands of
+small files, and an fsync each (then one per folder) made the journal's commits
+most of the run.  Instead the run calls ``syncfs(2)`` once on the folder's file
+system when every temporary file is written, and once after the renames
+(``rpdstore.atomic.sync_file_systems``): the same guarantee, old or new bytes
+after a crash, for one flush.  Where there is no ``syncfs`` (not Linux) each
+file and folder is fsynced, :data:`WRITERS` at a time.
+
+The robots are read and written :data:`BATCH` at a time, all from one read
+transaction: a run's memory is one batch's (and a few hundred bytes for each
+file it writes).  The names are safe by
+construction (``rpdstore.filenames``) and the top folder is resolved once; a
+robot's folder, its ``params/`` or a file that is a symbolic link is refused,
+never followed.  The run holds ``rpdstore.atomic.folder_lock`` on the top
+folder.
 """
 
 from __future__ import annotations
@@ -33,7 +40,7 @@ import contextlib
 import os
 import stat
 from collections.abc import Iterable
-from concurrent.futures import Future, ThreadPoolExecutor
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -44,10 +51,11 @@ from rpdstore.atomic import (
     fsync_folder,
     new_file_mode,
     remove_stale_temps,
+    sync_file_systems,
     write_temp,
 )
 from rpdstore.db.engine import read_connection, sqlite_files, sqlite_path
-from rpdstore.db.ros_rows import RosRobot, ros_robots
+from rpdstore.db.ros_rows import RosRobot, robot_list, ros_robots
 from rpdstore.deploy import NO_FILE_CHANGED
 from rpdstore.errors import ExportError, OutputError, RpdstoreError, ShapeError
 from rpdstore.filenames import deployment_names
@@ -70,8 +78,10 @@ __all__ = [
 #: The folder of a robot's parameter files, and its static transforms' file.
 PARAMS = "params"
 STATIC = "static_transforms.yaml"
-#: Threads writing and fsyncing the temporary files (module doc).
+#: Threads fsyncing files one by one where there is no syncfs (module doc).
 WRITERS = 32
+#: Robots read and written at a time: a run's memory is one batch's, not the fleet's.
+BATCH = 1_000
 
 
 @dataclass(frozen=True, slots=True)
@@ -135,11 +145,10 @@ def export_ros(
 class _Run:
     """The folders a run created and the temporary files it wrote (to undo a failure)."""
 
-    def __init__(self, engine: Engine, pool: ThreadPoolExecutor) -> None:
-        self.engine = engine
-        self.pool = pool
+    def __init__(self, engine: Engine) -> None:
         self.created: list[Path] = []
-        self.writes: list[tuple[Future[Path], Path]] = []
+        self.folders: list[Path] = []
+        self.temps: list[tuple[Path, Path]] = []  # (temporary file, its target)
         # A new file's mode, 0o666 & ~umask, read once (a path that cannot exist).
         self.new_mode = new_file_mode(Path(os.devnull, "no such file"))
         store = sqlite_path(engine.url.render_as_string(hide_password=False))
@@ -148,6 +157,7 @@ class _Run:
     def folder(self, parent: Path, name: str) -> Path:
         """``parent/name`` (``parent`` resolved), created if missing; never a link."""
         path = _plain(parent, name)
+        self.folders.append(path)
         try:
             mode = path.lstat().st_mode
         except FileNotFoundError:
@@ -165,7 +175,7 @@ class _Run:
         return path
 
     def file(self, folder: Path, name: str, data: bytes) -> bool:
-        """Start writing ``data`` for ``folder/name`` unless it holds it; True if started."""
+        """Write ``data`` for ``folder/name`` as a temporary file, unless it holds it already."""
         path = _plain(folder, name)
         try:
             st = path.lstat()
@@ -181,31 +191,17 @@ class _Run:
         if path in self.store_files:
             raise ExportError(f"{path}: is the store itself; export to another folder")
         mode = stat.S_IMODE(st.st_mode) if st is not None else self.new_mode
-        self.writes.append((self.pool.submit(write_temp, folder, name, data, mode), path))
+        self.temps.append((write_temp(folder, name, data, mode, fsync=False), path))
         return True
 
-    def temps(self) -> list[tuple[Path, Path]]:
-        """The written temporary files and their targets, once every write is done."""
-        failed: BaseException | None = None
-        out: list[tuple[Path, Path]] = []
-        for fut, path in self.writes:
-            try:
-                out.append((fut.result(), path))
-            except BaseException as e:
-                failed = failed or e
-        if failed is not None:
-            self.discard(t for t, _ in out)
-            raise failed
-        return out
+    def durable(self, target: Path) -> None:
+        """The temporary files on disk: one syncfs, or else an fsync each (in threads)."""
+        if not sync_file_systems([target, *self.folders]):
+            with ThreadPoolExecutor(WRITERS) as pool:
+                list(pool.map(_fsync_file, [t for t, _ in self.temps]))
 
     def undo(self) -> None:
-        for fut, _path in self.writes:
-            try:
-                tmp = fut.result()
-            except Exception:  # that write failed and left nothing (write_temp's promise)
-                continue
-            with contextlib.suppress(FileNotFoundError):
-                os.unlink(tmp)
+        self.discard(t for t, _ in self.temps)
         for path in reversed(self.created):
             with contextlib.suppress(OSError):
                 path.rmdir()
@@ -215,6 +211,17 @@ class _Run:
         for tmp in temps:
             with contextlib.suppress(FileNotFoundError):
                 os.unlink(tmp)
+
+
+def _fsync_file(path: Path) -> None:
+    try:
+        fd = os.open(path, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+    except OSError as e:
+        raise OutputError(f"{path}: cannot write: {e.strerror}") from None
 
 
 def _plain(folder: Path, name: str) -> Path:
@@ -238,35 +245,39 @@ def _export(engine: Engine, target: Path, robots: list[str] | None) -> list[RosE
         raise ExportError(f"{target}: exists and is not a folder") from None
     except OSError as e:
         raise ExportError(f"{target}: cannot create the folder: {e.strerror}") from None
-    with gc_paused(), folder_lock(target), ThreadPoolExecutor(WRITERS) as pool:
+    with gc_paused(), folder_lock(target):
         target = target.resolve()
         remove_stale_temps(target)
-        with read_connection(engine) as conn:
-            fleet = ros_robots(conn, robots or None)
-        stems = deployment_names([r.name for r in fleet], "")
-        run = _Run(engine, pool)
+        run = _Run(engine)
         done: list[RosExport] = []
         try:
-            for r in fleet:
-                stem = stems[r.name]
-                top, params, problem = robot_files(r, stem)
-                folder = run.folder(target, stem)
-                pfolder = run.folder(folder, PARAMS)
-                written = sum(run.file(folder, n, b) for n, b in top.items())
-                written += sum(run.file(pfolder, n, b) for n, b in params.items())
-                done.append(RosExport(r.name, folder, len(top) + len(params), written, problem))
-            moves = run.temps()
+            # One read transaction: every batch from the same snapshot of the store.
+            with read_connection(engine) as conn:
+                listed = robot_list(conn, robots or None)
+                stems = deployment_names([name for _id, name in listed], "")
+                for i in range(0, len(listed), BATCH):
+                    for r in ros_robots(conn, listed[i : i + BATCH]):
+                        done.append(_robot(run, target, r, stems[r.name]))
+            run.durable(target)
         except BaseException:
             run.undo()
             raise
-        _rename_all(moves, run.created, pool)
+        _rename_all(run, target)
     return done
 
 
-def _rename_all(
-    moves: list[tuple[Path, Path]], created: list[Path], pool: ThreadPoolExecutor
-) -> None:
-    """Every temporary file renamed into place, then every folder touched fsynced."""
+def _robot(run: _Run, target: Path, r: RosRobot, stem: str) -> RosExport:
+    top, params, problem = robot_files(r, stem)
+    folder = run.folder(target, stem)
+    pfolder = run.folder(folder, PARAMS)
+    written = sum(run.file(folder, n, b) for n, b in top.items())
+    written += sum(run.file(pfolder, n, b) for n, b in params.items())
+    return RosExport(r.name, folder, len(top) + len(params), written, problem)
+
+
+def _rename_all(run: _Run, target: Path) -> None:
+    """Every temporary file renamed into place, then the renames made durable."""
+    moves = run.temps
     renamed = 0
     try:
         for tmp, path in moves:
@@ -285,5 +296,7 @@ def _rename_all(
             renamed += 1
     finally:
         _Run.discard([t for t, _ in moves[renamed:]])
-        touched = [p.parent for _, p in moves[:renamed]] + [c.parent for c in created]
-        list(pool.map(fsync_folder, dict.fromkeys(touched)))
+        if not sync_file_systems([target, *run.folders]):
+            touched = [p.parent for _, p in moves[:renamed]] + [c.parent for c in run.created]
+            with ThreadPoolExecutor(WRITERS) as pool:
+                list(pool.map(fsync_folder, dict.fromkeys(touched)))

@@ -272,3 +272,20 @@ def test_links_are_refused_not_followed(tmp_path: Path) -> None:
         with pytest.raises(OutputError, match="is not a regular file"):
             store.export_ros(out, robots=["Guide"])
     assert list(elsewhere.iterdir()) == []
+
+
+def test_without_syncfs_every_file_is_fsynced(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Where there is no syncfs(2) (not Linux), the run fsyncs file by file: same files."""
+    import rpdstore.atomic
+
+    db = tmp_path / "s.sqlite"
+    with open_store(db) as store:
+        store.import_file(SOURCES["samples"][1])
+        store.export_ros(tmp_path / "a")
+        monkeypatch.setattr(rpdstore.atomic, "_syncfs", lambda: None)
+        store.export_ros(tmp_path / "b")
+    a = {p.relative_to(tmp_path / "a"): p.read_bytes() for p in (tmp_path / "a").rglob("*.*")}
+    b = {p.relative_to(tmp_path / "b"): p.read_bytes() for p in (tmp_path / "b").rglob("*.*")}
+    assert a == b and len(a) == 25

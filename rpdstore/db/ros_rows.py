@@ -4,8 +4,8 @@ Per robot: its ``shape_2D`` text (the first parameter of that name compared
 ASCII case-insensitively, as ``get_param`` reads it), its logical devices (the
 derived ``logical_device`` and ``device_param`` rows, in table order) and its
 settings tables with their entries (``settings_entry``: the keys as MRPT reads
-them).  A whole-fleet read scans each table once; a read of some robots asks
-for their ids in chunks, so what one robot costs does not grow with the fleet.
+them).  The robots' ids are asked for in chunks (indexed lookups): what one
+robot costs does not grow with the fleet, and a fleet is read a batch at a time.
 """
 
 from __future__ import annotations
@@ -44,30 +44,36 @@ class RosRobot:
     settings: list[tuple[str, str, list[Entry]]] = field(default_factory=list)
 
 
-def ros_robots(conn: Connection, robots: Sequence[str] | None = None) -> list[RosRobot]:
-    """The robots (all, in RPD_list order, or ``robots`` in that order) for export-ros.
+def robot_list(conn: Connection, robots: Sequence[str] | None = None) -> list[tuple[int, str]]:
+    """(id, name) of every robot in RPD_list order, or of ``robots`` in that order.
 
     An unknown name raises :class:`~rpdstore.errors.NotFoundError`.
     """
     q = select(robot_t.c.id, robot_t.c.name, robot_t.c.position)
     if robots is None:
-        rows = list(conn.execute(q.order_by(robot_t.c.position)))
-    else:
-        wanted = list(dict.fromkeys(robots))
-        rows = []
-        for chunk in _chunks(wanted):
-            rows += conn.execute(q.where(robot_t.c.name.in_(chunk))).all()
-        rows.sort(key=lambda r: r[2])
-        known = {r[1] for r in rows}
-        missing = [n for n in wanted if n not in known]
-        if missing:
-            raise unknown_robot(missing[0], robot_names(conn))
-    out = {r[0]: RosRobot(r[1]) for r in rows}
+        return [(r[0], r[1]) for r in conn.execute(q.order_by(robot_t.c.position))]
+    wanted = list(dict.fromkeys(robots))
+    rows: list[Any] = []
+    for chunk in _chunks(wanted):
+        rows += conn.execute(q.where(robot_t.c.name.in_(chunk))).all()
+    rows.sort(key=lambda r: r[2])
+    known = {r[1] for r in rows}
+    missing = [n for n in wanted if n not in known]
+    if missing:
+        raise unknown_robot(missing[0], robot_names(conn))
+    return [(r[0], r[1]) for r in rows]
+
+
+def ros_robots(conn: Connection, robots: Sequence[tuple[int, str]]) -> list[RosRobot]:
+    """The robots (``(id, name)`` pairs from :func:`robot_list`) as export-ros writes them.
+
+    Their ids are asked for in chunks: a run goes through a fleet a batch of robots
+    at a time, so its memory is that of one batch, not of the fleet.
+    """
+    out = {rid: RosRobot(name) for rid, name in robots}
     ids = list(out)
 
     def by_robot(stmt: Any, col: Any) -> Iterable[Any]:
-        if robots is None:
-            return conn.execute(stmt)
         found: list[Any] = []
         for chunk in _chunks(ids):
             found += conn.execute(stmt.where(col.in_(chunk))).all()
