@@ -108,11 +108,8 @@ def remove_stale_temps(folder: Path, target: str | None = None) -> list[str]:
     return removed
 
 
-def write_temp(
-    folder: Path, target_name: str, data: bytes, mode: int, *, fsync: bool = True
-) -> Path:
-    """A new temporary file in ``folder`` for ``target_name`` holding ``data``, fsynced
-    (unless ``fsync`` is False: the caller makes it durable with :func:`sync_file_systems`).
+def write_temp(folder: Path, target_name: str, data: bytes, mode: int) -> Path:
+    """A new temporary file in ``folder`` for ``target_name`` holding ``data``, fsynced.
 
     On any failure nothing is left behind; an OSError becomes a one-line
     :class:`OutputError` naming ``folder / target_name``.
@@ -127,9 +124,8 @@ def write_temp(
         with os.fdopen(fd, "wb") as f:
             os.fchmod(f.fileno(), mode)
             f.write(data)
-            if fsync:
-                f.flush()
-                os.fsync(f.fileno())
+            f.flush()
+            os.fsync(f.fileno())
     except BaseException as e:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)

@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import secrets
 import stat
 from collections.abc import Iterable
 from concurrent.futures import ThreadPoolExecutor
@@ -52,7 +53,6 @@ from rpdstore.atomic import (
     new_file_mode,
     remove_stale_temps,
     sync_file_systems,
-    write_temp,
 )
 from rpdstore.db.engine import read_connection, sqlite_files, sqlite_path
 from rpdstore.db.ros_rows import RosRobot, robot_list, ros_robots
@@ -80,6 +80,7 @@ PARAMS = "params"
 STATIC = "static_transforms.yaml"
 #: Threads fsyncing files one by one where there is no syncfs (module doc).
 WRITERS = 32
+_TOKEN = "abcdefghijklmnopqrstuvwxyz0123456789_"  # atomic.TEMP_PATTERN's characters
 #: Robots read and written at a time: a run's memory is one batch's, not the fleet's.
 BATCH = 1_000
 
@@ -148,15 +149,18 @@ class _Run:
     def __init__(self, engine: Engine) -> None:
         self.created: list[Path] = []
         self.folders: list[Path] = []
-        self.temps: list[tuple[Path, Path]] = []  # (temporary file, its target)
+        self.temps: list[tuple[str, str]] = []  # (temporary file, its target)
+        self.token = "".join(secrets.choice(_TOKEN) for _ in range(8))
         # A new file's mode, 0o666 & ~umask, read once (a path that cannot exist).
         self.new_mode = new_file_mode(Path(os.devnull, "no such file"))
         store = sqlite_path(engine.url.render_as_string(hide_password=False))
-        self.store_files = set() if store is None else set(sqlite_files(store.resolve()))
+        self.store_files = (
+            set() if store is None else {str(p) for p in sqlite_files(store.resolve())}
+        )
 
     def folder(self, parent: Path, name: str) -> Path:
         """``parent/name`` (``parent`` resolved), created if missing; never a link."""
-        path = _plain(parent, name)
+        path = parent / _plain(name)
         self.folders.append(path)
         try:
             mode = path.lstat().st_mode
@@ -175,10 +179,13 @@ class _Run:
         return path
 
     def file(self, folder: Path, name: str, data: bytes) -> bool:
-        """Write ``data`` for ``folder/name`` as a temporary file, unless it holds it already."""
-        path = _plain(folder, name)
+        """Write ``data`` for ``folder/name`` as a temporary file, unless it holds it already.
+
+        Plain ``os`` calls on ``str`` paths: a fleet run does this 300,000 times.
+        """
+        path = os.path.join(folder, _plain(name))
         try:
-            st = path.lstat()
+            st = os.lstat(path)
         except FileNotFoundError:
             st = None
         except OSError as e:
@@ -190,8 +197,24 @@ class _Run:
                 return False
         if path in self.store_files:
             raise ExportError(f"{path}: is the store itself; export to another folder")
-        mode = stat.S_IMODE(st.st_mode) if st is not None else self.new_mode
-        self.temps.append((write_temp(folder, name, data, mode, fsync=False), path))
+        # One name per target (the run holds the folder lock and removed stale temps):
+        # the same 8 characters for every file of the run, O_EXCL against anything else.
+        tmp = os.path.join(folder, f".{name}.rpdstore-{self.token}.tmp")
+        try:
+            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_CLOEXEC, 0o600)
+        except OSError as e:
+            raise OutputError(f"{path}: cannot write: {e.strerror}") from None
+        try:
+            os.fchmod(fd, stat.S_IMODE(st.st_mode) if st is not None else self.new_mode)
+            view = memoryview(data)
+            while view:
+                view = view[os.write(fd, view) :]
+        except OSError as e:
+            os.close(fd)
+            os.unlink(tmp)
+            raise OutputError(f"{path}: cannot write: {e.strerror}") from None
+        os.close(fd)
+        self.temps.append((tmp, path))
         return True
 
     def durable(self, target: Path) -> None:
@@ -207,13 +230,13 @@ class _Run:
                 path.rmdir()
 
     @staticmethod
-    def discard(temps: Iterable[Path]) -> None:
+    def discard(temps: Iterable[str]) -> None:
         for tmp in temps:
             with contextlib.suppress(FileNotFoundError):
                 os.unlink(tmp)
 
 
-def _fsync_file(path: Path) -> None:
+def _fsync_file(path: str) -> None:
     try:
         fd = os.open(path, os.O_RDONLY)
         try:
@@ -224,16 +247,17 @@ def _fsync_file(path: Path) -> None:
         raise OutputError(f"{path}: cannot write: {e.strerror}") from None
 
 
-def _plain(folder: Path, name: str) -> Path:
-    """``folder / name`` for a name made here (a safe file name): never a path elsewhere."""
+def _plain(name: str) -> str:
+    """A name made here (a safe file name), checked once more: never a path elsewhere."""
     if not name or name in (".", "..") or "/" in name or "\0" in name:
-        raise ExportError(f"{folder}: file name {name!r} would leave the folder")
-    return folder / name
+        raise ExportError(f"file name {name!r} would leave its folder")
+    return name
 
 
-def _read(path: Path) -> bytes | None:
+def _read(path: str) -> bytes | None:
     try:
-        return path.read_bytes()
+        with open(path, "rb") as f:
+            return f.read()
     except OSError:
         return None
 
@@ -297,6 +321,7 @@ def _rename_all(run: _Run, target: Path) -> None:
     finally:
         _Run.discard([t for t, _ in moves[renamed:]])
         if not sync_file_systems([target, *run.folders]):
-            touched = [p.parent for _, p in moves[:renamed]] + [c.parent for c in run.created]
+            touched = [Path(os.path.dirname(p)) for _, p in moves[:renamed]]
+            touched += [c.parent for c in run.created]
             with ThreadPoolExecutor(WRITERS) as pool:
                 list(pool.map(fsync_folder, dict.fromkeys(touched)))

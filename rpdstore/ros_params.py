@@ -46,6 +46,7 @@ _TOKEN = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
 _NOT_TOKEN = re.compile(r"[^A-Za-z0-9_]")
 _INT = re.compile(r"[-+]?[0-9]+")
 _INT64 = 2**63
+_DECIMAL = re.compile(r"-?[0-9]+\.[0-9]+")
 #: Characters that stand as themselves in a double-quoted scalar: YAML's c-printable
 #: less '"' and '\\', the line breaks of YAML 1.1 (U+2028, U+2029) and the BOM.
 _PLAIN = re.compile(
@@ -126,6 +127,8 @@ def typed(value: str, number: float | None) -> str:
     if number is not None and math.isfinite(number):
         if _INT.fullmatch(value) and -_INT64 <= int(value) < _INT64:
             return str(int(value))
+        if _DECIMAL.fullmatch(value):  # "0.35": every reader makes it this very double
+            return value
         return _double(number)
     folded = ini.fold(value)
     if folded in ("true", "false"):
