@@ -35,9 +35,12 @@ import statistics
 import sys
 import tempfile
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterable, Sequence
+from itertools import groupby
+from operator import itemgetter
 from pathlib import Path
 from typing import TypeVar
+from xml.sax.saxutils import escape
 
 from _timing import instrumented
 from fleet import make_store
@@ -146,6 +149,43 @@ def raw_export_nogc(db: Path, out: Path) -> None:
         raw_export(db, out)
     finally:
         gc.enable()
+
+
+def raw_writer(db: Path, out: Path) -> None:
+    """The issue's raw writer: the same rows in table order, written as they come.
+
+    Plain ``sqlite3`` and ``xml.sax.saxutils.escape``, no sorting, nothing held:
+    the same bytes as rpdstore's export but for the order of the tables (same
+    size within 5 %), the same durability (temp file, fsync, rename).
+    """
+    conn = sqlite3.connect(f"file:{db}?mode=ro", uri=True)
+    tmp = out.with_name(f".{out.name}.tmp")
+    ents = {'"': "&quot;", "'": "&apos;"}
+    with open(tmp, "w", encoding="utf-8", newline="\n") as f:
+
+        def table(name: str, fields: tuple[str, ...], records: Iterable[Sequence[str]]) -> None:
+            f.write(f'\t<table name="{escape(name, ents)}">\n\t\t<fields>\n')
+            f.write("".join(f"\t\t\t<{k}/>\n" for k in fields) + "\t\t</fields>\n")
+            for rec in records:
+                vals = "".join(f"\t\t\t<{k}>{escape(v, ents)}</{k}>\n" for k, v in zip(fields, rec))
+                f.write(f"\t\t<record>\n{vals}\t\t</record>\n")
+            f.write("\t</table>\n")
+
+        f.write(_HEAD + "<CSimpleDatabase-MRPT-Object>\n")
+        name_of = dict(conn.execute("SELECT id, name FROM robot ORDER BY position"))
+        table("RPD_list", ("robot_name",), [(n,) for n in name_of.values()])
+        sel = "SELECT name FROM robot JOIN selection ON robot.id = selection.robot_id"
+        table("selected_RPD", ("selected_robot",), conn.execute(sel))
+        params = "SELECT robot_id, name, value FROM global_param ORDER BY robot_id, position"
+        for rid, recs in groupby(conn.execute(params), key=itemgetter(0)):
+            table(f"{name_of[rid]}:global_params", ("param", "value"), [r[1:] for r in recs])
+        for rid, m, a, c in conn.execute("SELECT robot_id, module, alias, config FROM module_settings"):
+            table(f"{name_of[rid]}:{m}:{a}", ("config",), [(c,)])
+        f.write("</CSimpleDatabase-MRPT-Object>\n")
+        f.flush()
+        os.fsync(f.fileno())
+    conn.close()
+    os.replace(tmp, out)
 
 
 # -- rpdstore ------------------------------------------------------------------------

@@ -26,6 +26,7 @@ import stat
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
+from typing import BinaryIO
 
 from rpdstore.errors import OutputError
 
@@ -151,6 +152,18 @@ def atomic_write(path: str | os.PathLike[str], data: bytes) -> None:
     ``0o666 & ~umask`` (a temporary file would otherwise leave it 0600).
     Temporary files of ``path`` left by a killed earlier write are removed first.
     """
+    with atomic_writer(path) as f:
+        f.write(data)
+
+
+@contextlib.contextmanager
+def atomic_writer(path: str | os.PathLike[str]) -> Iterator[BinaryIO]:
+    """:func:`atomic_write` for a writer that streams: the block writes the temporary
+    file it is given; when it ends, the file is fsynced and renamed into place.
+
+    If the block raises, the temporary file is removed and ``path`` is untouched.
+    The folder's lock (:func:`folder_lock`) is held while the block runs.
+    """
     shown = Path(path)
     target = Path(os.path.realpath(path))
     folder = target.parent
@@ -164,8 +177,19 @@ def atomic_write(path: str | os.PathLike[str], data: bytes) -> None:
     mode = new_file_mode(target)
     with folder_lock(folder):
         remove_stale_temps(folder, target.name)
-        tmp = write_temp(folder, target.name, data, mode)
         try:
+            fd, name = tempfile.mkstemp(
+                prefix=f".{_temp_target(target.name)}.rpdstore-", suffix=".tmp", dir=folder
+            )
+        except OSError as e:
+            raise OutputError(f"{target}: cannot write: {e.strerror}") from None
+        tmp = Path(name)
+        try:
+            with os.fdopen(fd, "wb") as f:
+                os.fchmod(f.fileno(), mode)
+                yield f
+                f.flush()
+                os.fsync(f.fileno())
             os.replace(tmp, target)
         except BaseException as e:
             with contextlib.suppress(FileNotFoundError):

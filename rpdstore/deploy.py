@@ -34,8 +34,8 @@ from rpdstore.atomic import (
     write_temp,
 )
 from rpdstore.db.engine import read_connection
+from rpdstore.db.export_rows import TableRef, current_rows, robot_contents, table_contents
 from rpdstore.db.links import links
-from rpdstore.db.load import load_fleet
 from rpdstore.errors import (
     EditedLinkedFileError,
     ExportError,
@@ -43,10 +43,11 @@ from rpdstore.errors import (
     OutputError,
     RpdstoreError,
 )
+from rpdstore.export_stream import BATCH
 from rpdstore.filenames import deployment_names, inside
 from rpdstore.importers.csimpledb.files import encode
 from rpdstore.importers.csimpledb.mapping import fleet_to_document
-from rpdstore.model import Fleet
+from rpdstore.model import Fleet, GlobalParam, ModuleSettings, OpaqueTable, Robot
 from rpdstore.pipeline import Format, _refuse_store_path, format_for, gc_paused
 
 SUFFIX: dict[str, str] = {"xml": ".db", "binary": ".bin", "gzip": ".bin.gz"}
@@ -114,31 +115,52 @@ def _deploy(
     target = _folder(folder)
     with gc_paused(), folder_lock(target):
         remove_stale_temps(target)
-        with read_connection(engine) as conn:
-            fleet = load_fleet(conn, robots or None)
-        names = deployment_names([r.name for r in fleet.robots], SUFFIX[chosen])
-        paths = {r.name: inside(target, names[r.name]) for r in fleet.robots}
-        for path in paths.values():
-            _check_target(engine, path)
-        bound = fleet.bound()
         temps: dict[str, Path] = {}
         try:
-            for r in fleet.robots:
-                path = paths[r.name]
-                one = Fleet((r,), r.name, bound.get(r.name, ()))
-                try:
-                    data = encode(fleet_to_document(one), chosen)
-                except InputError as e:
-                    raise e.with_path(path) from None
-                if not _same_bytes(path, data):
-                    temps[r.name] = write_temp(target, path.name, data, new_file_mode(path))
+            with read_connection(engine) as conn:
+                # Names first, contents a batch of robots at a time: a run holds one
+                # batch, not the fleet (export_stream.BATCH).
+                rows = current_rows(conn, robots or None)
+                refs = rows.robots
+                names = deployment_names([r.name for r in refs], SUFFIX[chosen])
+                paths = {r.name: inside(target, names[r.name]) for r in refs}
+                for path in paths.values():
+                    _check_target(engine, path)
+                bound: dict[str, list[TableRef]] = {}
+                for t in rows.opaque:
+                    if t.robot is not None:
+                        bound.setdefault(t.robot, []).append(t)
+                for start in range(0, len(refs), BATCH):
+                    batch = refs[start : start + BATCH]
+                    tables = table_contents(conn, [t for r in batch for t in bound.get(r.name, ())])
+                    own: dict[str, list[OpaqueTable]] = {}
+                    for o in tables:
+                        own.setdefault(o.robot or "", []).append(o)
+                    contents = robot_contents(conn, batch)
+                    for ref, (params, settings) in zip(batch, contents, strict=True):
+                        robot = Robot(
+                            ref.name,
+                            tuple(GlobalParam(k, v) for k, v in params),
+                            tuple(ModuleSettings(m, a, c) for m, a, c in settings),
+                            ref.encoding,
+                        )
+                        path = paths[ref.name]
+                        one = Fleet((robot,), ref.name, tuple(own.get(ref.name, ())))
+                        try:
+                            data = encode(fleet_to_document(one), chosen)
+                        except InputError as e:
+                            raise e.with_path(path) from None
+                        if not _same_bytes(path, data):
+                            temps[ref.name] = write_temp(
+                                target, path.name, data, new_file_mode(path)
+                            )
             if not force:
                 _refuse_edited_links(engine, [paths[n] for n in temps])
         except BaseException:
             _discard(temps.values())
             raise
         _rename_all(target, [(temps[n], paths[n]) for n in sorted(temps, key=names.__getitem__)])
-    return [DeployedFile(r.name, paths[r.name], r.name in temps) for r in fleet.robots]
+    return [DeployedFile(r.name, paths[r.name], r.name in temps) for r in refs]
 
 
 def _folder(target: Path) -> Path:

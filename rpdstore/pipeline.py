@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import gc
 import hashlib
+import io
 import os
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -14,7 +15,7 @@ from typing import Literal
 
 from sqlalchemy import Connection, Engine
 
-from rpdstore.atomic import atomic_write
+from rpdstore.atomic import atomic_writer
 from rpdstore.db.engine import read_connection, sqlite_files, sqlite_path, write_transaction
 from rpdstore.db.history import Recorder
 from rpdstore.db.links import Link, links, put_link
@@ -36,26 +37,23 @@ from rpdstore.db.load import (
     store_has_robots,
     without,
 )
-from rpdstore.db.timeline import fleet_at, latest
+from rpdstore.db.timeline import latest
 from rpdstore.diff import FleetDiff, diff_fleets
 from rpdstore.errors import (
     ConflictError,
     ExportError,
     InputError,
     LinkedFileError,
-    NotFoundError,
 )
-from rpdstore.importers.csimpledb.files import encode, read_fleet, scan_file
+from rpdstore.export_stream import plan_export, write_export
+from rpdstore.importers.csimpledb.files import read_fleet, scan_file
 from rpdstore.importers.csimpledb.mapping import (
     GLOBAL_PARAMS,
     RPD_LIST,
     SELECTED,
-    CollisionError,
-    fleet_to_document,
     split_robot_table,
 )
 from rpdstore.model import Fleet
-from rpdstore.suggest import did_you_mean
 
 Format = Literal["xml", "binary", "gzip"]
 
@@ -359,24 +357,6 @@ def _generated_names(fleet: Fleet) -> Iterator[str]:
             yield f"{r.name}:{s.module}:{s.alias}"
 
 
-def narrowed(fleet: Fleet, robots: list[str] | None) -> Fleet:
-    """``fleet`` narrowed like ``load_fleet(conn, robots)``: those robots, their own tables."""
-    if robots is None:
-        return fleet
-    known = {r.name: r for r in fleet.robots}
-    missing = [n for n in robots if n not in known]
-    if missing:
-        raise NotFoundError(
-            f"unknown robot {missing[0]!r} at that changeset{did_you_mean(missing[0], known)}"
-        )
-    keep = set(robots)
-    return Fleet(
-        tuple(r for r in fleet.robots if r.name in keep),
-        fleet.selected,
-        tuple(o for o in fleet.opaque if o.robot in keep),
-    )
-
-
 def format_for(path: str | os.PathLike[str], fmt: str | None) -> Format:
     """``fmt`` if given, else from the file name: ``.gz`` gzip, ``.bin`` binary, else XML."""
     if fmt is not None:
@@ -401,46 +381,14 @@ def export_bytes(
 ) -> bytes:
     """The legacy file's bytes for the store (or ``robots``), now or ``at`` a changeset.
 
-    ``selected_RPD`` is ``select`` if given, else the store's selection.
+    ``selected_RPD`` is ``select`` if given, else the store's selection.  The
+    bytes are gathered from the streaming writer (:mod:`rpdstore.export_stream`);
+    :func:`export_file` writes them to a file without holding them.
     """
-    with read_connection(engine) as conn:
-        return _encoded(_exported(conn, robots, select, at), fmt)
-
-
-def _exported(
-    conn: Connection, robots: list[str] | None, select: str | None, at: int | None
-) -> Fleet:
-    """The fleet an export writes (see :func:`export_bytes`)."""
-    if at is None:
-        fleet = load_fleet(conn, robots or None)
-    else:
-        fleet = narrowed(fleet_at(conn, at), robots or None)
-    names = [r.name for r in fleet.robots]
-    selected = fleet.selected
-    if select is not None:
-        if select not in names:
-            raise NotFoundError(
-                f"cannot select {select!r}: it is not among the exported robots "
-                f"({', '.join(map(repr, names[:10])) or 'none'}){did_you_mean(select, names)}"
-            )
-        selected = select
-    elif selected is not None and selected not in names:
-        raise ExportError(
-            f"the store selects {selected!r}, which is not among the exported robots; "
-            "pass --select NAME"
-        )
-    return dataclasses.replace(fleet, selected=selected)
-
-
-def _encoded(fleet: Fleet, fmt: Format) -> bytes:
-    try:
-        doc = fleet_to_document(fleet)
-    except CollisionError as e:
-        raise ExportError(
-            f"table {e.args[0]!r} would be written twice: an opaque table has the name of "
-            "a robot's table; remove one of them"
-        ) from None
-    return encode(doc, fmt)
+    buf = io.BytesIO()
+    with gc_paused(), read_connection(engine) as conn:
+        write_export(conn, plan_export(conn, robots or None, select, at), fmt, buf.write)
+    return buf.getvalue()
 
 
 def export_file(
@@ -454,6 +402,12 @@ def export_file(
     force: bool = False,
 ) -> Format:
     """Write the legacy file atomically (a failed export leaves no half file).
+
+    The file is streamed from the store a batch of robots at a time
+    (:mod:`rpdstore.export_stream`): what an export holds does not grow with
+    the fleet.  Every error the export can know of before writing (unknown
+    robots, a selection not exported, a table name written twice) comes before
+    the temporary file is made.
 
     A file the store is linked to for sync (:func:`linked_file`) is refused
     (:class:`LinkedFileError`) unless ``force``: then ``engine`` must be able to
@@ -469,17 +423,37 @@ def export_file(
     try:
         with gc_paused():
             if link is None:
-                atomic_write(out, export_bytes(engine, chosen, robots=robots, select=select, at=at))
+                with read_connection(engine) as conn:
+                    plan = plan_export(conn, robots or None, select, at)
+                    with atomic_writer(out) as f:
+                        write_export(conn, plan, chosen, f.write)
                 return chosen
             with write_transaction(engine) as conn:
-                fleet = _exported(conn, robots, select, at)
-                data = _encoded(fleet, chosen)
+                plan = plan_export(conn, robots or None, select, at)
                 base = at if at is not None else latest(conn)
-                sha = hashlib.sha256(data).hexdigest()
-                put_link(conn, link_for(Source(link.path, sha, chosen), fleet, base))
-                # Before the commit, as sync writes: if the commit then fails, the
-                # old link sees a changed file and sync merges it.
-                atomic_write(out, data)
+                digest = hashlib.sha256()
+                with atomic_writer(out) as f:
+
+                    def write(data: bytes) -> None:
+                        digest.update(data)
+                        f.write(data)
+
+                    write_export(conn, plan, chosen, write)
+                    # Before the rename and the commit, as sync writes: if the commit
+                    # then fails, the old link sees a changed file and sync merges it.
+                    source = Source(link.path, digest.hexdigest(), chosen)
+                    put_link(
+                        conn,
+                        Link(
+                            source.path,
+                            source.format,
+                            source.sha256,
+                            base,
+                            plan.robot_names,
+                            plan.unbound_tables,
+                            (),
+                        ),
+                    )
     except InputError as e:
         raise e.with_path(out) from None
     return chosen

@@ -18,7 +18,7 @@ from __future__ import annotations
 import re
 import struct
 import zlib
-from collections.abc import Iterator
+from collections.abc import Callable, Iterable, Iterator
 from typing import Final, Literal, NoReturn
 
 from rpdstore.errors import InputError
@@ -297,12 +297,30 @@ def write_binary(doc: LegacyDocument) -> bytes:
     Current headers, version 0, an end flag after each table and after the
     database, tables in the document's order (already ``std::map`` order).
     """
+    parts: list[bytes] = []
+    write_binary_to(len(doc.tables), doc.tables, parts.append)
+    return b"".join(parts)
+
+
+#: Bytes gathered before one call of ``write``.
+_FLUSH: Final = 1 << 20
+
+
+def write_binary_to(
+    count: int, tables: Iterable[LegacyTable], write: Callable[[bytes], object]
+) -> None:
+    """:func:`write_binary` of ``tables`` (in map order), handed to ``write`` a megabyte
+    at a time.  The stream starts with the table count, so the caller says it
+    (``count``); a different number of tables is a ``ValueError`` at the end.
+    An :class:`InputError` may come after part of the output was written.
+    """
     # One growing bytearray: far cheaper than millions of small parts to join.
     out = bytearray(bytes([0x80 | len(DB_CLASS)]) + DB_CLASS.encode() + b"\0")
     table_header = bytes([0x80 | len(TABLE_CLASS)]) + TABLE_CLASS.encode() + b"\0"
     pack = _U32.pack
-    out += pack(len(doc.tables))
-    for t in doc.tables:
+    out += pack(count)
+    written = 0
+    for t in tables:
         width = len(t.fields)
         try:
             b = to_bytes(t.name)
@@ -325,8 +343,14 @@ def write_binary(doc: LegacyDocument) -> bytes:
         except struct.error:  # a count or length beyond uint32: MRPT cannot hold it either
             raise InputError(None, "a string or count exceeds 4 GiB - 1", table=t.name) from None
         out += _END
+        written += 1
+        if len(out) > _FLUSH:
+            write(bytes(out))
+            out.clear()
+    if written != count:
+        raise ValueError(f"the stream announced {count} tables and holds {written}")
     out += _END
-    return bytes(out)
+    write(bytes(out))
 
 
 def inflate(
@@ -377,7 +401,41 @@ def write_gzip(payload: bytes) -> bytes:
     byte is zlib's compile-time OS_CODE, so it is pinned to 3 (Unix) as on MRPT's
     Linux builds, whatever platform we run on.
     """
-    c = zlib.compressobj(1, zlib.DEFLATED, 16 + zlib.MAX_WBITS, 8, zlib.Z_DEFAULT_STRATEGY)
-    z = bytearray(c.compress(payload) + c.flush())
-    z[4:10] = b"\0\0\0\0\x04\x03"
-    return bytes(z)
+    parts: list[bytes] = []
+    z = GzipWriter(parts.append)
+    z.write(payload)
+    z.close()
+    return b"".join(parts)
+
+
+class GzipWriter:
+    """:func:`write_gzip` as a stream: bytes in by :meth:`write`, gzip out to ``sink``.
+
+    deflate's output does not depend on how its input is cut into calls (no
+    flush until :meth:`close`), so the bytes are those of the one-shot call.
+    """
+
+    __slots__ = ("_head", "_sink", "_z")
+
+    def __init__(self, sink: Callable[[bytes], object]) -> None:
+        self._sink = sink
+        self._z = zlib.compressobj(
+            1, zlib.DEFLATED, 16 + zlib.MAX_WBITS, 8, zlib.Z_DEFAULT_STRATEGY
+        )
+        self._head: bytearray | None = bytearray()  # until the 10-byte header is patched
+
+    def _out(self, data: bytes) -> None:
+        if self._head is not None:
+            self._head += data
+            if len(self._head) < 10:
+                return
+            data, self._head = bytes(self._head), None
+            data = data[:4] + b"\0\0\0\0\x04\x03" + data[10:]
+        if data:
+            self._sink(data)
+
+    def write(self, data: bytes) -> None:
+        self._out(self._z.compress(data))
+
+    def close(self) -> None:
+        self._out(self._z.flush())

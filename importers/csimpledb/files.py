@@ -11,14 +11,24 @@ from __future__ import annotations
 import hashlib
 import os
 import shlex
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
 from rpdstore.errors import InputError
 from rpdstore.model import Fleet
 
-from .binary import Format, detect_format, read_binary, read_gzip, write_binary, write_gzip
-from .document import LegacyDocument
+from .binary import (
+    Format,
+    GzipWriter,
+    detect_format,
+    read_binary,
+    read_gzip,
+    write_binary,
+    write_binary_to,
+    write_gzip,
+)
+from .document import LegacyDocument, LegacyTable
 from .limits import Budget, ReadLimits, resolve
 from .mapping import FleetBuilder, document_to_fleet
 from .reader import (
@@ -29,7 +39,7 @@ from .reader import (
     read_xml_file,
     stream_tables,
 )
-from .writer import write_xml
+from .writer import write_xml, write_xml_to
 
 FORMATS: tuple[Format, ...] = ("xml", "binary", "gzip")
 #: The first 16 bytes of every SQLite 3 database, an rpdstore store among them.
@@ -188,3 +198,22 @@ def encode(doc: LegacyDocument, fmt: Format) -> bytes:
     if fmt == "gzip":
         return write_gzip(write_binary(doc))
     raise ValueError(f"unknown format {fmt!r}")
+
+
+def encode_to(
+    tables: Iterable[LegacyTable], count: int, fmt: Format, write: Callable[[bytes], object]
+) -> None:
+    """:func:`encode` as a stream: ``count`` tables in map order, bytes handed to ``write``.
+
+    ``count`` is what the binary formats announce up front (XML ignores it).
+    """
+    if fmt == "xml":
+        write_xml_to(tables, write)
+    elif fmt == "binary":
+        write_binary_to(count, tables, write)
+    elif fmt == "gzip":
+        z = GzipWriter(write)
+        write_binary_to(count, tables, z.write)
+        z.close()
+    else:
+        raise ValueError(f"unknown format {fmt!r}")

@@ -28,7 +28,7 @@ codec, which is injective.
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator, Sequence
 
 from rpdstore import devices
 from rpdstore.model import Fleet, GlobalParam, ModuleSettings, OpaqueTable, Robot
@@ -418,35 +418,78 @@ def fleet_to_document(fleet: Fleet) -> LegacyDocument:
     tables: list[LegacyTable] = []
     by_robot = {r.name: r for r in fleet.robots}
     if fleet.robots:
-        tables.append(
-            LegacyTable(
-                RPD_LIST, F_ROBOT, tuple((_encoder(r.encoding)(r.name),) for r in fleet.robots)
-            )
-        )
+        tables.append(list_table([(r.name, r.encoding) for r in fleet.robots]))
     if fleet.selected is not None:
         codec = by_robot[fleet.selected].encoding if fleet.selected in by_robot else "utf-8"
-        tables.append(LegacyTable(SELECTED, F_SELECTED, ((_encoder(codec)(fleet.selected),),)))
+        tables.append(selected_table(fleet.selected, codec))
     for r in fleet.robots:
-        enc = _encoder(r.encoding)
-        prefix = enc(r.name) + ":"
-        if r.params:
-            recs = tuple((enc(p.name), enc(p.value)) for p in r.params)
-            tables.append(LegacyTable(prefix + GLOBAL_PARAMS, F_PARAMS, recs))
-        for s in r.settings:
-            name = f"{prefix}{enc(s.module)}:{enc(s.alias)}"
-            tables.append(LegacyTable(name, F_CONFIG, ((enc(s.config),),)))
-    for o in fleet.opaque:
-        enc = _encoder(o.encoding)
-        tables.append(
-            LegacyTable(
-                enc(o.name),
-                tuple(enc(f) for f in o.fields),
-                tuple(tuple(enc(v) for v in rec) for rec in o.records),
-            )
+        tables += robot_tables(
+            r.name,
+            r.encoding,
+            [(p.name, p.value) for p in r.params],
+            [(s.module, s.alias, s.config) for s in r.settings],
         )
+    tables += [opaque_table(o) for o in fleet.opaque]
     seen: set[str] = set()
     for t in tables:
         if t.name in seen:
             raise CollisionError(t.name)
         seen.add(t.name)
     return LegacyDocument.from_tables(tables)
+
+
+# -- the parts of an export, for writers that stream them (rpdstore.export_stream) ------
+
+
+def list_table(robots: Sequence[tuple[str, str]]) -> LegacyTable:
+    """``RPD_list`` of ``(name, encoding)`` robots, in their order."""
+    return LegacyTable(RPD_LIST, F_ROBOT, tuple((_encoder(enc)(n),) for n, enc in robots))
+
+
+def selected_table(name: str, encoding: str) -> LegacyTable:
+    return LegacyTable(SELECTED, F_SELECTED, ((_encoder(encoding)(name),),))
+
+
+def robot_prefix(name: str, encoding: str) -> str:
+    """What the name of each of a robot's own tables starts with: its name as written, ':'."""
+    return _encoder(encoding)(name) + ":"
+
+
+def robot_tables(
+    name: str,
+    encoding: str,
+    params: Sequence[tuple[str, str]],
+    settings: Iterable[tuple[str, str, str]],
+) -> list[LegacyTable]:
+    """A robot's own tables as an export writes them: ``global_params`` (if it has
+    parameters, ``(name, value)`` in record order), then one per ``(module, alias,
+    config)``; not sorted."""
+    if encoding == "utf-8":  # the usual case, without a call per string
+        prefix = name + ":"
+        tables = [LegacyTable(prefix + GLOBAL_PARAMS, F_PARAMS, tuple(params))] if params else []
+        tables += [LegacyTable(f"{prefix}{m}:{a}", F_CONFIG, ((c,),)) for m, a, c in settings]
+        return tables
+    enc = _encoder(encoding)
+    prefix = enc(name) + ":"
+    tables = []
+    if params:
+        recs = tuple((enc(k), enc(v)) for k, v in params)
+        tables.append(LegacyTable(prefix + GLOBAL_PARAMS, F_PARAMS, recs))
+    for m, a, c in settings:
+        tables.append(LegacyTable(f"{prefix}{enc(m)}:{enc(a)}", F_CONFIG, ((enc(c),),)))
+    return tables
+
+
+def opaque_table(o: OpaqueTable) -> LegacyTable:
+    """An opaque table as an export writes it (verbatim, in its own encoding)."""
+    enc = _encoder(o.encoding)
+    return LegacyTable(
+        enc(o.name),
+        tuple(enc(f) for f in o.fields),
+        tuple(tuple(enc(v) for v in rec) for rec in o.records),
+    )
+
+
+def opaque_name(name: str, encoding: str) -> str:
+    """The name an opaque table is written under."""
+    return _encoder(encoding)(name)

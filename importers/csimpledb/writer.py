@@ -24,6 +24,8 @@ itself decodes, or refuse:
 from __future__ import annotations
 
 import re
+from collections.abc import Callable, Iterable
+from itertools import chain
 from typing import Final
 
 from rpdstore.errors import InputError
@@ -78,35 +80,44 @@ def _encode(s: str, table: LegacyTable, what: str) -> bytes:
         raise InputError(None, problem, table=table.name) from None
 
 
-def _attr(table: LegacyTable) -> bytes:
+def _checked(s: str, table: LegacyTable, what: str) -> str:
+    _encode(s, table, what)  # the InputError for a surrogate that is no byte
+    return s
+
+
+def _attr(table: LegacyTable) -> str:
     # Attribute values are not trimmed by XMLParser: whitespace stays raw.
     name = table.name
     if _SLOW.search(name) is None:
-        return name.encode()
-    return _encode(_escape(name, table, "table name"), table, "table name")
+        return name
+    return _checked(_escape(name, table, "table name"), table, "table name")
 
 
-def _text_slow(v: str, table: LegacyTable, field: str) -> bytes:
+def _text_slow(v: str, table: LegacyTable, field: str) -> str:
     what = f"value of field {field!r}"
     body = v.lstrip(_WS)
     lead = v[: len(v) - len(body)]
     core = body.rstrip(_WS)
     trail = body[len(core) :]
     s = lead.translate(_WS_REFS) + _escape(core, table, what) + trail.translate(_WS_REFS)
-    return _encode(s, table, what)
+    return _checked(s, table, what)
 
 
 class _Layout:
-    """What depends only on a table's field names: tags, and the checks to run."""
+    """What depends only on a table's field names: tags, and the checks to run.
 
-    __slots__ = ("fields_xml", "pre", "tags", "twins")
+    ``seps`` are the markup between a record's values: ``seps[0]`` before the
+    first, ``seps[i]`` between values ``i - 1`` and ``i``, ``seps[-1]`` after the last.
+    """
+
+    __slots__ = ("fields_xml", "pre", "seps", "twins")
 
     def __init__(self, table: LegacyTable) -> None:
         seen: dict[bytes, int] = {}
         self.twins: list[tuple[int, int]] = []
         self.pre: int | None = None
-        self.tags: list[tuple[bytes, bytes, str]] = []
-        lines = [b"\t\t<fields>\n"]
+        lines = ["\t\t<fields>\n"]
+        seps = ["\t\t<record>\n"]
         for i, f in enumerate(table.fields):
             if "\x00" in f:
                 raise _fail(table, f"field name {f!r} contains a NUL byte")
@@ -122,10 +133,13 @@ class _Layout:
                 # "<PRE>" (case-sensitive) is one of XMLParser's clear tags: its
                 # content is not text, and the field reads back empty.
                 self.pre = i
-            lines.append(b"\t\t\t<" + b + b"/>\n")
-            self.tags.append((b"\t\t\t<" + b + b">", b"</" + b + b">\n", f))
-        lines.append(b"\t\t</fields>\n")
-        self.fields_xml = b"".join(lines) if table.fields else b"\t\t<fields/>\n"
+            lines.append(f"\t\t\t<{f}/>\n")
+            seps[-1] += f"\t\t\t<{f}>"
+            seps.append(f"</{f}>\n")
+        seps[-1] += "\t\t</record>\n"
+        lines.append("\t\t</fields>\n")
+        self.fields_xml = "".join(lines) if table.fields else "\t\t<fields/>\n"
+        self.seps = seps
 
     def check(self, table: LegacyTable) -> None:
         f = table.fields
@@ -144,38 +158,78 @@ class _Layout:
 
 def write_xml(doc: LegacyDocument) -> bytes:
     """The bytes ``saveAsXML`` writes for ``doc``, with the deviations of the module doc."""
-    if not doc.tables:
-        return _HEAD + b"<" + _ROOT + b"/>\n"
-    out = [_HEAD, b"<" + _ROOT + b">\n"]
+    parts: list[bytes] = []
+    write_xml_to(doc.tables, parts.append)
+    return b"".join(parts)
+
+
+#: Parts gathered before one call of ``write``: few calls, little memory.
+_FLUSH: Final = 1024
+
+
+def write_xml_to(tables: Iterable[LegacyTable], write: Callable[[bytes], object]) -> None:
+    """:func:`write_xml` of the tables of ``tables``, in that order, handed to ``write``
+    a few hundred kilobytes at a time (a streaming export never holds the document).
+
+    ``tables`` must already be in MRPT's map order, names unique (as a document's).
+    An :class:`InputError` may come after part of the output was written.
+    The markup is built as text and encoded a chunk at a time: one encode of
+    many values is far cheaper than one each, and every value that could fail
+    to encode (a surrogate) takes the slow path, which checks it.
+    """
+    it = iter(tables)
+    first = next(it, None)
+    if first is None:
+        write(_HEAD + b"<" + _ROOT + b"/>\n")
+        return
+    write(_HEAD)
+    out = ["<CSimpleDatabase-MRPT-Object>\n"]
     append = out.append
     search = _SLOW.search
+    ws = _WS
     layouts: dict[tuple[str, ...], _Layout] = {}
-    for t in doc.tables:
+    for t in chain((first,), it):
         layout = layouts.get(t.fields)
         if layout is None:
             layout = layouts[t.fields] = _Layout(t)
-        append(b'\t<table name="' + _attr(t) + b'">\n')
-        append(layout.fields_xml)
-        tags = layout.tags
-        width = len(tags)
-        for rec in t.records:
-            if len(rec) != width:
-                problem = f"a record has {len(rec)} values for {width} fields"
-                raise InputError(None, problem, table=t.name)
-            if not width:
-                append(b"\t\t<record/>\n")
-                continue
-            append(b"\t\t<record>\n")
-            for (open_tag, close_tag, field), v in zip(tags, rec, strict=True):
-                append(open_tag)
-                if search(v) is None and not (v and (v[0] in _WS or v[-1] in _WS)):
-                    append(v.encode())
-                else:
-                    append(_text_slow(v, t, field))
-                append(close_tag)
-            append(b"\t\t</record>\n")
+        append('\t<table name="' + _attr(t) + '">\n' + layout.fields_xml)
+        seps = layout.seps
+        width = len(seps) - 1
+        if width == 1:  # the usual table, config: one value a record
+            pre, post = seps
+            for rec in t.records:
+                if len(rec) != 1:
+                    raise _width(t, rec, 1)
+                v = rec[0]
+                if search(v) is not None or (v and (v[0] in ws or v[-1] in ws)):
+                    v = _text_slow(v, t, t.fields[0])
+                append(pre)
+                append(v)
+                append(post)
+        elif width:
+            for rec in t.records:
+                if len(rec) != width:
+                    raise _width(t, rec, width)
+                append(seps[0])
+                for i, v in enumerate(rec, 1):
+                    if search(v) is not None or (v and (v[0] in ws or v[-1] in ws)):
+                        v = _text_slow(v, t, t.fields[i - 1])
+                    append(v)
+                    append(seps[i])
+        else:
+            for rec in t.records:
+                if rec:
+                    raise _width(t, rec, 0)
+                append("\t\t<record/>\n")
         if layout.twins or layout.pre is not None:
             layout.check(t)
-        append(b"\t</table>\n")
-    append(b"</" + _ROOT + b">\n")
-    return b"".join(out)
+        append("\t</table>\n")
+        if len(out) > _FLUSH:
+            write("".join(out).encode())
+            out.clear()
+    append("</CSimpleDatabase-MRPT-Object>\n")
+    write("".join(out).encode())
+
+
+def _width(t: LegacyTable, rec: tuple[str, ...], width: int) -> InputError:
+    return InputError(None, f"a record has {len(rec)} values for {width} fields", table=t.name)
