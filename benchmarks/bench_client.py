@@ -28,6 +28,7 @@ from pathlib import Path
 
 import httpx
 from _serving import CLIENT_CORE, Server, free_port, serve_cmd, settings_picks, settings_url
+from _timing import peak_mb, peak_rss
 from fleet import make_store
 
 from rpdstore.client import RemoteStore
@@ -65,17 +66,29 @@ def main() -> None:
             with httpx.Client(base_url=s.base) as http:
                 for p in picks[:200]:  # warm the server and the connection
                     http.get(settings_url(p))
-                raw = timed(lambda p: json.loads(http.get(settings_url(p)).content), picks)
+                with peak_rss() as raw_peak:
+                    raw = timed(lambda p: json.loads(http.get(settings_url(p)).content), picks)
             with RemoteStore(s.base, cache=len(picks) + 1) as remote:
                 remote.robots()  # the connection
 
                 def read(p: Pick) -> str:
                     return remote.settings_for_module(p[2], p[3], p[1])
 
-                cold = timed(read, picks)
-                cached = timed(read, picks)
-        for name, (p50, p99) in (("raw httpx + json", raw), ("cold", cold), ("cached", cached)):
-            print(f"{name:<17} p50 {p50:.3f} ms  p99 {p99:.3f} ms")
+                with peak_rss() as cold_peak:
+                    cold = timed(read, picks)
+                with peak_rss() as cached_peak:
+                    cached = timed(read, picks)
+            server_mb = peak_mb(s.pid)
+        print(
+            "client peak RSS: this process's, reset before each (_timing); "
+            f"the server's: {server_mb:.0f} MB"
+        )
+        for name, (p50, p99), peak in (
+            ("raw httpx + json", raw, raw_peak),
+            ("cold", cold, cold_peak),
+            ("cached", cached, cached_peak),
+        ):
+            print(f"{name:<17} p50 {p50:.3f} ms  p99 {p99:.3f} ms  {peak}")
         print(
             f"ratios to raw: cold p50 {cold[0] / raw[0]:.2f}x p99 {cold[1] / raw[1]:.2f}x; "
             f"cached p50 {cached[0] / raw[0]:.2f}x p99 {cached[1] / raw[1]:.2f}x "

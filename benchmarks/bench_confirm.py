@@ -18,6 +18,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from _timing import peak_rss
 from fastapi.testclient import TestClient
 from fleet import make_store
 
@@ -41,18 +42,22 @@ def measure(n: int, work: Path) -> None:
         with TestClient(app, base_url="http://127.0.0.1:8642") as web:
             web.post("/login", data={"token": TOKEN})
             times = []
-            for _ in range(3):
-                t = time.perf_counter()
-                page = web.get("/changesets/1/revert")
-                times.append(time.perf_counter() - t)
+            with peak_rss() as page_peak:
+                for _ in range(3):
+                    t = time.perf_counter()
+                    page = web.get("/changesets/1/revert")
+                    times.append(time.perf_counter() - t)
             summary = re.search(r'id="summary">(.*?)</p>', page.text, re.S)
-            t = time.perf_counter()
-            done = web.post("/changesets/1/revert", data=hidden(page.text), follow_redirects=False)
-            write = time.perf_counter() - t
+            with peak_rss() as write_peak:
+                t = time.perf_counter()
+                form = hidden(page.text)
+                done = web.post("/changesets/1/revert", data=form, follow_redirects=False)
+                write = time.perf_counter() - t
             assert done.status_code == 303 and store.robots() == []
     print(
         f"{n:>6} robots: confirm page {statistics.median(times) * 1000:7.0f} ms, "
-        f"{len(page.content) / 1024:5.1f} KB; confirm + revert {write * 1000:7.0f} ms"
+        f"{len(page.content) / 1024:5.1f} KB, {page_peak}; confirm + revert "
+        f"{write * 1000:7.0f} ms, {write_peak}"
     )
     print(f"        {summary.group(1) if summary else '?'}")
 

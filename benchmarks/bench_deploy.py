@@ -14,7 +14,8 @@ runs (default 3):
 * ``deployment_names`` for N and 20,000 names (the fold keys of every name)
   against the earlier case-only comparison (``str.lower``).
 
-Prints seconds, the ratio to the baseline and peak RSS.
+Prints seconds, the ratio to the baseline and peak RSS beside each (``_timing``), and
+the command in a fresh process (its own peak).
 """
 
 from __future__ import annotations
@@ -25,13 +26,12 @@ import hashlib
 import os
 import sys
 import tempfile
-import time
 from collections.abc import Callable
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).parent))
 
-from _timing import rss_mb
+from _timing import Peak, measured, python_child
 from fleet import make_store, robot_names
 
 from rpdstore import deploy
@@ -47,13 +47,22 @@ from rpdstore.store import open_store
 def best(
     fn: Callable[[], object], repeat: int, before: Callable[[], object] = lambda: None
 ) -> float:
-    times = []
+    return best_peak(fn, repeat, before)[0]
+
+
+def best_peak(
+    fn: Callable[[], object], repeat: int, before: Callable[[], object] = lambda: None
+) -> tuple[float, Peak]:
+    """Best seconds of ``repeat`` runs, and the largest peak RSS of one (``_timing``)."""
+    times: list[float] = []
+    top = Peak()
     for _ in range(repeat):
         before()
-        t = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t)
-    return min(times)
+        secs, peak = measured(fn)
+        times.append(secs)
+        if peak.peak >= top.peak:
+            top = peak
+    return min(times), top
 
 
 def files_of(db: Path) -> dict[str, bytes]:
@@ -112,9 +121,10 @@ def main() -> None:
         files = files_of(db)
         raw_dir = work / "raw"
         raw_dir.mkdir()
-        base = best(lambda: raw_write_all(raw_dir, files), repeat)
+        base, base_peak = best_peak(lambda: raw_write_all(raw_dir, files), repeat)
         print(f"N={n}: {sum(map(len, files.values())) / 1e6:.1f} MB in {len(files)} files")
-        print(f"  baseline, file by file (tmp+fsync+rename+fsync dir): {base:.3f} s")
+        print("(peak: this process's, which holds the baseline's files; +: what the run added)")
+        print(f"  baseline, file by file (tmp+fsync+rename+fsync dir): {base:.3f} s  {base_peak}")
         out = work / "deploy"
         with open_store(db) as store:
             engine = store.engine()
@@ -126,21 +136,36 @@ def main() -> None:
             def run() -> None:
                 deploy.export_per_robot(engine, out)
 
-            new = best(run, repeat, fresh)
-            same = best(run, repeat)
-            print(f"  export_per_robot, all new:       {new:.3f} s  ({new / base:.2f}x baseline)")
-            print(f"  export_per_robot, all unchanged: {same:.3f} s  ({same / base:.2f}x baseline)")
+            new, new_peak = best_peak(run, repeat, fresh)
+            same, same_peak = best_peak(run, repeat)
+            print(
+                f"  export_per_robot, all new:       {new:.3f} s  ({new / base:.2f}x baseline)  "
+                f"{new_peak}"
+            )
+            print(
+                f"  export_per_robot, all unchanged: {same:.3f} s  ({same / base:.2f}x baseline)  "
+                f"{same_peak}"
+            )
             flip = [0]
 
             def change() -> None:
                 flip[0] += 1
                 store.set_param("bench_rev", str(flip[0]), all_robots=True)
 
-            changed = best(run, repeat, change)
+            changed, changed_peak = best_peak(run, repeat, change)
             print(
                 f"  export_per_robot, all rewritten: {changed:.3f} s  "
-                f"({changed / base:.2f}x baseline)"
+                f"({changed / base:.2f}x baseline)  {changed_peak}"
             )
+        # The command's own cost: a fresh process, every file rewritten.
+        with open_store(db) as store:
+            store.set_param("bench_rev", "fresh", all_robots=True)
+        child = python_child(
+            "from rpdstore.deploy import export_per_robot\n"
+            "from rpdstore.store import open_store\n"
+            f"with open_store({str(db)!r}) as s: export_per_robot(s.engine(), {str(out)!r})"
+        )
+        print(f"  export_per_robot in a fresh process, all rewritten: {child}")
     for count in (n, 20_000):
         names = robot_names(count)
         t_old = best(functools.partial(old_names, names, ".db"), repeat)
@@ -149,7 +174,6 @@ def main() -> None:
             f"  deployment_names, {count} names: {t_new * 1e3:.1f} ms "
             f"(case-only before: {t_old * 1e3:.1f} ms, {t_new / t_old:.2f}x)"
         )
-    print(f"  peak RSS: {rss_mb()[1]:.0f} MB")
 
 
 if __name__ == "__main__":

@@ -24,6 +24,7 @@ import uuid
 from datetime import UTC, datetime, timedelta
 from pathlib import Path
 
+from _timing import Peak, peak_rss
 from fastapi.testclient import TestClient
 from fleet import make_store, robot_names
 from sqlalchemy import create_engine, update
@@ -53,15 +54,17 @@ def add_history(store: Store, n_robots: int, changesets: int, seed: int = 7) -> 
             )
 
 
-def measure(client: TestClient, url: str, k: int) -> tuple[float, int, int]:
-    """Median milliseconds, size in bytes and status of GET ``url``."""
-    r = client.get(url)
-    times = []
-    for _ in range(k):
-        t = time.perf_counter()
+def measure(client: TestClient, url: str, k: int) -> tuple[float, int, int, Peak]:
+    """Median milliseconds, size in bytes, status and peak RSS of GET ``url`` (the app
+    runs in this process: its peak, reset first; ``_timing``)."""
+    with peak_rss() as peak:
         r = client.get(url)
-        times.append(time.perf_counter() - t)
-    return statistics.median(times) * 1000, len(r.content), r.status_code
+        times = []
+        for _ in range(k):
+            t = time.perf_counter()
+            r = client.get(url)
+            times.append(time.perf_counter() - t)
+    return statistics.median(times) * 1000, len(r.content), r.status_code, peak
 
 
 def run(url: str, n: int, changesets: int, k: int, xml: Path) -> None:
@@ -86,8 +89,10 @@ def run(url: str, n: int, changesets: int, k: int, xml: Path) -> None:
         app = asgi(store, "127.0.0.1", 8642, "x" * 43)
         with TestClient(app, base_url="http://127.0.0.1:8642") as client:
             for label, path in pages.items():
-                ms, size, status = measure(client, path, k)
-                print(f"  {label:30} {ms:7.1f} ms  {size / 1024:7.1f} KB  ({status}) {path}")
+                ms, size, status, peak = measure(client, path, k)
+                print(
+                    f"  {label:30} {ms:7.1f} ms  {size / 1024:7.1f} KB  {peak}  ({status}) {path}"
+                )
 
 
 def main() -> None:

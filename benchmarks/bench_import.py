@@ -14,9 +14,9 @@ Generates an N-robot fleet (default 20,000: about 72 MB of XML), then times
 * rpdstore: ``open_store(fresh file).import_file(xml)``, migration included.
 
 Each runs in its own child process so their memory does not mix: the peak RSS
-is the child's ``ru_maxrss`` as ``os.wait4`` reports it for that one child
-(the per-child form of ``RUSAGE_CHILDREN``).  The parent imports nothing
-heavy, because a child's high-water mark starts at the parent's size (fork).
+is the child's own high-water mark (``VmHWM``, which it reports), not its
+``ru_maxrss``, which Linux starts at the parent's high-water mark (carried
+across the fork and exec).  The parent imports nothing heavy all the same.
 Two more children break the import down: one runs ``pipeline.import_file``
 with the library calls it makes timed (``read_fleet`` or ``read_legacy`` +
 ``document_to_fleet``, then ``save_fleet``; the rest is the commit), one calls
@@ -41,6 +41,8 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
+
+from _timing import peak_mb
 
 HERE = Path(__file__).resolve().parent
 RATIO_TARGET = 1.5
@@ -303,6 +305,7 @@ CHILDREN = {
 def child_main(kind: str, xml: Path, db: Path) -> None:
     result = CHILDREN[kind](xml, db)
     result["self_maxrss_kb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    result["self_peak_mb"] = peak_mb()  # this image's own high-water mark (_timing)
     print(json.dumps(result))
 
 
@@ -312,7 +315,7 @@ def child_main(kind: str, xml: Path, db: Path) -> None:
 @dataclass(frozen=True)
 class ChildRun:
     result: dict[str, Any]
-    maxrss_mb: float  # ru_maxrss of this one child, from os.wait4
+    maxrss_mb: float  # the child's own peak RSS (VmHWM), else ru_maxrss from os.wait4
 
 
 def run_child(kind: str, xml: Path, db: Path) -> ChildRun:
@@ -326,7 +329,10 @@ def run_child(kind: str, xml: Path, db: Path) -> ChildRun:
     proc.returncode = os.waitstatus_to_exitcode(status)
     if proc.returncode != 0:
         raise SystemExit(f"child {kind!r} failed with exit code {proc.returncode}")
-    return ChildRun(json.loads(out.strip().splitlines()[-1]), usage.ru_maxrss / 1024)
+    result = json.loads(out.strip().splitlines()[-1])
+    # ru_maxrss starts at the parent's high-water mark (Linux carries it across
+    # exec); the child's own VmHWM does not, so it is the figure where we have it.
+    return ChildRun(result, result.get("self_peak_mb") or usage.ru_maxrss / 1024)
 
 
 def count_rows(db: Path) -> dict[str, int]:

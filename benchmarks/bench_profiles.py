@@ -25,6 +25,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from _timing import measured, peak_rss
 from layered_fleet import layered_fleet
 
 from rpdstore.db.load import Source
@@ -41,20 +42,23 @@ def main() -> None:
         where = args.db or str(Path(tmp) / "fleet.sqlite")
         fleet = layered_fleet(args.n)
         with open_store(where) as store:
-            t = time.perf_counter()
             source = Source("bench-profiles", "0" * 64, "xml")
-            write_import(store.engine(write=True), ReadFile("-", "-", source, 0, fleet))
-            imported = time.perf_counter() - t
-            print(f"imported {args.n:,} robots in {imported:.1f} s ({store.engine().dialect.name})")
+            read = ReadFile("-", "-", source, 0, fleet)
+            imported, peak = measured(lambda: write_import(store.engine(write=True), read))
+            print(
+                f"imported {args.n:,} robots in {imported:.1f} s, {peak} "
+                f"({store.engine().dialect.name})"
+            )
             before = Path(tmp) / "before.xml"
             store.export_file(before)
             total = 0.0
             for by in ("model", "site"):
-                t = time.perf_counter()
-                done = store.extract_profiles(by)
-                secs = time.perf_counter() - t
+                with peak_rss() as peak:
+                    t = time.perf_counter()
+                    done = store.extract_profiles(by)
+                    secs = time.perf_counter() - t
                 total += secs
-                print(f"profile extract --by {by}: {secs:.1f} s")
+                print(f"profile extract --by {by}: {secs:.1f} s, {peak}")
                 for line in done.lines()[1:]:
                     print(f"  {line.strip()}")
             print(
@@ -67,21 +71,25 @@ def main() -> None:
             assert same
             profiles = {name: k for name, _layer, k in store.profiles()}
             model = max((p for p in profiles if p.startswith("model/")), key=profiles.__getitem__)
-            t = time.perf_counter()
-            edit = store.profile_set_key(model, "HAD_GPS", "0", "baud_rate", "57600", section="gps")
-            secs = time.perf_counter() - t
+            with peak_rss() as peak:
+                t = time.perf_counter()
+                edit = store.profile_set_key(
+                    model, "HAD_GPS", "0", "baud_rate", "57600", section="gps"
+                )
+                secs = time.perf_counter() - t
             print(
-                f"key edit in {model} ({profiles[model]:,} robots): {secs:.2f} s, {edit}"
+                f"key edit in {model} ({profiles[model]:,} robots): {secs:.2f} s, {peak}, {edit}"
                 " (target <= 2 s)"
             )
             robot = store.robots()[len(store.robots()) // 2]
             times = []
-            for _ in range(50):
-                t = time.perf_counter()
-                store.explain(robot, module="HAD_GPS", alias="0", key="baud_rate")
-                times.append((time.perf_counter() - t) * 1000)
+            with peak_rss() as peak:
+                for _ in range(50):
+                    t = time.perf_counter()
+                    store.explain(robot, module="HAD_GPS", alias="0", key="baud_rate")
+                    times.append((time.perf_counter() - t) * 1000)
             print(
-                f"explain {robot} HAD_GPS 0 baud_rate: {statistics.median(times):.2f} ms"
+                f"explain {robot} HAD_GPS 0 baud_rate: {statistics.median(times):.2f} ms, {peak}"
                 " (target <= 5 ms)"
             )
             if store.engine().dialect.name == "sqlite":
@@ -92,21 +100,32 @@ def settings_ratio(store: object, path: str, robot: str) -> None:
     from rpdstore.store import Store
 
     assert isinstance(store, Store)
-    ours, raw = [], []
+    ours: list[float] = []
+    raw: list[float] = []
     con = sqlite3.connect(path)
     q = (
         "SELECT s.config FROM module_settings s JOIN robot r ON r.id = s.robot_id"
         " WHERE r.name = ? AND s.module = ? AND s.alias = ?"
     )
-    for _ in range(200):
-        t = time.perf_counter()
-        store.settings_for_module("HAD_GPS", "0", robot)
-        ours.append(time.perf_counter() - t)
-        t = time.perf_counter()
-        con.execute(q, (robot, "HAD_GPS", "0")).fetchall()
-        raw.append(time.perf_counter() - t)
+
+    def ours_once() -> None:
+        for _ in range(200):
+            t = time.perf_counter()
+            store.settings_for_module("HAD_GPS", "0", robot)
+            ours.append(time.perf_counter() - t)
+
+    def raw_once() -> None:
+        for _ in range(200):
+            t = time.perf_counter()
+            con.execute(q, (robot, "HAD_GPS", "0")).fetchall()
+            raw.append(time.perf_counter() - t)
+
+    ours_peak, raw_peak = measured(ours_once)[1], measured(raw_once)[1]
     a, b = statistics.median(ours) * 1e6, statistics.median(raw) * 1e6
-    print(f"settings_for_module: {a:.0f} µs, raw sqlite3 {b:.0f} µs: {a / b:.2f}x (target <= 2x)")
+    print(
+        f"settings_for_module: {a:.0f} µs, {ours_peak}; raw sqlite3 {b:.0f} µs, {raw_peak}: "
+        f"{a / b:.2f}x (target <= 2x)"
+    )
 
 
 if __name__ == "__main__":

@@ -22,6 +22,7 @@ answer is checked against the raw query's.  Target: median ratio <= 2x.
 from __future__ import annotations
 
 import argparse
+import functools
 import gc
 import random
 import sqlite3
@@ -33,6 +34,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from _timing import Peak, measured
 from fleet import make_store
 
 from rpdstore.store import Store, open_store
@@ -92,7 +94,9 @@ def check(items: Sequence[Any], methods: dict[str, Call]) -> None:
             raise SystemExit(f"answers differ for {item!r}: {answers}")
 
 
-def report(title: str, stats: dict[str, Stats], subject: str) -> dict[str, float]:
+def report(
+    title: str, stats: dict[str, Stats], subject: str, peaks: dict[str, Peak]
+) -> dict[str, float]:
     """Print one group; the ratio of ``subject``'s median to each raw median."""
     print(title)
     ratios: dict[str, float] = {}
@@ -101,8 +105,23 @@ def report(title: str, stats: dict[str, Stats], subject: str) -> dict[str, float
         if name != subject:
             ratios[name] = stats[subject].median_us / s.median_us
             extra = f"   rpdstore/this {ratios[name]:.2f}x"
-        print(f"  {name:<34} median {s.median_us:7.2f} us   p99 {s.p99_us:7.2f} us{extra}")
+        print(
+            f"  {name:<34} median {s.median_us:7.2f} us   p99 {s.p99_us:7.2f} us  "
+            f"{peaks[name]}{extra}"
+        )
     return ratios
+
+
+def peaks_of(items: Sequence[Any], methods: dict[str, Call], k: int = 2000) -> dict[str, Peak]:
+    """Each method's peak RSS over ``k`` lookups (``_timing``: this process, reset first)."""
+    return {
+        name: measured(functools.partial(_each, fn, items[:k]))[1] for name, fn in methods.items()
+    }
+
+
+def _each(fn: Call, items: Sequence[Any]) -> None:
+    for x in items:
+        fn(x)
 
 
 def raw_connection(db: Path) -> sqlite3.Connection:
@@ -193,7 +212,8 @@ def bench(n: int, samples: int, seed: int, work: Path) -> None:
     results: dict[str, tuple[dict[str, Stats], dict[str, float]]] = {}
     for title, items, methods in groups:
         stats = measure(items, methods)
-        results[title] = stats, report(title, stats, next(iter(methods)))
+        peaks = peaks_of(items, methods)
+        results[title] = stats, report(title, stats, next(iter(methods)), peaks)
     store.close()
     raw.close()
 

@@ -31,6 +31,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from _timing import Peak, peak_rss
 from fleet import make_store
 
 from rpdstore.importers.csimpledb.document import LegacyDocument, LegacyTable
@@ -71,29 +72,33 @@ def arm_file(path: Path) -> None:
     path.write_bytes(write_xml(LegacyDocument(tables)))
 
 
-def best_of(rounds: int, fn: Callable[[], Any]) -> tuple[float, Any]:
-    times, out = [], None
+def best_of(rounds: int, fn: Callable[[], Any]) -> tuple[float, Any, Peak]:
+    """Best seconds of ``rounds`` calls, the last value, and the largest peak RSS of one."""
+    times, out, top = [], None, Peak()
     for _ in range(rounds):
-        t = time.perf_counter()
-        out = fn()
-        times.append(time.perf_counter() - t)
-    return min(times), out
+        with peak_rss() as peak:
+            t = time.perf_counter()
+            out = fn()
+            times.append(time.perf_counter() - t)
+        top = max(top, peak, key=lambda p: p.peak)
+    return min(times), out, top
 
 
-def per_call_us(fn: Callable[[], Any], k: int) -> tuple[float, float]:
+def per_call_us(fn: Callable[[], Any], k: int) -> tuple[float, float, Peak]:
     for _ in range(200):
         fn()
     samples = []
     gc.disable()
     try:
-        for _ in range(k):
-            t = time.perf_counter_ns()
-            fn()
-            samples.append(time.perf_counter_ns() - t)
+        with peak_rss() as peak:
+            for _ in range(k):
+                t = time.perf_counter_ns()
+                fn()
+                samples.append(time.perf_counter_ns() - t)
     finally:
         gc.enable()
     samples.sort()
-    return statistics.median(samples) / 1000, samples[int(0.99 * len(samples)) - 1] / 1000
+    return statistics.median(samples) / 1000, samples[int(0.99 * len(samples)) - 1] / 1000, peak
 
 
 def main() -> None:
@@ -113,12 +118,12 @@ def main() -> None:
         raw = sqlite3.connect(f"file:{db}?mode=ro", uri=True)
         with open_store(db) as store:
             inv_sql = "SELECT * FROM v_device_inventory"
-            t_raw, raw_rows = best_of(args.rounds, lambda: raw.execute(inv_sql).fetchall())
-            t_inv, inv = best_of(args.rounds, lambda: store.sql(inv_sql))
+            t_raw, raw_rows, p_raw = best_of(args.rounds, lambda: raw.execute(inv_sql).fetchall())
+            t_inv, inv, p_inv = best_of(args.rounds, lambda: store.sql(inv_sql))
             assert len(inv.rows) == len(raw_rows)
             print(
-                f"v_device_inventory: {t_inv:.3f} s for {len(inv.rows):,} rows "
-                f"(raw sqlite3 {t_raw:.3f} s, {t_inv / t_raw:.2f}x) "
+                f"v_device_inventory: {t_inv:.3f} s for {len(inv.rows):,} rows, {p_inv} "
+                f"(raw sqlite3 {t_raw:.3f} s, {p_raw}; {t_inv / t_raw:.2f}x) "
                 f"[target < {TARGET_S:.0f} s: {'ok' if t_inv < TARGET_S else 'MISSED'}]"
             )
             gps = {"module": "HAD_GPS", "key": "baud_rate"}
@@ -128,10 +133,10 @@ def main() -> None:
                 ("settings-key", gps),
                 ("fleet-summary", {}),
             ):
-                t, ran = best_of(args.rounds, functools.partial(store.report, name, params))
+                t, ran, peak = best_of(args.rounds, functools.partial(store.report, name, params))
                 verdict = "ok" if t < TARGET_S else "MISSED"
                 print(
-                    f"report {name}: {t:.3f} s, {len(ran.table.rows):,} rows "
+                    f"report {name}: {t:.3f} s, {len(ran.table.rows):,} rows, {peak} "
                     f"[target < {TARGET_S:.0f} s: {verdict}]"
                 )
             rid = raw.execute("SELECT id FROM robot WHERE name = 'ARM'").fetchone()[0]
@@ -146,13 +151,13 @@ def main() -> None:
             ours = store.logical_device_pose(4, JOINTS, "ARM")
             assert ours.pose == baseline(), (ours.pose, baseline())
             assert ours.chain == (1, 2, 3, 4) and not ours.static
-            med_b, p99_b = per_call_us(baseline, args.samples)
-            med, p99 = per_call_us(
+            med_b, p99_b, peak_b = per_call_us(baseline, args.samples)
+            med, p99, peak = per_call_us(
                 lambda: store.logical_device_pose(4, JOINTS, "ARM"), args.samples
             )
             print(
-                f"logical_device_pose (3 joints, 4 links): median {med:.1f} µs, p99 {p99:.1f} µs "
-                f"| raw {med_b:.1f} µs (p99 {p99_b:.1f}) | {med / med_b:.2f}x "
+                f"logical_device_pose (3 joints, 4 links): median {med:.1f} µs, p99 {p99:.1f} µs, "
+                f"{peak} | raw {med_b:.1f} µs (p99 {p99_b:.1f}), {peak_b} | {med / med_b:.2f}x "
                 f"[target median < {POSE_TARGET_US:.0f} µs: "
                 f"{'ok' if med < POSE_TARGET_US else 'MISSED'}]"
             )

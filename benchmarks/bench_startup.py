@@ -25,6 +25,8 @@ import time
 from importlib.resources import files
 from pathlib import Path
 
+from _timing import python_child
+
 RPDSTORE = Path(sys.executable).parent / "rpdstore"
 HEAVY = ("sqlalchemy", "alembic", "lxml", "matplotlib", "fastapi", "uvicorn", "pydantic")
 TARGET = 0.25
@@ -39,6 +41,8 @@ PROBE = (
     "    pass\n"
     f"heavy = [m for m in {HEAVY!r} if m in sys.modules]\n"
     "sys.stderr.write('HEAVY ' + ','.join(heavy) + chr(10))\n"
+    "peak = [x for x in open('/proc/self/status') if x.startswith('VmHWM:')]\n"
+    "sys.stderr.write('PEAK ' + (peak[0].split()[1] if peak else '0') + chr(10))\n"
 )
 
 
@@ -51,12 +55,18 @@ def timed(cmd: list[str], env: dict[str, str], runs: int) -> list[float]:
     return times
 
 
-def heavy_modules(args: list[str], env: dict[str, str]) -> str:
+def heavy_modules(args: list[str], env: dict[str, str]) -> tuple[str, float]:
+    """The heavy modules the command imports, and the peak RSS (MB) of a process running it.
+
+    The peak is the probe's own ``VmHWM`` (``_timing``: a child's ``ru_maxrss``
+    would start at this process's, which has imported rpdstore).
+    """
     done = subprocess.run(
         [sys.executable, "-c", PROBE, *args], env=env, capture_output=True, text=True
     )
     line = [x for x in done.stderr.splitlines() if x.startswith("HEAVY ")]
-    return (line[-1][6:] if line else "?") or "none"
+    peak = [x for x in done.stderr.splitlines() if x.startswith("PEAK ")]
+    return (line[-1][6:] if line else "?") or "none", int(peak[-1][5:]) / 1024 if peak else 0.0
 
 
 def main() -> None:
@@ -81,19 +91,25 @@ def main() -> None:
         ]
         base = timed([sys.executable, "-c", "import sqlite3"], env, opts.runs)
         base_median = statistics.median(base)
+        base_peak = python_child("import sqlite3").peak
         print(
             f"{opts.runs} runs each; baseline python -c 'import sqlite3': "
-            f"median {base_median * 1000:.0f} ms, best {min(base) * 1000:.0f} ms"
+            f"median {base_median * 1000:.0f} ms, best {min(base) * 1000:.0f} ms, "
+            f"peak RSS {base_peak:.0f} MB"
         )
-        print(f"{'command':<52} {'median':>8} {'best':>8} {'ratio':>6}  target  heavy imports")
+        print(
+            f"{'command':<52} {'median':>8} {'best':>8} {'ratio':>6}  target  peak RSS  "
+            "heavy imports"
+        )
         for args in commands:
             t = timed([str(RPDSTORE), *args], env, opts.runs)
             median = statistics.median(t)
             ok = "ok" if median <= TARGET else "OVER"
             name = "rpdstore " + " ".join(args)
+            heavy, peak = heavy_modules(args, env)
             print(
                 f"{name:<52} {median * 1000:>6.0f}ms {min(t) * 1000:>6.0f}ms "
-                f"{median / base_median:>5.1f}x  {ok:<6}  {heavy_modules(args, env)}"
+                f"{median / base_median:>5.1f}x  {ok:<6}  {peak:5.0f} MB  {heavy}"
             )
 
 

@@ -15,6 +15,8 @@ import argparse
 import math
 import time
 
+from _timing import peak_rss
+
 from rpdstore import topview, topview_svg
 
 FOOTPRINT = [(0.3, 0.22), (0.3, -0.22), (-0.25, -0.22), (-0.25, 0.22)]
@@ -36,18 +38,19 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--rounds", type=int, default=5)
     args = parser.parse_args()
-    print(f"{'devices':>8} {'best ms':>8} {'in key':>7}")
+    print(f"{'devices':>8} {'best ms':>8} {'in key':>7}  peak RSS (this process, _timing)")
     for n in (16, 50, 100, 200):
         devices = robot(n)
         best = math.inf
         in_key = 0
-        for _ in range(args.rounds):
-            t = time.perf_counter()
-            scene = topview.layout("R", FOOTPRINT, devices)
-            topview_svg.render(scene)
-            best = min(best, time.perf_counter() - t)
-            in_key = len(scene.in_key)
-        print(f"{n:>8} {best * 1000:>8.1f} {in_key:>7}")
+        with peak_rss() as peak:
+            for _ in range(args.rounds):
+                t = time.perf_counter()
+                scene = topview.layout("R", FOOTPRINT, devices)
+                topview_svg.render(scene)
+                best = min(best, time.perf_counter() - t)
+                in_key = len(scene.in_key)
+        print(f"{n:>8} {best * 1000:>8.1f} {in_key:>7}  {peak}")
 
 
 if __name__ == "__main__":

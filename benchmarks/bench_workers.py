@@ -18,6 +18,7 @@ import tempfile
 from pathlib import Path
 
 from _serving import Server, free_port, serve_cmd, settings_picks, settings_url
+from _timing import tree_peak_mb
 from bench_http import wrk
 from fleet import make_store
 
@@ -33,13 +34,15 @@ def main() -> None:
         print(f"store: {args.n:,} robots, imported in {secs:.1f} s")
         paths = [settings_url(p) for p in settings_picks(db, 2000)]
         rates: dict[tuple[int, int], float | None] = {}
+        peaks: dict[int, float] = {}
         for workers in (1, 2):
             port = free_port()
             cmd = [*serve_cmd(str(db), port), "--workers", str(workers)]
             core = 0 if workers == 1 else None
-            with Server(cmd, port, work / f"serve{workers}.log", "/api/v1/robots", core=core):
+            with Server(cmd, port, work / f"serve{workers}.log", "/api/v1/robots", core=core) as s:
                 for conns in (16, 64):
                     rates[(workers, conns)] = wrk(f"http://127.0.0.1:{port}", paths, conns, work)
+                peaks[workers] = tree_peak_mb(s.pid)
         if any(r is None for r in rates.values()):
             print("wrk is not installed (apt-get install wrk): no figures")
             return
@@ -51,6 +54,10 @@ def main() -> None:
                 f"2 workers {two:,.0f} req/s = {two / one:.2f}x "
                 f"(on {os.cpu_count()} cores, the load generator on one of them)"
             )
+        print(
+            f"server peak RSS, its processes summed: 1 worker {peaks[1]:.0f} MB, "
+            f"2 workers {peaks[2]:.0f} MB"
+        )
 
 
 if __name__ == "__main__":
