@@ -20,6 +20,7 @@ import time
 import uuid
 from pathlib import Path
 
+from _timing import Peak, peak_rss
 from fleet import fleet_tables, robot_names
 
 from rpdstore.importers.csimpledb.document import LegacyDocument, LegacyTable
@@ -102,17 +103,24 @@ def main() -> None:
         # of several is the figure least disturbed by neighbours.
         singles: list[float] = []
         bulks: list[float] = []
+        # Peak RSS of this process during each (_timing); the bulk run's read-ahead
+        # process (rpdstore._reader) is not in it.
+        single_peak, bulk_peak = Peak(), Peak()
         for rep in range(ROUNDS):
             with open_store(folder / f"single{rep}.sqlite") as store:
                 store.engine(write=True)
-                t = time.perf_counter()
-                store.import_file(whole)
-                singles.append(time.perf_counter() - t)
+                with peak_rss() as peak:
+                    t = time.perf_counter()
+                    store.import_file(whole)
+                    singles.append(time.perf_counter() - t)
+                single_peak = max(single_peak, peak, key=lambda p: p.peak)
             with open_store(folder / f"bulk{rep}.sqlite") as store:
                 store.engine(write=True)
-                t = time.perf_counter()
-                result = store.import_paths([folder / "fleet"])
-                bulks.append(time.perf_counter() - t)
+                with peak_rss() as peak:
+                    t = time.perf_counter()
+                    result = store.import_paths([folder / "fleet"])
+                    bulks.append(time.perf_counter() - t)
+                bulk_peak = max(bulk_peak, peak, key=lambda p: p.peak)
                 assert not result.failed, result.failed[:1]
         single, bulk = min(singles), min(bulks)
         print(
@@ -139,9 +147,10 @@ def main() -> None:
             real = time.perf_counter() - t
             assert done.counts().get("to-store") == 1, done.counts()
         ratio = bulk / single
-        print(f"single file import  {single:6.2f} s  (best of {ROUNDS})")
+        print(f"single file import  {single:6.2f} s  (best of {ROUNDS})  {single_peak}")
         print(
             f"bulk import         {bulk:6.2f} s  ({len(parts)} files, {robots:,} robots)  "
+            f"{bulk_peak}  "
             f"ratio {ratio:.2f}x (target <= 1.3x) {'OK' if ratio <= 1.3 else 'OVER'}"
         )
         print(

@@ -47,6 +47,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
+from _timing import Peak, peak_rss
 from fastapi.testclient import TestClient
 from fleet import fleet_document, robot_names
 from sqlalchemy import Engine, event
@@ -146,26 +147,28 @@ def clocks() -> tuple[float, float]:
     return time.perf_counter() * 1000, time.process_time() * 1000
 
 
-def raw_ms(engine: Engine, sql: list[tuple[str, Any]], repeat: int) -> tuple[float, float]:
-    """Median (wall, CPU) ms of running ``sql`` on the driver's own connection, fetching all."""
+def raw_ms(engine: Engine, sql: list[tuple[str, Any]], repeat: int) -> tuple[float, float, Peak]:
+    """Median (wall, CPU) ms of running ``sql`` on the driver's own connection, fetching all,
+    and its peak RSS (``_timing``)."""
     walls, cpus = [], []
     raw = engine.raw_connection()
     try:
-        for _ in range(repeat):
-            cur = raw.cursor()
-            wall, cpu = clocks()
-            for text, params in sql:
-                cur.execute(text, params)
-                if cur.description is not None:
-                    cur.fetchall()
-            wall2, cpu2 = clocks()
-            walls.append(wall2 - wall)
-            cpus.append(cpu2 - cpu)
-            cur.close()
-            raw.rollback()
+        with peak_rss() as peak:
+            for _ in range(repeat):
+                cur = raw.cursor()
+                wall, cpu = clocks()
+                for text, params in sql:
+                    cur.execute(text, params)
+                    if cur.description is not None:
+                        cur.fetchall()
+                wall2, cpu2 = clocks()
+                walls.append(wall2 - wall)
+                cpus.append(cpu2 - cpu)
+                cur.close()
+                raw.rollback()
     finally:
         raw.close()
-    return statistics.median(walls), statistics.median(cpus)
+    return statistics.median(walls), statistics.median(cpus), peak
 
 
 def measure(
@@ -175,20 +178,22 @@ def measure(
     for cold in (True, False):
         walls, cpus, size = [], [], 0
         sql: list[tuple[str, Any]] = []
+        page_peak = Peak()
         for _ in range(1 if cold else repeat):
             if cold:
                 write()  # a real write to one robot: the counts are brought up to date
-            with statements(engine) as caught:
+            with statements(engine) as caught, peak_rss() as peak:
                 wall, cpu = clocks()
                 r = client.get(url)
                 wall2, cpu2 = clocks()
+            page_peak = max(page_peak, peak, key=lambda p: p.peak)
             walls.append(wall2 - wall)
             cpus.append(cpu2 - cpu)
             assert r.status_code == 200, (url, r.status_code)
             size = len(r.content)
             sql = list(caught)  # the last run's: a warm one's without the counts
         wall, cpu = statistics.median(walls), statistics.median(cpus)
-        raw_wall, raw_cpu = raw_ms(engine, in_sql(url), 1 if cold else repeat)
+        raw_wall, raw_cpu, raw_peak = raw_ms(engine, in_sql(url), 1 if cold else repeat)
         kb = size / 1024
         # On SQLite the database works in this process, so CPU time is all of it; on
         # PostgreSQL the server's share is only in the wall time.
@@ -196,7 +201,8 @@ def measure(
         flag = "" if server <= MS_TARGET and kb <= KB_TARGET else "  << over target"
         out.append(
             f"  {'cold' if cold else 'warm'}: {wall:6.1f} ms wall {cpu:6.1f} ms CPU {kb:5.1f} KB"
-            f" ({len(sql)} statements) | in SQL {raw_wall:6.1f} ms wall {raw_cpu:6.1f} ms CPU"
+            f" ({len(sql)} statements) {page_peak} | in SQL {raw_wall:6.1f} ms wall"
+            f" {raw_cpu:6.1f} ms CPU {raw_peak}"
             f" | ratio {wall / raw_wall:5.2f}x wall {cpu / max(raw_cpu, 0.01):5.2f}x CPU{flag}"
         )
     return out

@@ -67,6 +67,7 @@ from _serving import (
     settings_picks,
     settings_url,
 )
+from _timing import peak_mb
 from fleet import make_store
 
 from rpdstore.store import Store, open_store
@@ -255,6 +256,7 @@ def measure(
             if stats["errors"]:
                 break  # refused or broken: report what was seen, do not pile on
         stats = crowd.stats()
+        stats["server_peak_mb"] = peak_mb(server.pid)  # its high-water mark over every level
     notes = []
     if server.signals > 1:
         notes.append("  it took a second SIGTERM to stop (3 s after the first, waiters closed)")
@@ -320,6 +322,10 @@ def report(
             )
         else:
             print(f"  wake-up: no waiter woken by any of {len(some.seconds)} writes")
+    print(
+        f"  server peak RSS {stats.get('server_peak_mb', 0.0):.1f} MB over every level "
+        f"(the baseline, the same server with no waiter: {zero.rss / 1024:.1f} MB)"
+    )
     errors = stats["errors"]
     print(f"  waiter client: {stats['cpu']:.1f} s CPU; errors: {errors or 'none'}")
     if trouble:

@@ -3,11 +3,12 @@
 usage: bench_hostile.py [--before SRC] [--timeout S] [--only CASE ...]
 
 Each case is generated in a temporary folder and read with ``read_legacy`` in a
-fresh child process, which reports its wall time and peak RSS
-(``ru_maxrss``) and the outcome (the document's size, or the InputError).  The
-raw baseline, in the same child before the read, is reading the file's bytes (and
-inflating a gzip, chunk by chunk, without keeping it).  ``--before SRC`` reads
-each case with the reader of another source tree too (e.g. ``git worktree add
+fresh child process, which reports its wall time and peak RSS (its own
+``VmHWM``: ``ru_maxrss`` starts at the parent's high-water mark) and the
+outcome (the document's size, or the InputError).  The raw baseline, in the
+same child before the read, is reading the file's bytes (and inflating a
+gzip, chunk by chunk, without keeping it).  ``--before SRC`` reads each case
+with the reader of another source tree too (e.g. ``git worktree add
 /tmp/before <commit>``), killed after ``--timeout`` seconds; the "issue" column
 is what the issue reported.  Limits are the defaults (README "Input limits").
 
@@ -149,7 +150,10 @@ except InputError as e:
 except MemoryError:
     out = "MemoryError"
 took = time.perf_counter() - t
-rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+# Its own high-water mark: ru_maxrss would start at the parent's (kept across exec).
+hwm = [x for x in open("/proc/self/status") if x.startswith("VmHWM:")]
+self_rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+rss = (int(hwm[0].split()[1]) if hwm else self_rss) / 1024
 print(json.dumps({"raw": raw, "time": took, "rss": rss, "out": out}))
 """
 

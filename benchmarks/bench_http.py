@@ -44,6 +44,7 @@ import bench_fleet_http
 import httpx
 from _longpoll import raise_nofile
 from _serving import CLIENT_CORE, Server, free_port, latency, pinned, serve_cmd, settings_picks
+from _timing import peak_mb
 from fleet import make_store
 
 from rpdstore.store import open_store
@@ -173,6 +174,7 @@ def main() -> None:
             ),
         ]
         rates: dict[tuple[str, int], float | None] = {}
+        peaks: dict[str, float] = {}
         for name, cmd, make in routes:
             port = free_port()
             with Server(cmd(port), port, work / f"{name}.log") as server:
@@ -184,12 +186,17 @@ def main() -> None:
                         results["page"] = (robot_page(client, names), 0.0, 0.0)
                 for conns in (1, 16):
                     rates[(name, conns)] = wrk(server.base, [make(p) for p in picks], conns, work)
+                peaks[name] = peak_mb(server.pid)  # its high-water mark, all the above done
             if trouble := server.trouble():
                 print(f"server {name}: its log holds errors; its end:\n{trouble}")
         b50, b99, bcpu = results["B"]
         o50, o99, ocpu = results["rpdstore"]
         print(f"B         p50 {b50:.3f} ms  p99 {b99:.3f} ms  server CPU {bcpu:.3f} ms/request")
         print(f"rpdstore  p50 {o50:.3f} ms  p99 {o99:.3f} ms  server CPU {ocpu:.3f} ms/request")
+        print(
+            f"server peak RSS: B {peaks['B']:.0f} MB, rpdstore {peaks['rpdstore']:.0f} MB "
+            f"({peaks['rpdstore'] / peaks['B']:.2f}x)"
+        )
         print(
             f"ratios: CPU {ocpu / bcpu:.2f}x (target <= 2), p50 {o50 / b50:.2f}x (<= 2.5), "
             f"p99 {o99 / b99:.2f}x (<= 3, and {o99:.2f} ms <= 10 ms)"
