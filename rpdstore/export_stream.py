@@ -43,13 +43,14 @@ from rpdstore.db.export_rows import (
     table_contents,
 )
 from rpdstore.errors import ExportError, NotFoundError
+from rpdstore.importers.csimpledb.binary import Format
 from rpdstore.importers.csimpledb.document import (
     LegacyTable,
     from_bytes,
     has_surrogates,
     to_bytes,
 )
-from rpdstore.importers.csimpledb.files import Format, encode_to
+from rpdstore.importers.csimpledb.files import encode_to
 from rpdstore.importers.csimpledb.mapping import (
     CollisionError,
     fleet_to_document,
