@@ -43,6 +43,10 @@ def main() -> None:
                 for conns in (16, 64):
                     rates[(workers, conns)] = wrk(f"http://127.0.0.1:{port}", paths, conns, work)
                 peaks[workers] = tree_peak_mb(s.pid)
+        print(
+            f"server peak RSS, its processes summed: 1 worker {peaks[1]:.0f} MB, "
+            f"2 workers {peaks[2]:.0f} MB"
+        )
         if any(r is None for r in rates.values()):
             print("wrk is not installed (apt-get install wrk): no figures")
             return
@@ -54,10 +58,6 @@ def main() -> None:
                 f"2 workers {two:,.0f} req/s = {two / one:.2f}x "
                 f"(on {os.cpu_count()} cores, the load generator on one of them)"
             )
-        print(
-            f"server peak RSS, its processes summed: 1 worker {peaks[1]:.0f} MB, "
-            f"2 workers {peaks[2]:.0f} MB"
-        )
 
 
 if __name__ == "__main__":

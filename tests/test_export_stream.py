@@ -194,3 +194,18 @@ def test_memory_follows_a_batch_not_the_fleet(
             tracemalloc.stop()
         assert out.read_bytes() == reference(s, "xml")
     assert peak < out.stat().st_size / 2, (peak, out.stat().st_size)
+
+
+def test_nul_and_its_escape_survive_the_driver_path(store_url: str, tmp_path: Path) -> None:
+    """Rows read through the driver itself get PostgreSQL's NUL escape undone, as
+    SQLAlchemy's FileText would (binary holds NUL; U+2400 is the escape's own char)."""
+    tables = [
+        _t("RPD_list", ("robot_name",), ("N",)),
+        _params("N", ("nul", "a\x00b"), ("sign", "\u2400 and \u2400\u2400")),
+        _config("N", "HAD_X", "0", "x\x00\u2400y"),
+    ]
+    with open_store(store_url) as s:
+        s.import_file(_file(tmp_path / "nul.bin", *tables))
+        for fmt in ("binary", "gzip"):
+            got = export_bytes(s.engine(), fmt)
+            assert got == reference(s, fmt) == encode(LegacyDocument.from_tables(tables), fmt)
