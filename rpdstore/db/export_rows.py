@@ -14,14 +14,22 @@ lists are our own integers, written into the SQL; text columns go through
 
 from __future__ import annotations
 
+import json
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, cast
 
-from sqlalchemy import Connection, func, select
+from sqlalchemy import Connection, Select, func, select
 
 from rpdstore.db.engine import text_codec
-from rpdstore.db.history import SELECTION, RobotState, TableState
+from rpdstore.db.history import (
+    SELECTION,
+    RobotState,
+    TableState,
+    _table_of,
+    change_t,
+    load_state,
+)
 from rpdstore.db.load import (
     _chunks,
     opaque_t,
@@ -32,7 +40,7 @@ from rpdstore.db.load import (
     settings_t,
     unknown_robot,
 )
-from rpdstore.db.timeline import _first_after, changeset
+from rpdstore.db.timeline import changeset
 from rpdstore.errors import NotFoundError
 from rpdstore.model import OpaqueTable, Robot
 from rpdstore.suggest import did_you_mean
@@ -43,12 +51,16 @@ Settings = list[tuple[str, str, str]]  # (module, alias, config)
 
 @dataclass(frozen=True, slots=True)
 class RobotRef:
-    """A robot an export writes: a row of the store now (``id``), or as history holds it."""
+    """A robot an export writes: a row of the store now (``id``), or as history holds it:
+    in memory (``state``), or as the ``before`` of its change in changeset ``history``,
+    read with the robot's batch (``tables``: its own tables there, for the count)."""
 
     name: str
     encoding: str
     id: int | None = None
     state: Robot | None = None
+    history: int | None = None
+    tables: int = 0
 
 
 @dataclass(frozen=True, slots=True)
@@ -109,7 +121,6 @@ def rows_at(conn: Connection, cs: int, robots: Sequence[str] | None = None) -> E
     """
     if cs:
         changeset(conn, cs)  # NotFoundError for an unknown id
-    later = _first_after(conn, cs, None)
     now = current_rows(conn)
     big = 1 << 62
     # Slots as fleet_at's dicts have them: the store's robots in order, then the
@@ -128,16 +139,25 @@ def rows_at(conn: Connection, cs: int, robots: Sequence[str] | None = None) -> E
         if t.robot is None:
             unbound[t.name] = (opaque_pos[t.name], t)
     selected = now.selected
-    for (scope, key), state in later.items():
+    for scope, key, chg, before in conn.execute(_first_changes(cs)):
         if scope == "robot":
-            if state is None:
+            if before is None:
                 slots[key] = None
                 continue
-            s = cast(RobotState, state)
-            tables = tuple(TableRef(o.name, o.encoding, key, table=o) for o, _pos in s.tables)
-            pos = big if s.position is None else s.position
-            slots[key] = (pos, RobotRef(key, s.robot.encoding, state=s.robot), tables)
-        elif scope == "table":
+            # Only what orders and counts it, and the tables that travel with it (few):
+            # its parameters and settings are read again with its batch.
+            data = json.loads(before)
+            tables = tuple(
+                TableRef(o.name, o.encoding, key, table=o)
+                for o, _pos in (_table_of(t, key) for t in data["tables"])
+            )
+            own = len(data["settings"]) + (1 if data["params"] else 0)
+            ref = RobotRef(key, data["encoding"], history=int(chg), tables=own)
+            pos = big if data["position"] is None else int(data["position"])
+            slots[key] = (pos, ref, tables)
+            continue
+        state = load_state(scope, key, before)
+        if scope == "table":
             if state is None:
                 unbound[key] = None
                 continue
@@ -162,6 +182,26 @@ def rows_at(conn: Connection, cs: int, robots: Sequence[str] | None = None) -> E
     if robots is None:
         opaque += [t for _p, t in sorted((u for u in unbound.values() if u), key=lambda u: u[0])]
     return ExportRows(tuple(s[1] for s in live), tuple(opaque), selected, False)
+
+
+def _first_changes(cs: int) -> Select[Any]:
+    """Each thing changed after changeset ``cs``, once: its first change after it (whose
+    ``before`` is its state at ``cs``), newest first as ``timeline._first_after`` has them."""
+    c, later = change_t.c, change_t.alias("later")
+    first = (
+        select(func.min(later.c.changeset_id))
+        .where(
+            later.c.scope == c.scope,
+            later.c.key == c.key,
+            later.c.changeset_id > cs,
+        )
+        .scalar_subquery()
+    )
+    return (
+        select(c.scope, c.key, c.changeset_id, c.before)
+        .where(c.changeset_id > cs, c.changeset_id == first)
+        .order_by(c.changeset_id.desc())
+    )
 
 
 def _fetch(conn: Connection, sql: str) -> list[Any]:
@@ -209,9 +249,18 @@ def robot_contents(conn: Connection, refs: Sequence[RobotRef]) -> list[tuple[Par
                 settings[rid] = [(m, a, c)]
             else:
                 gots.append((m, a, c))
+    from_history = _history_robots(conn, [r for r in refs if r.history is not None])
     out: list[tuple[Params, Settings]] = []
     for r in refs:
-        if r.state is not None:
+        if r.history is not None:
+            robot = from_history[r.name]
+            out.append(
+                (
+                    [(p.name, p.value) for p in robot.params],
+                    [(s.module, s.alias, s.config) for s in robot.settings],
+                )
+            )
+        elif r.state is not None:
             out.append(
                 (
                     [(p.name, p.value) for p in r.state.params],
@@ -221,6 +270,24 @@ def robot_contents(conn: Connection, refs: Sequence[RobotRef]) -> list[tuple[Par
         else:
             assert r.id is not None
             out.append((params.get(r.id, []), settings.get(r.id, [])))
+    return out
+
+
+def _history_robots(conn: Connection, refs: Sequence[RobotRef]) -> dict[str, Robot]:
+    """The robots of ``refs`` as the ``before`` of their changes holds them."""
+    by_change: dict[int, list[str]] = {}
+    for r in refs:
+        assert r.history is not None
+        by_change.setdefault(r.history, []).append(r.name)
+    out: dict[str, Robot] = {}
+    c = change_t.c
+    for chg, names in by_change.items():
+        for chunk in _chunks(names):
+            q = select(c.key, c.before).where(
+                c.changeset_id == chg, c.scope == "robot", c.key.in_(chunk)
+            )
+            for key, before in conn.execute(q):
+                out[key] = cast(RobotState, load_state("robot", key, before)).robot
     return out
 
 
@@ -256,7 +323,9 @@ def robot_table_count(conn: Connection, rows: ExportRows) -> int:
     n = 0
     ids: list[int] = []
     for r in rows.robots:
-        if r.state is not None:
+        if r.history is not None:
+            n += r.tables
+        elif r.state is not None:
             n += len(r.state.settings) + (1 if r.state.params else 0)
         elif r.id is not None:
             ids.append(r.id)
@@ -287,10 +356,12 @@ def robot_table_names(
         sq = select(settings_t.c.robot_id, settings_t.c.module, settings_t.c.alias)
         for rid, m, a in conn.execute(sq.where(settings_t.c.robot_id.in_(chunk))):
             keys.setdefault(rid, []).append((m, a))
+    from_history = _history_robots(conn, [r for r in refs if r.history is not None])
     out: list[tuple[bool, list[tuple[str, str]]]] = []
     for r in refs:
-        if r.state is not None:
-            out.append((bool(r.state.params), [(s.module, s.alias) for s in r.state.settings]))
+        robot = from_history[r.name] if r.history is not None else r.state
+        if robot is not None:
+            out.append((bool(robot.params), [(s.module, s.alias) for s in robot.settings]))
         else:
             assert r.id is not None
             out.append((r.id in with_params, keys.get(r.id, [])))
