@@ -116,8 +116,11 @@ def rows_at(conn: Connection, cs: int, robots: Sequence[str] | None = None) -> E
     """The store as it was right after changeset ``cs``, as ``timeline.fleet_at`` gives it
     (narrowed to ``robots``, with the tables that travel with them, if given).
 
-    Robots and tables changed since are held as history recorded them; the
-    others are rows of the store now, read later like :func:`current_rows`'.
+    The robots changed since are refs to the change whose ``before`` holds
+    them, read again with their batch (each is parsed once here, for its
+    position, encoding and table count; the tables travelling with it are
+    kept); the others are rows of the store now, as :func:`current_rows`'.
+    Unbound tables changed since are held as history recorded them.
     """
     if cs:
         changeset(conn, cs)  # NotFoundError for an unknown id
