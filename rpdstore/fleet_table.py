@@ -47,7 +47,7 @@ SORTS: Final[tuple[str, ...]] = get_args(Sort)
 PAGE_SIZE: Final = 100
 MAX_PAGE_SIZE: Final = 500
 MODEL_PARAM: Final = fleet_summary.MODEL_PARAM
-#: Characters that make the name filter a glob (as ``rpdstore.edit.choose``'s robot globs).
+#: Characters that make the name filter a glob (as ``rpdstore.robot_writes.choose``'s robot globs).
 GLOB_CHARS: Final = "*?"
 
 

@@ -97,11 +97,13 @@ class EditMethods(StoreCore):
         message: str | None,
         expect: Expect | None,
     ) -> Edited:
-        from rpdstore import edit
+        from rpdstore import robot_writes
 
         def run(conn: Connection, rec: db_history.Recorder) -> list[str]:
-            chosen = edit.choose(conn, robots, all_robots=all_robots, with_module=with_module)
-            return edit.apply(conn, chosen, change, rec)
+            chosen = robot_writes.choose(
+                conn, robots, all_robots=all_robots, with_module=with_module
+            )
+            return robot_writes.apply(conn, chosen, change, rec)
 
         return self._edit("edit", actor, message or what, run, expect=expect)
 
@@ -117,14 +119,14 @@ class EditMethods(StoreCore):
         check: Callable[[Connection], None] | None = None,
     ) -> Edited:
         """``change`` on exactly ``robot`` (a name, never a glob), as one changeset."""
-        from rpdstore import edit
+        from rpdstore import robot_writes
         from rpdstore.db.load import robot_id
 
         def run(conn: Connection, rec: db_history.Recorder) -> list[str]:
             robot_id(conn, robot)  # NotFoundError naming the robots there are
             if check is not None:
                 check(conn)
-            return edit.apply(conn, [robot], change, rec)
+            return robot_writes.apply(conn, [robot], change, rec)
 
         return self._edit("edit", actor, message or what, run, expect=expect)
 
@@ -285,10 +287,10 @@ class EditMethods(StoreCore):
         expect: Expect | None = None,
     ) -> Edited:
         """A new robot with no parameters or settings (the store is created if missing)."""
-        from rpdstore import edit
+        from rpdstore import robot_writes
 
         def run(conn: Connection, rec: db_history.Recorder) -> list[str]:
-            edit.add_robot(conn, name, rec)
+            robot_writes.add_robot(conn, name, rec)
             return [name]
 
         return self._edit(
@@ -304,13 +306,13 @@ class EditMethods(StoreCore):
         message: str | None = None,
         expect: Expect | None = None,
     ) -> Edited:
-        from rpdstore import edit
+        from rpdstore import robot_writes
 
         def run(conn: Connection, rec: db_history.Recorder) -> list[str]:
             if not robots and not all_robots:  # choose()'s hint names --robot, not arguments
                 raise EditError("name the robots to remove (globs allowed) or pass --all")
-            chosen = edit.choose(conn, robots, all_robots=all_robots)
-            edit.remove_robots(conn, chosen, rec)
+            chosen = robot_writes.choose(conn, robots, all_robots=all_robots)
+            robot_writes.remove_robots(conn, chosen, rec)
             return chosen
 
         what = "all robots" if all_robots else " ".join(robots)
@@ -325,10 +327,10 @@ class EditMethods(StoreCore):
         message: str | None = None,
         expect: Expect | None = None,
     ) -> Edited:
-        from rpdstore import edit
+        from rpdstore import robot_writes
 
         def run(conn: Connection, rec: db_history.Recorder) -> list[str]:
-            edit.rename_robot(conn, old, new, rec)
+            robot_writes.rename_robot(conn, old, new, rec)
             return [new]
 
         return self._edit("edit", actor, message or f"robot rename {old} {new}", run, expect=expect)
@@ -342,10 +344,10 @@ class EditMethods(StoreCore):
         message: str | None = None,
         expect: Expect | None = None,
     ) -> Edited:
-        from rpdstore import edit, profiles
+        from rpdstore import profiles, robot_writes
 
         def run(conn: Connection, rec: db_history.Recorder) -> list[str]:
-            edit.copy_robot(conn, source, new, rec)
+            robot_writes.copy_robot(conn, source, new, rec)
             profiles.copy_layering(conn, source, new, rec)  # a layered robot's copy too
             return [new]
 

@@ -64,7 +64,7 @@ class RosMethods(EditMethods):
 
         ``create``: add the robot first if the store has none of that name.
         """
-        from rpdstore import devices, edit, ros_urdf_read
+        from rpdstore import devices, edit, robot_writes, ros_urdf_read
         from rpdstore.db import history as db_history
         from rpdstore.db.load import robot_id, robot_ids
         from rpdstore.errors import ConflictError
@@ -73,7 +73,7 @@ class RosMethods(EditMethods):
 
         def run(conn: Connection, rec: db_history.Recorder) -> list[str]:
             if create and not robot_ids(conn, [robot]):
-                edit.add_robot(conn, robot, rec)
+                robot_writes.add_robot(conn, robot, rec)
             robot_id(conn, robot)  # NotFoundError naming the robots there are
             name = devices.table_name(robot)
             if db_history.table_states(conn, [name]):
@@ -81,7 +81,7 @@ class RosMethods(EditMethods):
                     f"the store keeps table {name!r} unbound (from a file that did not list "
                     f"robot {robot!r}); re-import that file with the robot to edit its devices"
                 )
-            return edit.apply(conn, [robot], edit.replace_devices(found), rec)
+            return robot_writes.apply(conn, [robot], edit.replace_devices(found), rec)
 
         what = f"import-urdf {Path(path).name} into {robot}"
         return self._edit("edit", actor, message or what, run, create=create, expect=expect)

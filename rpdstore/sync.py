@@ -38,7 +38,6 @@ from rpdstore.db.engine import read_connection, write_transaction
 from rpdstore.db.links import Link, links, put_link
 from rpdstore.db.load import Source, opaque_owners, robot_ids
 from rpdstore.diff import FleetDiff, diff_fleets
-from rpdstore.edit import refuse_written_names
 from rpdstore.errors import ConflictError, InputError, Interrupted, RemovalError, RpdstoreError
 from rpdstore.history import describe
 from rpdstore.importers.csimpledb.files import decode, encode, read_bytes, read_fleet
@@ -54,6 +53,7 @@ from rpdstore.pipeline import (
     link_for,
     preview_import,
 )
+from rpdstore.robot_writes import refuse_written_names
 
 Side = Literal["store", "file"]
 Status = Literal["unchanged", "to-store", "to-file", "merged", "conflict", "linked", "failed"]
@@ -492,7 +492,7 @@ def _removals(
     """The robots a merge removes from the store, and from the file.
 
     A robot renamed in the store is no removal from the file: the rename added
-    its new name to the link (``edit.rename_robot``), a name the base lacks and
+    its new name to the link (``robot_writes.rename_robot``), a name the base lacks and
     the file does not have yet, which the file takes in place of the old one.
     """
     gone = [n for n, s in merged.items() if n[0] == "robot" and s is None]
