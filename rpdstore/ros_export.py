@@ -62,7 +62,7 @@ from rpdstore.filenames import deployment_names
 from rpdstore.model import Shape2D
 from rpdstore.pipeline import gc_paused
 from rpdstore.query import parse_shape
-from rpdstore.ros_params import parameter_file
+from rpdstore.ros_params import node_names, parameter_file, ros_name
 from rpdstore.ros_urdf import static_transforms, urdf
 
 __all__ = [
@@ -119,13 +119,18 @@ def robot_files(
         f"{stem}.urdf": urdf(robot.name, robot.devices, shape).encode("utf-8", "surrogatepass"),
         STATIC: static_transforms(robot.name, robot.devices).encode("utf-8", "surrogatepass"),
     }
-    keys = [f"{m}_{a}" for m, a, _ in robot.settings]
-    if len(set(keys)) != len(keys):  # HAD_A + B_1 and HAD_A_B + 1: told apart by a hash
-        keys = [f"{m}:{a}" for m, a, _ in robot.settings]
+    nodes = node_names([(m, a) for m, a, _ in robot.settings])
+    # A table whose node name is another's too (HAD_A + B_1 and HAD_A_B + 1, HAD-A and
+    # HAD_A) is told apart by a hash, in its node's name and its file's; the others
+    # keep MODULE_ALIAS.yaml, whatever a clash of one robot's tables renames.
+    keys = [
+        f"{m}_{a}" if node == ros_name(f"{m}_{a}") else f"{m}:{a}"
+        for (m, a, _), node in zip(robot.settings, nodes, strict=True)
+    ]
     names = deployment_names(keys, ".yaml")
     params = {
-        names[k]: parameter_file(robot.name, m, a, entries).encode("utf-8", "surrogatepass")
-        for k, (m, a, entries) in zip(keys, robot.settings, strict=True)
+        names[k]: parameter_file(robot.name, m, a, entries, node).encode("utf-8", "surrogatepass")
+        for k, (m, a, entries), node in zip(keys, robot.settings, nodes, strict=True)
     }
     return top, params, problem
 

@@ -24,10 +24,11 @@ maps any other character to ``_`` and puts ``_`` before a leading digit
 (``COM port`` -> ``COM_port``, ``3d`` -> ``_3d``, an empty name -> ``_``).  Two
 names of one namespace that map to one token (``a-b`` and ``a b``, or a key and
 a section) each get ``__`` and 8 hex digits of the SHA-256 of the original
-name.  Every name that was changed keeps its original spelling in a comment on
-its line (``# RPD: "COM port"``); the file's first lines name the robot,
-module and alias.  A name YAML would read as a bool or null (``on``, ``yes``,
-``null``) is written quoted, so it stays a string key.
+name (a section's as written, ``[name]``; a node's ``MODULE:ALIAS``).  Every
+name that was changed keeps its original spelling in a comment on its line
+(``# RPD: "COM port"``); the file's first lines name the robot, module and
+alias.  A name YAML would read as a bool or null (``on``, ``yes``, ``null``) is
+written quoted, so it stays a string key.
 """
 
 from __future__ import annotations
@@ -86,11 +87,20 @@ def _tagged(token: str, name: str) -> str:
 
 def _names(originals: Sequence[str]) -> dict[str, str]:
     """Original name -> token, distinct within one namespace (module doc)."""
-    tokens = {n: ros_name(n) for n in originals}
+    return dict(zip(originals, _distinct([(n, n) for n in originals]), strict=True))
+
+
+def _distinct(originals: Sequence[tuple[str, str]]) -> list[str]:
+    """A token for each (name, what it is written as), distinct: a token two of them
+    map to gets the hash of what each is written as (a section: ``[name]``)."""
+    tokens = [ros_name(name) for name, _written in originals]
     count: dict[str, int] = {}
-    for t in tokens.values():
+    for t in tokens:
         count[t] = count.get(t, 0) + 1
-    return {n: (_tagged(t, n) if count[t] > 1 else t) for n, t in tokens.items()}
+    return [
+        _tagged(t, written) if count[t] > 1 else t
+        for t, (_name, written) in zip(tokens, originals, strict=True)
+    ]
 
 
 def yaml_string(text: str) -> str:
@@ -142,9 +152,17 @@ def _comment(original: str, token: str) -> str:
     return f"  # RPD: {yaml_string(original)}"
 
 
-def parameter_file(robot: str, module: str, alias: str, entries: Iterable[Entry]) -> str:
-    """The parameter file of one settings table (module doc), as text."""
-    node = ros_name(f"{module}_{alias}")
+def node_names(tables: Sequence[tuple[str, str]]) -> list[str]:
+    """The node name of each (module, alias) of one robot, distinct (module doc)."""
+    return _distinct([(f"{m}_{a}", f"{m}:{a}") for m, a in tables])
+
+
+def parameter_file(
+    robot: str, module: str, alias: str, entries: Iterable[Entry], node: str | None = None
+) -> str:
+    """The parameter file of one settings table (module doc), as text; ``node``: its
+    node's name, :func:`node_names` (default: that of a robot with this table alone)."""
+    node = node or ros_name(f"{module}_{alias}")
     top: list[Entry] = []
     sections: dict[str, list[Entry]] = {}
     for e in entries:
@@ -152,7 +170,10 @@ def parameter_file(robot: str, module: str, alias: str, entries: Iterable[Entry]
             top.append(e)
         else:
             sections.setdefault(e.section, []).append(e)
-    names = _names([*(e.key for e in top), *sections])
+    # A key and a section of one name are two names, told apart by what is written.
+    named = [*((e.key, e.key) for e in top), *((x, f"[{x}]") for x in sections)]
+    tokens = _distinct(named)
+    names = dict(zip((w for _n, w in named), tokens, strict=True))
     lines = [
         f"# rpdstore: robot {yaml_string(robot)}, module {yaml_string(module)},"
         f" alias {yaml_string(alias)}",
@@ -166,7 +187,7 @@ def parameter_file(robot: str, module: str, alias: str, entries: Iterable[Entry]
         token = names[e.key]
         lines.append(f"    {_key(token)}: {typed(e.value, e.number)}{_comment(e.key, token)}")
     for section, keyed in sections.items():
-        token = names[section]
+        token = names[f"[{section}]"]
         lines.append(f"    {_key(token)}:{_comment(section, token)}")
         inner = _names([e.key for e in keyed])
         for e in keyed:

@@ -20,7 +20,10 @@ joint).  Its root is the robot frame; every other link becomes a device:
   written there, if the joint's origin still says what that pose says (so a
   round trip loses no digit to degrees -> radians -> degrees).  A link without
   one is numbered after the largest id taken, its type its name (less a
-  ``_<digits>`` suffix, which gives the id when it is free).
+  ``_<digits>`` suffix, which gives the id when it is free), and its joint's
+  ``<limit>`` its free parameters ``lower``/``upper`` (degrees of a revolute
+  joint, metres of a prismatic one), ``effort`` and ``velocity``: what the
+  export writes a ``<limit>`` from.
 """
 
 from __future__ import annotations
@@ -66,6 +69,9 @@ class _Joint:
     kind: str | None
     pose: Pose3D
     origin: tuple[str, str]  # xyz and rpy as written (normalised by number())
+    #: From ``<limit>``: lower/upper (degrees of a revolute joint, metres of a prismatic
+    #: one), effort, velocity, as the device's free parameters the export reads.
+    limits: tuple[tuple[str, str], ...] = ()
 
 
 def _floats(text: str | None, n: int, what: str) -> tuple[float, ...]:
@@ -113,7 +119,26 @@ def _joint(el: etree._Element) -> _Joint:
             )
     pose = Pose3D(*xyz, *(math.degrees(a) for a in reversed(rpy)))
     written = (" ".join(map(number, xyz)), " ".join(map(number, rpy)))
-    return _Joint(name, str(parent.get("link")), str(child.get("link")), joint, pose, written)
+    limits = _limits(el.find("limit"), kind, name)
+    return _Joint(
+        name, str(parent.get("link")), str(child.get("link")), joint, pose, written, limits
+    )
+
+
+def _limits(el: etree._Element | None, kind: str, joint: str) -> tuple[tuple[str, str], ...]:
+    """A joint's ``<limit>`` as free parameters (see :class:`_Joint`)."""
+    if el is None or kind not in ("revolute", "prismatic", "continuous"):
+        return ()
+    out: list[tuple[str, str]] = []
+    for name in ("lower", "upper", "effort", "velocity"):
+        text = el.get(name)
+        if text is None or (kind == "continuous" and name in ("lower", "upper")):
+            continue
+        (value,) = _floats(text, 1, f"joint {joint!r}: limit {name}")
+        if kind == "revolute" and name in ("lower", "upper"):
+            value = math.degrees(value)
+        out.append((name, number(value)))
+    return tuple(out)
 
 
 def _rpd(link: etree._Element) -> etree._Element | None:
@@ -178,6 +203,8 @@ def _devices(root: etree._Element) -> tuple[LogicalDevice, ...]:
             if rpd is not None
             else ()
         )
+        if rpd is None:  # a URDF from ROS tools: its joint limits as the export reads them
+            params = j.limits
         out.append(
             LogicalDevice(
                 id=ids[name],

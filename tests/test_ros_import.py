@@ -220,3 +220,21 @@ def test_the_urdf_over_http(store: Store) -> None:
         assert again.status_code == 304
         missing = http.get("/api/v1/robots/Nobody/urdf")
         assert missing.status_code == 404 and "unknown robot 'Nobody'" in missing.json()["error"]
+
+
+def test_the_limits_of_a_urdf_from_ros_tools_come_back_as_they_were() -> None:
+    """A revolute joint's <limit> (radians) becomes lower/upper in degrees, so the export
+    writes it revolute with those limits again, not continuous."""
+    plain = (
+        '<robot name="R"><link name="base_link"/><link name="ptu_1"/>'
+        '<joint name="j" type="revolute"><parent link="base_link"/><child link="ptu_1"/>'
+        '<axis xyz="0 0 1"/><limit lower="-1.5" upper="1.5" effort="2" velocity="3"/></joint>'
+        "</robot>"
+    )
+    (device,) = read_urdf(plain.encode())
+    params = dict(device.params)
+    assert float(params["lower"]) == pytest.approx(math.degrees(-1.5))
+    assert (params["effort"], params["velocity"]) == ("2", "3")
+    again = urdf("R", (device,), None)
+    assert 'type="revolute"' in again
+    assert re.search(r'<limit lower="-1\.5(0*\d*)?" upper="1\.5', again), again

@@ -94,3 +94,29 @@ def test_any_settings_make_a_file_rcl_reads(
         leaves += list(value.values()) if isinstance(value, dict) else [value]
     assert all(isinstance(v, str | int | float | bool) for v in leaves)
     assert not any(isinstance(v, float) and not math.isfinite(v) for v in leaves)
+
+
+def test_a_key_and_a_section_of_one_name_are_two_parameters() -> None:
+    """``top = 1`` and ``[top]`` (or ``on`` and ``[on]``): two names, neither lost."""
+    for name in ("top", "on"):
+        text = parameter_file("R", "HAD_A", "0", entries(f"{name} = 1\n[{name}]\nx = 2\n"))
+        assert param_file_problems(text) == []
+        params = yaml.safe_load(text)["HAD_A_0"]["ros__parameters"]
+        assert sorted(params.values(), key=str) == [1, {"x": 2}]
+        assert all(k.startswith(f"{name}__") for k in params)
+
+
+def test_only_tables_whose_node_names_clash_get_other_file_names() -> None:
+    """HAD_A + B_1 and HAD_A_B + 1 (and HAD-G + 0 and HAD_G + 0) are told apart by a hash in
+    their node's name and their file's; every other table keeps MODULE_ALIAS.yaml."""
+    from rpdstore.db.ros_rows import RosRobot
+    from rpdstore.ros_export import robot_files
+
+    tables = [("HAD_A", "B_1"), ("HAD_A_B", "1"), ("HAD_GPS", "0"), ("HAD-G", "0"), ("HAD_G", "0")]
+    robot = RosRobot("R", settings=[(m, a, entries("k = 1\n")) for m, a in tables])
+    _top, params, _problem = robot_files(robot, "R")
+    assert "HAD_GPS_0.yaml" in params and len(params) == 5
+    nodes = [next(iter(yaml.safe_load(text))) for text in params.values()]
+    assert len(set(nodes)) == 5 and "HAD_GPS_0" in nodes
+    clashing = sorted(name for name in params if name != "HAD_GPS_0.yaml")
+    assert all("~" in name for name in clashing), clashing
