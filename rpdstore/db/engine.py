@@ -327,15 +327,23 @@ def _install_postgresql_hooks(engine: Engine, wait: float) -> None:
 
     @event.listens_for(engine, "begin")
     def _on_begin(conn: Connection) -> None:
-        if conn.get_execution_options().get(_WRITE):
+        options = conn.get_execution_options()
+        if options.get(_WRITE):
             # Under READ COMMITTED two imports racing would both find a robot
             # missing and both insert it (a unique-violation traceback), and two
             # read-modify-writes would lose an update.  One writer at a time per
             # store, as SQLite's BEGIN IMMEDIATE gives: an advisory lock held to
             # COMMIT/ROLLBACK, waited for at most --wait seconds (lock_timeout).
             # Each later statement still sees everything committed before it.
-            conn.exec_driver_sql(f"SET LOCAL lock_timeout = {timeout_ms}")
+            # A bulk run's commits do not wait for the WAL flush
+            # (synchronous_commit off: each still atomic, only not yet durable),
+            # as SQLite's synchronous=NORMAL; flush_to_disk() makes them durable
+            # at the end (measured: ~3 ms of fsync per file of a 500-file run).
+            # One round trip for all of it (the simple protocol takes several
+            # statements when there are no parameters).
+            deferred = "SET LOCAL synchronous_commit = off; " if options.get(_DEFERRED) else ""
             conn.exec_driver_sql(
+                f"SET LOCAL lock_timeout = {timeout_ms}; {deferred}"
                 f"SELECT pg_advisory_xact_lock({_LOCK_CLASS}, "
                 "hashtext(coalesce(current_schema(), '')))"
             )
@@ -455,7 +463,7 @@ def write_transaction(engine: Engine, *, durable: bool = True) -> Iterator[Conne
     """A connection in a transaction that commits on success and rolls back on error.
 
     On SQLite it starts with ``BEGIN IMMEDIATE``, so concurrent read-modify-write
-    transactions serialise instead of losing updates.  ``durable=False`` (SQLite)
+    transactions serialise instead of losing updates.  ``durable=False``
     commits without waiting for the disk: still atomic, and crash-safe, but the
     last such commits may be lost on power failure until :func:`flush_to_disk`.
     A bulk import of many files saves one fsync per file this way.
@@ -488,9 +496,16 @@ def flush_to_disk(engine: Engine) -> None:
     In WAL mode a commit is durable once its log frames are on disk; fsyncing the
     ``-wal`` file writes out all of them at once.  The deferred commits also left
     the log unchecked (see ``_on_begin``): one passive checkpoint folds it into
-    the database now, as a single large import's commit does.  PostgreSQL
-    commits are always durable here (writes are never deferred there).
+    the database now, as a single large import's commit does.  On PostgreSQL
+    the WAL is sequential: one synchronous commit of a transaction with an id
+    waits for the flush of every record before its own, the deferred commits'
+    included.
     """
+    if _is_postgresql(engine.url):
+        with engine.connect() as conn, conn.begin():
+            conn.exec_driver_sql("SET LOCAL synchronous_commit = on")
+            conn.exec_driver_sql("SELECT pg_current_xact_id()")  # a commit record to flush
+        return
     path = sqlite_path(engine.url.render_as_string(hide_password=False))
     if path is None:
         return
