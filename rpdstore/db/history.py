@@ -261,6 +261,8 @@ _NEW_CHANGESET = (
     )
     .returning(changeset_t.c.id)
 )
+# PostgreSQL: the INSERT announces the changeset too (``notify.announced``).
+_NEW_CHANGESET_ANNOUNCED = _NEW_CHANGESET.returning(notify.announced(changeset_t.c.id))
 
 
 class Recorder:
@@ -337,8 +339,10 @@ class Recorder:
         """Write the changeset and its changes; None (nothing written) if nothing was touched."""
         if not self.before:
             return None
+        # On PostgreSQL the INSERT also announces it to listeners (``rpdstore.db.notify``).
+        postgresql = conn.dialect.name == "postgresql"
         cs = conn.execute(
-            _NEW_CHANGESET,
+            _NEW_CHANGESET_ANNOUNCED if postgresql else _NEW_CHANGESET,
             {
                 "created_at": datetime.now(UTC),
                 "actor": actor or default_actor(),
@@ -347,14 +351,13 @@ class Recorder:
                 "source_file_id": source_file_id,
                 "reverts": reverts,
             },
-        ).scalar_one()
+        ).first()[0]
         _bulk_insert(
             conn,
             change_t,
             ("changeset_id", "scope", "key", "before"),
             ((cs, scope, key, before) for (scope, key), before in self.before.items()),
         )
-        notify.announce(conn, cs)
         return int(cs)
 
 

@@ -57,15 +57,20 @@ class SaveResult:
 
 
 def write_settings(
-    conn: Connection, robots: Iterable[tuple[int, Robot, Sequence[OpaqueTable]]]
+    conn: Connection,
+    robots: Iterable[tuple[int, Robot, Sequence[OpaqueTable]]],
+    *,
+    next_sid: int | None = None,
 ) -> None:
     """Insert the robots' settings rows and every row derived from them (``derived``).
 
     The settings ids are assigned here, so the derived entries can name them
-    without a RETURNING per row.  A large fleet's rows are derived by a forked
+    without a RETURNING per row (from ``next_sid``, when the caller has already
+    looked up the largest id).  A large fleet's rows are derived by a forked
     helper process while this one writes (``derived.batches``).
     """
-    next_sid = _next(conn, settings_t.c.id, start=1)
+    if next_sid is None:
+        next_sid = _next(conn, settings_t.c.id, start=1)
     items: list[derived.Item] = []
     for rid, robot, tables in derived.with_unbound(conn, list(robots)):
         items.append((rid, robot, tables, range(next_sid, next_sid + len(robot.settings))))
@@ -133,7 +138,13 @@ _CLASHING_ROBOTS = (
     .where(robot_t.c.name.in_(bindparam("names", expanding=True)))
 )
 _ANY_OPAQUE = select(opaque_t.c.id).limit(1)
-_TOP_ROBOT = select(func.max(robot_t.c.id), func.max(robot_t.c.position))
+# With the largest settings id: a round trip less per file (on PostgreSQL each one
+# is a wait for the server, a few ms on a busy machine).
+_TOP_ROBOT = select(
+    func.max(robot_t.c.id),
+    func.max(robot_t.c.position),
+    select(func.max(settings_t.c.id)).scalar_subquery(),
+)
 _NEW_SOURCE = (
     insert(source_t)
     .values(
@@ -227,7 +238,7 @@ def save_fleet(
     )
     # Before the deletes: a replaced robot may hold the highest id or position,
     # and a new robot must not be given it again.
-    top_id, top_pos = conn.execute(_TOP_ROBOT).one()
+    top_id, top_pos, top_sid = conn.execute(_TOP_ROBOT).one()
     next_id = 1 if top_id is None else int(top_id) + 1
     next_pos = 0 if top_pos is None else int(top_pos) + 1
     next_opos = _next(conn, opaque_t.c.position) if fleet.opaque else 0
@@ -280,7 +291,12 @@ def save_fleet(
     )
     bound = fleet.bound()
     # A device table that cannot be read was a warning of the mapping already.
-    write_settings(conn, ((ids[r.name], r, bound.get(r.name, ())) for r in fleet.robots))
+    write_settings(
+        conn,
+        ((ids[r.name], r, bound.get(r.name, ())) for r in fleet.robots),
+        # Read before the deletes: still the largest unless a robot was replaced.
+        next_sid=None if replaced_ids else 1 if top_sid is None else int(top_sid) + 1,
+    )
     opaque_rows = [
         {
             "name": o.name,

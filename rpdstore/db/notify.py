@@ -1,10 +1,11 @@
 """Commit notification: what a changeset announces, and what a watcher reads back.
 
 On PostgreSQL every changeset sends ``NOTIFY rpdstore_changes, '<schema>:<id>'``
-in its own transaction, so it is delivered when, and only if, the write
-commits, to every session that ``LISTEN``\\ s, in any process (``rpdstore
-serve``'s change feed).  The channel is per database; the schema in the payload
-lets a listener ignore the other stores of its database.  SQLite has no such
+(from the RETURNING of its INSERT: :func:`announced`) in its own transaction,
+so it is delivered when, and only if, the write commits, to every session
+that ``LISTEN``\\ s, in any process (``rpdstore serve``'s change feed).
+The channel is per database; the schema in the payload lets a listener
+ignore the other stores of its database.  SQLite has no such
 channel: a watcher there notices commits by ``PRAGMA data_version``
 (``rpdstore.server.changes``).
 
@@ -14,7 +15,9 @@ Either way the watcher then reads what moved with the two statements here
 
 from __future__ import annotations
 
-from sqlalchemy import Connection, text
+from typing import Any
+
+from sqlalchemy import ColumnElement, Connection, Text, cast, func, text
 
 #: The PostgreSQL notification channel (per database).
 CHANNEL = "rpdstore_changes"
@@ -39,3 +42,14 @@ def announce(conn: Connection, changeset: int) -> None:
     """Tell listeners, at commit, that ``changeset`` was written (PostgreSQL only)."""
     if conn.dialect.name == "postgresql":
         conn.execute(_NOTIFY, {"channel": CHANNEL, "payload": str(changeset)})
+
+
+def announced(changeset_id: ColumnElement[Any]) -> ColumnElement[Any]:
+    """:func:`announce` as a column, for the RETURNING of the changeset's INSERT (PostgreSQL).
+
+    The same notification, sent by the statement that writes the changeset:
+    one round trip less per write (a wait for the server, a few ms on a busy
+    machine: ~1 s of a 500-file bulk import).
+    """
+    payload = func.concat(func.current_schema(), ":", cast(changeset_id, Text))
+    return func.pg_notify(CHANNEL, payload)
