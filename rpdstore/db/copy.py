@@ -9,11 +9,14 @@ its own way (the NUL escape on PostgreSQL) and they read back the same.
 from __future__ import annotations
 
 import os
+from collections.abc import Iterator
 from dataclasses import dataclass
+from typing import Any
 
-from sqlalchemy import insert, select
+from sqlalchemy import Connection, Result, Table, insert, select
 
 from rpdstore.db import migrate
+from rpdstore.db.bulk_rows import _copy_rows
 from rpdstore.db.engine import (
     DEFAULT_WAIT,
     display_name,
@@ -78,6 +81,9 @@ def copy_store(
                     result = src.execute(
                         select(table).order_by(*order).execution_options(yield_per=BATCH)
                     )
+                    if dst.dialect.name == "postgresql":
+                        rows[table.name] = _copy_table(dst, table, result)
+                        continue
                     n = 0
                     for batch in result.mappings().partitions():
                         dst.execute(insert(table), [dict(r) for r in batch])
@@ -93,3 +99,25 @@ def copy_store(
     finally:
         src_engine.dispose()
     return CopyResult(src_name, dst_name, rows)
+
+
+def _copy_table(dst: Connection, table: Table, result: Result[Any]) -> int:
+    """PostgreSQL: the source's rows into ``table`` with one ``COPY``; how many there were.
+
+    Each value goes through the target column type's bind processing (the NUL
+    escape, JSON, UTC datetimes), as an INSERT would send it; then COPY takes
+    it, not one INSERT per row (measured at 20,000 robots with their history:
+    see benchmarks/bench_copy.py).
+    """
+    columns = tuple(c.name for c in table.columns)
+    process = [c.type.dialect_impl(dst.dialect).bind_processor(dst.dialect) for c in table.columns]
+    count = 0
+
+    def rows() -> Iterator[tuple[Any, ...]]:
+        nonlocal count
+        for row in result:
+            count += 1
+            yield tuple(v if f is None else f(v) for f, v in zip(process, row, strict=True))
+
+    _copy_rows(dst, table, columns, rows())
+    return count
