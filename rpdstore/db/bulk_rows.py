@@ -77,8 +77,10 @@ def _text_at(table: Table, columns: tuple[str, ...]) -> tuple[int, ...]:
     key = (table.name, columns)
     at = _TEXT_AT.get(key)
     if at is None:
+        types = [table.c[c].type for c in columns]
+        # A TypeDecorator (``FileText``) says ``object``; what it stores is its impl's.
         at = _TEXT_AT[key] = tuple(
-            i for i, c in enumerate(columns) if table.c[c].type.python_type is str
+            i for i, t in enumerate(types) if getattr(t, "impl", t).python_type is str
         )
     return at
 
@@ -96,7 +98,7 @@ def _escaped(
     for row in rows:
         for i in text_at:
             v = row[i]
-            if v is not None and ("\0" in v or NUL_ESCAPE in v):
+            if v.__class__ is str and ("\0" in v or NUL_ESCAPE in v):
                 row = tuple(to_db(x) if isinstance(x, str) else x for x in row)
                 break
         yield row

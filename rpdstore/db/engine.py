@@ -503,8 +503,8 @@ def flush_to_disk(engine: Engine) -> None:
     """
     if _is_postgresql(engine.url):
         with engine.connect() as conn, conn.begin():
-            conn.exec_driver_sql("SET LOCAL synchronous_commit = on")
-            conn.exec_driver_sql("SELECT pg_current_xact_id()")  # a commit record to flush
+            # An id, so the commit writes a record, and waits for its flush.
+            conn.exec_driver_sql("SET LOCAL synchronous_commit = on; SELECT pg_current_xact_id()")
         return
     path = sqlite_path(engine.url.render_as_string(hide_password=False))
     if path is None:
