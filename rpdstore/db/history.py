@@ -351,7 +351,7 @@ class Recorder:
                 "source_file_id": source_file_id,
                 "reverts": reverts,
             },
-        ).first()[0]
+        ).scalar_one()  # the id; on PostgreSQL the NOTIFY's void follows it
         _bulk_insert(
             conn,
             change_t,
