@@ -466,7 +466,7 @@ def extract(
     done = profile_extract.extract(robots, profiles, by, min_share)
     if done.profiles:
         layered_writes.put_profiles(conn, done.profiles, rec)
-        rec.layerings(conn, list(done.robots))
+        rec.layerings(conn, list(done.robots), known=lay)  # lay: every robot's
         layering.write_layerings(
             conn,
             robot_ids(conn, list(done.robots)),

@@ -312,10 +312,17 @@ class Recorder:
             for n in todo:
                 self.before[("profile", n)] = layering.dump_profile(now.get(n))
 
-    def layerings(self, conn: Connection, robots: Iterable[str]) -> None:
+    def layerings(
+        self,
+        conn: Connection,
+        robots: Iterable[str],
+        known: Mapping[str, layering.Layering] | None = None,
+    ) -> None:
+        """Record the layerings of ``robots``; ``known``: all the store's, just read by
+        the caller (a robot not in it is flat), so not read again."""
         todo = [n for n in dict.fromkeys(robots) if ("layers", n) not in self.before]
         if todo:
-            now = layering.layerings(conn, todo)
+            now = layering.layerings(conn, todo) if known is None else known
             for n in todo:
                 self.before[("layers", n)] = layering.dump_layering(now.get(n))
 
