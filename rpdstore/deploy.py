@@ -112,7 +112,7 @@ def export_per_robot(
 def _deploy(
     engine: Engine, folder: Path, chosen: Format, robots: list[str] | None, force: bool
 ) -> list[DeployedFile]:
-    target = _folder(folder)
+    target = output_folder(folder)
     with gc_paused(), folder_lock(target):
         remove_stale_temps(target)
         temps: dict[str, Path] = {}
@@ -163,7 +163,8 @@ def _deploy(
     return [DeployedFile(r.name, paths[r.name], r.name in temps) for r in refs]
 
 
-def _folder(target: Path) -> Path:
+def output_folder(target: Path) -> Path:
+    """``target``, made if missing; one-line errors for a file there or no permission."""
     try:
         target.mkdir(exist_ok=True)
     except FileExistsError:

@@ -56,7 +56,7 @@ from rpdstore.atomic import (
 )
 from rpdstore.db.engine import read_connection, sqlite_files, sqlite_path
 from rpdstore.db.ros_rows import RosRobot, robot_list, ros_robots
-from rpdstore.deploy import NO_FILE_CHANGED
+from rpdstore.deploy import NO_FILE_CHANGED, output_folder
 from rpdstore.errors import ExportError, OutputError, RpdstoreError, ShapeError
 from rpdstore.filenames import deployment_names
 from rpdstore.model import Shape2D
@@ -268,12 +268,7 @@ def _read(path: str) -> bytes | None:
 
 
 def _export(engine: Engine, target: Path, robots: list[str] | None) -> list[RosExport]:
-    try:
-        target.mkdir(exist_ok=True)
-    except FileExistsError:
-        raise ExportError(f"{target}: exists and is not a folder") from None
-    except OSError as e:
-        raise ExportError(f"{target}: cannot create the folder: {e.strerror}") from None
+    output_folder(target)
     with gc_paused(), folder_lock(target):
         target = target.resolve()
         remove_stale_temps(target)

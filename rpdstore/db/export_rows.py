@@ -34,11 +34,10 @@ from rpdstore.db.load import (
     _chunks,
     opaque_t,
     param_t,
-    robot_names,
+    robot_rows,
     robot_t,
     selected_name,
     settings_t,
-    unknown_robot,
 )
 from rpdstore.db.timeline import changeset
 from rpdstore.errors import NotFoundError
@@ -88,19 +87,7 @@ class ExportRows:
 def current_rows(conn: Connection, robots: Sequence[str] | None = None) -> ExportRows:
     """The store now (or ``robots``, with the opaque tables that travel with them), as
     ``load_fleet`` reads it; unknown robot names raise :class:`NotFoundError`."""
-    q = select(robot_t.c.id, robot_t.c.name, robot_t.c.encoding, robot_t.c.position)
-    if robots is None:
-        rows = conn.execute(q.order_by(robot_t.c.position)).all()
-    else:
-        wanted = list(dict.fromkeys(robots))
-        rows = []
-        for chunk in _chunks(wanted):
-            rows += conn.execute(q.where(robot_t.c.name.in_(chunk))).all()
-        rows.sort(key=lambda r: r[3])
-        known = {r[1] for r in rows}
-        missing = [n for n in wanted if n not in known]
-        if missing:
-            raise unknown_robot(missing[0], robot_names(conn))
+    rows = robot_rows(conn, robots)
     name_of = {rid: name for rid, name, _enc, _pos in rows}
     refs = tuple(RobotRef(name, enc, rid) for rid, name, enc, _pos in rows)
     oq = select(opaque_t.c.id, opaque_t.c.name, opaque_t.c.encoding, opaque_t.c.robot_id)

@@ -446,26 +446,32 @@ def robot_id(conn: Connection, name: str) -> int:
     return int(rid)
 
 
+def robot_rows(conn: Connection, robots: Sequence[str] | None = None) -> list[Any]:
+    """(id, name, encoding, position) of every robot, or of ``robots``, in ``RPD_list``
+    order; an unknown name raises :class:`NotFoundError`."""
+    q = select(robot_t.c.id, robot_t.c.name, robot_t.c.encoding, robot_t.c.position)
+    if robots is None:
+        return list(conn.execute(q.order_by(robot_t.c.position)).all())
+    # Only the robots asked for: what one robot costs must not grow with the fleet.
+    wanted = list(dict.fromkeys(robots))
+    rows: list[Any] = []
+    for chunk in _chunks(wanted):
+        rows += conn.execute(q.where(robot_t.c.name.in_(chunk))).all()
+    rows.sort(key=lambda r: r[3])
+    known = {r[1] for r in rows}
+    missing = [n for n in wanted if n not in known]
+    if missing:
+        raise unknown_robot(missing[0], robot_names(conn))
+    return rows
+
+
 def load_fleet(conn: Connection, robots: Sequence[str] | None = None) -> Fleet:
     """The store (or only ``robots``, with their bound opaque tables) as a Fleet.
 
     Unknown robot names raise :class:`NotFoundError`.  The selection is the
     store's, whether or not the selected robot is among ``robots``.
     """
-    q = select(robot_t.c.id, robot_t.c.name, robot_t.c.encoding, robot_t.c.position)
-    if robots is None:
-        rows = conn.execute(q.order_by(robot_t.c.position)).all()
-    else:
-        # Only the robots asked for: what one robot costs must not grow with the fleet.
-        wanted = list(dict.fromkeys(robots))
-        rows = []
-        for chunk in _chunks(wanted):
-            rows += conn.execute(q.where(robot_t.c.name.in_(chunk))).all()
-        rows.sort(key=lambda r: r[3])
-        known = {r[1] for r in rows}
-        missing = [n for n in wanted if n not in known]
-        if missing:
-            raise unknown_robot(missing[0], robot_names(conn))
+    rows = robot_rows(conn, robots)
     ids = [r[0] for r in rows]
     params: dict[int, list[GlobalParam]] = defaultdict(list)
     settings: dict[int, list[ModuleSettings]] = defaultdict(list)
