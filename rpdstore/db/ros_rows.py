@@ -23,7 +23,7 @@ from rpdstore.ros_params import Entry
 
 from . import schema
 from .bulk_rows import _chunks
-from .load import robot_names, unknown_robot
+from .load import robot_rows
 
 robot_t = cast(Table, schema.Robot.__table__)
 param_t = cast(Table, schema.GlobalParam.__table__)
@@ -49,19 +49,7 @@ def robot_list(conn: Connection, robots: Sequence[str] | None = None) -> list[tu
 
     An unknown name raises :class:`~rpdstore.errors.NotFoundError`.
     """
-    q = select(robot_t.c.id, robot_t.c.name, robot_t.c.position)
-    if robots is None:
-        return [(r[0], r[1]) for r in conn.execute(q.order_by(robot_t.c.position))]
-    wanted = list(dict.fromkeys(robots))
-    rows: list[Any] = []
-    for chunk in _chunks(wanted):
-        rows += conn.execute(q.where(robot_t.c.name.in_(chunk))).all()
-    rows.sort(key=lambda r: r[2])
-    known = {r[1] for r in rows}
-    missing = [n for n in wanted if n not in known]
-    if missing:
-        raise unknown_robot(missing[0], robot_names(conn))
-    return [(r[0], r[1]) for r in rows]
+    return [(r[0], r[1]) for r in robot_rows(conn, robots)]
 
 
 def ros_robots(conn: Connection, robots: Sequence[tuple[int, str]]) -> list[RosRobot]:
