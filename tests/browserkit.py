@@ -27,7 +27,7 @@ import uvicorn
 from rpdstore.server import asgi
 
 if TYPE_CHECKING:
-    from playwright.sync_api import Browser
+    from playwright.sync_api import Browser, Page
 
     from rpdstore.store import Store
 
@@ -120,3 +120,15 @@ def artifacts() -> Path:
 def shot(name: str) -> str:
     """The path of screenshot ``name`` (``.png`` added) in :func:`artifacts`."""
     return str(artifacts() / f"{name}.png")
+
+
+@contextlib.contextmanager
+def logged_in_page(server: str, token: str) -> Iterator[Page]:
+    """A Chromium page logged in to the editor at ``server`` (a write needs a session)."""
+    with launch() as browser:
+        tab = browser.new_page(viewport={"width": 1280, "height": 900})
+        tab.goto(f"{server}/login")
+        tab.fill("input[name=token]", token)
+        tab.click("button[type=submit]")
+        tab.wait_for_url(f"{server}/?msg=logged+in")
+        yield tab

@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 import pytest
-from browserkit import SAMPLE, launch, require_chromium, serving_editor, shot
+from browserkit import SAMPLE, logged_in_page, require_chromium, serving_editor, shot
 
 from rpdstore.store import Store, open_store
 
@@ -67,12 +67,7 @@ def check(db: Path) -> Iterator[Store]:
 @pytest.fixture(scope="module")
 def page(server: str) -> Iterator[Page]:
     """One logged-in page for the module (a reset needs a session)."""
-    with launch() as browser:
-        tab = browser.new_page(viewport={"width": 1280, "height": 900})
-        tab.goto(f"{server}/login")
-        tab.fill("input[name=token]", TOKEN)
-        tab.click("button[type=submit]")
-        tab.wait_for_url(f"{server}/?msg=logged+in")
+    with logged_in_page(server, TOKEN) as tab:
         yield tab
 
 

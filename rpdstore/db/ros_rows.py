@@ -13,24 +13,18 @@ from __future__ import annotations
 from collections import defaultdict
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
-from typing import Any, cast
+from typing import Any
 
-from sqlalchemy import Connection, Table, func, select
+from sqlalchemy import Connection, func, select
 
 from rpdstore.devices import LogicalDevice
 from rpdstore.pose import Pose3D
 from rpdstore.ros_params import Entry
 
-from . import schema
 from .bulk_rows import _chunks
-from .load import robot_rows
-
-robot_t = cast(Table, schema.Robot.__table__)
-param_t = cast(Table, schema.GlobalParam.__table__)
-settings_t = cast(Table, schema.ModuleSettings.__table__)
-entry_t = cast(Table, schema.SettingsEntry.__table__)
-device_t = cast(Table, schema.LogicalDevice.__table__)
-device_param_t = cast(Table, schema.DeviceParam.__table__)
+from .derived import device_t, entry_t
+from .derived import param_t as device_param_t
+from .load import param_t, robot_rows, settings_t
 
 
 @dataclass(slots=True)
